@@ -1,0 +1,231 @@
+"""Multilayer-NN adaptive backstepping law for the underactuated AUV (paper §3, DESIGN §4).
+
+Frames: η in NED, v1/v2 in body FRD. Units: SI. Per step, with ``c = Rᵀ η̇_d``:
+
+    e1  = Rᵀ (η1 − η_d)                                          (8)
+    e2  = v1 − c + λ1 M⁻¹ e1 − ρ                                  (9, 11, 15, 19)
+    A   = S(M ρ) + S(M c) − M S(c)
+    Θ   = [u_x, u_z, A]                 (3×5)                     (23)
+    ω_d = −L [Rᵀ W u_z − M Rᵀ η̈_d + λ1 (v1 − c) + λ2 M⁻¹ e2 + M⁻¹ e1 + f̂_n1]   (29)
+    T   = ω_d[0:2],  v2d = ω_d[2:5]                               (30, 31)
+    e3  = v2 − v2d                                                (35)
+    τ   = −λ3 e3 − Aᵀ M e2 − f̂_n2 + I ν                           (49)
+
+with ``W = m g − b`` the net weight (N, positive down in NED), the weighted right
+inverse ``L = D² Θᵀ (Θ D² Θᵀ)⁻¹`` (``D = diag(T_ref, T_ref, ω_ref, ω_ref, ω_ref)``:
+rates are expensive, so sway demand goes to yaw rate, not to a steady pitch
+rate), and ``ν ≈ v̇2d`` the derivative state of a tracking differentiator on
+``v2d``. Derivation check: with these choices
+``M ė2 = −S(v2) M e2 − λ2 M⁻¹ e2 − M⁻¹ e1 + (f1 − f̂_n1) + A e3`` and
+``I ė3 = −λ3 e3 − Aᵀ M e2 + (f2 − f̂_n2)``, the cross terms cancel in the
+Lyapunov function ``½ e1ᵀe1 + ½ e2ᵀ M² e2 + ½ e3ᵀ I e3``.
+
+The same class gives the single-layer baselines (SLNN-S, SLNN-L) with
+``gamma_v = 0`` (fixed random V̂, only Ŵ adapted).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from autopilot.core.nn import MultilayerNN, NNConfig, NNOutput
+from autopilot.core.td import TrackingDifferentiator
+from autopilot.core.types import RefSample, StateEstimate
+from autopilot.frames import skew
+
+
+@dataclass(frozen=True)
+class VehicleModel:
+    """What the law knows of the vehicle (may differ from the plant's truth).
+
+    Attributes
+    ----------
+    M : (3,) tuple
+        Diagonal of the mass matrix incl. added mass (kg).
+    I : (3,) tuple
+        Diagonal of the inertia matrix incl. added inertia (kg·m²).
+    net_weight_N : float
+        ``m g − b`` (N), positive when the vehicle is heavy (sinks in NED).
+    """
+
+    M: tuple[float, float, float]
+    I: tuple[float, float, float]
+    net_weight_N: float
+
+
+@dataclass(frozen=True)
+class LawConfig:
+    """Gains of the backstepping law (DESIGN §4).
+
+    Attributes
+    ----------
+    lambda1, lambda2, lambda3 : float
+        Control gains λ1 (kg/s), λ2 (kg²/s… as printed), λ3 (N·m·s/rad).
+    rho : (3,) tuple
+        ρ (m/s); ρ1 > 0 keeps ΘΘᵀ invertible. Sets the error floor ``e1 ≈ M ρ / λ1``.
+    t_ref_N, w_ref_radps : float
+        Weights of the right inverse L.
+    nu_k : float
+        Bandwidth (rad/s) of the tracking differentiator that gives ν ≈ v̇2d.
+    nn1, nn2 : NNConfig
+    seed : int
+        Seed of the random initial V̂.
+    """
+
+    lambda1: float = 32.0
+    lambda2: float = 3.0e4
+    lambda3: float = 500.0
+    rho: tuple[float, float, float] = (0.05, 0.0, 0.0)
+    t_ref_N: float = 1000.0
+    w_ref_radps: float = 0.1
+    nu_k: float = 40.0
+    nn1: NNConfig = field(
+        default_factory=lambda: NNConfig(
+            n_in=3, n_hidden=3, gamma_w=100.0, gamma_v=1.0, a1=20.0, a2=30.0,
+            w_max=1e5, v_max=1e3, zeta=(100.0, 100.0, 100.0),
+        )
+    )
+    nn2: NNConfig = field(
+        default_factory=lambda: NNConfig(
+            n_in=24, n_hidden=10, gamma_w=50.0, gamma_v=0.5, a1=200.0, a2=300.0,
+            w_max=1e5, v_max=1e3, zeta=(50.0, 50.0, 50.0),
+        )
+    )
+    seed: int = 0
+
+
+@dataclass
+class LawDiagnostics:
+    """Per-step record of the law (body frame, SI)."""
+
+    e1: np.ndarray
+    e2: np.ndarray
+    e3: np.ndarray
+    f1_hat: np.ndarray
+    f2_hat: np.ndarray
+    theta1: float
+    theta2: float
+    w1_norm: float
+    v1_norm: float
+    w2_norm: float
+    v2_norm: float
+    v2d: np.ndarray
+    nu: np.ndarray
+
+
+class NNBacksteppingLaw:
+    """The control law with explicit state (NN weights, ν differentiator).
+
+    Parameters
+    ----------
+    model : VehicleModel
+    cfg : LawConfig
+    dt : float
+        Control period (s), fixed.
+    """
+
+    name = "mlnn"
+
+    def __init__(self, model: VehicleModel, cfg: LawConfig, dt: float):
+        self.model = model
+        self.cfg = cfg
+        self.dt = dt
+        rng = np.random.default_rng(cfg.seed)
+        if cfg.nn1.n_in != 3 or cfg.nn1.n_out != 3:
+            raise ValueError("NN1 takes x1 = [1, v1] (n_in = 3) and gives f1 (n_out = 3)")
+        n_x2 = (cfg.nn1.n_hidden + 1) * 3 + cfg.nn1.n_hidden + 9
+        if cfg.nn2.n_in != n_x2 or cfg.nn2.n_out != 3:
+            raise ValueError(f"NN2 takes x2 of {n_x2} entries (n_in = {n_x2}) for NN1 with {cfg.nn1.n_hidden} hidden")
+        self.nn1 = MultilayerNN(cfg.nn1, rng)
+        self.nn2 = MultilayerNN(cfg.nn2, rng)
+        self.td_nu = TrackingDifferentiator.create(cfg.nu_k, 3, dt)
+        self._M = np.asarray(model.M, dtype=float)
+        self._I = np.asarray(model.I, dtype=float)
+        self._rho = np.asarray(cfg.rho, dtype=float)
+        self._D2 = np.array([cfg.t_ref_N, cfg.t_ref_N, cfg.w_ref_radps, cfg.w_ref_radps, cfg.w_ref_radps]) ** 2
+        self._Mrho = self._M * self._rho
+        self._S_Mrho = skew(self._Mrho)
+
+    def step(
+        self, est: StateEstimate, ref: RefSample, adapt: bool = True
+    ) -> tuple[np.ndarray, LawDiagnostics]:
+        """One control step.
+
+        Parameters
+        ----------
+        est : StateEstimate
+            Filtered state.
+        ref : RefSample
+            Reference at this step.
+        adapt : bool
+            False freezes the NN updates (used while the thrusters saturate).
+
+        Returns
+        -------
+        wrench : (5,) array
+            ``[T_x, T_z, τ_x, τ_y, τ_z]`` (N, N, N·m, N·m, N·m), body FRD.
+        diag : LawDiagnostics
+        """
+        cfg, M, I, dt = self.cfg, self._M, self._I, self.dt
+        Rt = est.R.T
+        c = Rt @ ref.deta_d
+        e1 = Rt @ (est.eta1 - ref.eta_d)
+        e2 = est.v1 - c + cfg.lambda1 * e1 / M - self._rho
+        Me2 = M * e2
+        A = self._S_Mrho + skew(M * c) - M[:, None] * skew(c)
+        Theta = np.zeros((3, 5))
+        Theta[0, 0] = 1.0
+        Theta[2, 1] = 1.0
+        Theta[:, 2:] = A
+
+        x1 = np.empty(4)
+        x1[0] = 1.0
+        x1[1:] = est.v1
+        out1 = self.nn1.evaluate(x1, Me2)
+
+        bracket = (
+            self.model.net_weight_N * Rt[:, 2]
+            - M * (Rt @ ref.ddeta_d)
+            + cfg.lambda1 * (est.v1 - c)
+            + cfg.lambda2 * e2 / M
+            + e1 / M
+            + out1.f_hat
+        )
+        ThD2 = Theta * self._D2  # Θ D²
+        G = ThD2 @ Theta.T  # Θ D² Θᵀ (3×3, SPD when ρ1 > 0)
+        omega_d = -(ThD2.T @ np.linalg.solve(G, bracket))
+        T = omega_d[:2]
+        v2d = omega_d[2:]
+        _, nu = self.td_nu.step(v2d)
+        e3 = est.v2 - v2d
+
+        x2 = self._x2(out1, est, c)
+        out2 = self.nn2.evaluate(x2, e3)
+        tau = -cfg.lambda3 * e3 - A.T @ Me2 - out2.f_hat + I * nu
+
+        if adapt:
+            self.nn1.update(out1, Me2, dt)
+            self.nn2.update(out2, e3, dt)
+
+        w1n, v1n = self.nn1.norms()
+        w2n, v2n = self.nn2.norms()
+        wrench = np.concatenate((T, tau))
+        diag = LawDiagnostics(
+            e1=e1, e2=e2, e3=e3, f1_hat=out1.f_hat, f2_hat=out2.f_hat,
+            theta1=out1.theta, theta2=out2.theta,
+            w1_norm=w1n, v1_norm=v1n, w2_norm=w2n, v2_norm=v2n, v2d=v2d, nu=nu,
+        )
+        return wrench, diag
+
+    def _x2(self, out1: NNOutput, est: StateEstimate, c: np.ndarray) -> np.ndarray:
+        """NN2 input ``[1, vec(Ŵ1), σ'(V̂1ᵀx1), v1, v2, Rᵀη̇_d]`` (25 with defaults)."""
+        return np.concatenate(([1.0], self.nn1.W.ravel(), out1.dsh_diag, est.v1, est.v2, c))
+
+    def weights_within_bounds(self) -> bool:
+        """True when every ``tr(ŴᵀŴ) ≤ W_m`` and ``tr(V̂ᵀV̂) ≤ V_m`` holds."""
+        ok = True
+        for nn in (self.nn1, self.nn2):
+            ok &= float(np.vdot(nn.W, nn.W)) <= nn.cfg.w_max
+            ok &= float(np.vdot(nn.V, nn.V)) <= nn.cfg.v_max
+        return bool(ok)

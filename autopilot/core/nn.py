@@ -1,0 +1,222 @@
+"""Multilayer neural-network approximator with smooth switching and projection.
+
+Paper eqs. (24)–(34) for NN1 and (44)–(51) for NN2, in the form of DESIGN §4:
+
+* network ``f̂ = Ŵᵀ σ̂(V̂ᵀ x)``, ``x = [1, …]`` (N1+1), ``V̂`` (N1+1, N2),
+  ``σ̂ = [1, σ(z)ᵀ]ᵀ`` (N2+1, bias first), ``Ŵ`` (N2+1, N3);
+* switched estimate ``f̂_n = ϑ(‖x‖) f̂ + (1 − ϑ(‖x‖)) δ``,
+  ``δ_i = ζ_i tanh(ζ_i e_i / ς)`` where ``e`` is the error the estimate is
+  multiplied with in the Lyapunov derivative (``M e2`` for NN1, ``e3`` for NN2);
+* updates ``Ŵ̇ = Γ_W z1 eᵀ``, ``z1 = ϑ (σ̂ − σ̂' V̂ᵀ x)``;
+  ``V̂̇ = Γ_V x z2``, ``z2 = ϑ eᵀ Ŵᵀ σ̂'``; with the boundary projection of
+  eqs. (33), (34) and a final radial projection so that
+  ``tr(ŴᵀŴ) ≤ W_m`` and ``tr(V̂ᵀV̂) ≤ V_m`` hold exactly after every discrete step.
+
+All functions are pure; :class:`MultilayerNN` keeps its weights as explicit state.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+ACTIVATIONS = ("sigmoid", "tanh", "rbf")
+
+
+def activation(name: str, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Hidden activation ``σ(z)`` and its element-wise derivative ``σ'(z)``.
+
+    ``sigmoid``: 1/(1+e^{−z}); ``tanh``; ``rbf``: e^{−z²} (centre 0, width 1 in
+    the pre-activation, which V̂ scales and shifts).
+    """
+    if name == "sigmoid":
+        s = 1.0 / (1.0 + np.exp(-np.clip(z, -60.0, 60.0)))
+        return s, s * (1.0 - s)
+    if name == "tanh":
+        t = np.tanh(z)
+        return t, 1.0 - t * t
+    if name == "rbf":
+        g = np.exp(-z * z)
+        return g, -2.0 * z * g
+    raise ValueError(f"unknown activation {name!r}; known: {', '.join(ACTIVATIONS)}")
+
+
+def sigma_hat(name: str, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``σ̂ = [1, σ(z)]`` (N2+1,) and ``σ̂' = ∂σ̂/∂z`` (N2+1, N2) with a zero first row."""
+    s, ds = activation(name, z)
+    n2 = z.shape[0]
+    sh = np.empty(n2 + 1)
+    sh[0] = 1.0
+    sh[1:] = s
+    dsh = np.zeros((n2 + 1, n2))
+    dsh[1:, :] = np.diag(ds)
+    return sh, dsh
+
+
+def _phi(t: float) -> float:
+    return math.exp(-1.0 / t) if t > 0.0 else 0.0
+
+
+def smooth_switch(r: float, a1: float, a2: float) -> float:
+    """C∞ switch ϑ(r): 1 for r ≤ a1, 0 for r ≥ a2, monotone between (Tu, ref. [59]).
+
+    ``s = (r² − a1²)/(a2² − a1²)``, ``ϑ = φ(1−s)/(φ(1−s)+φ(s))``, ``φ(t) = e^{−1/t}``.
+    """
+    if r <= a1:
+        return 1.0
+    if r >= a2:
+        return 0.0
+    s = (r * r - a1 * a1) / (a2 * a2 - a1 * a1)
+    p, q = _phi(1.0 - s), _phi(s)
+    return p / (p + q)
+
+
+def robust_term(zeta: np.ndarray, e: np.ndarray, varsigma: float) -> np.ndarray:
+    """δ_i = ζ_i tanh(ζ_i e_i / ς), the bounded robust estimate used outside the NN's set."""
+    return zeta * np.tanh(zeta * e / varsigma)
+
+
+def project_frobenius(W: np.ndarray, W_m: float) -> np.ndarray:
+    """Radial projection onto the ball ``tr(WᵀW) ≤ W_m`` (the nearest point; in place)."""
+    n2 = float(np.vdot(W, W))
+    if n2 > W_m:
+        W *= math.sqrt(W_m / n2)
+        # Guard against rounding leaving the result a few ulps outside the ball.
+        while float(np.vdot(W, W)) > W_m:
+            W *= 1.0 - 4.0 * np.finfo(float).eps
+    return W
+
+
+def projected_rate(W: np.ndarray, Wdot: np.ndarray, W_m: float) -> np.ndarray:
+    """Eqs. (33)/(34): on the boundary, remove the outward radial part of the rate."""
+    n2 = float(np.vdot(W, W))
+    if n2 >= W_m * (1.0 - 1e-12):
+        radial = float(np.vdot(W, Wdot))
+        if radial > 0.0:
+            return Wdot - (radial / n2) * W
+    return Wdot
+
+
+@dataclass(frozen=True)
+class NNConfig:
+    """Sizes, gains and bounds of one network (units follow the error it multiplies).
+
+    Attributes
+    ----------
+    n_in : int
+        N1, inputs without the leading 1.
+    n_hidden : int
+        N2.
+    n_out : int
+        N3.
+    activation : str
+        ``sigmoid``, ``tanh`` or ``rbf``.
+    gamma_w, gamma_v : float
+        Adaptation gains Γ_W, Γ_V (Γ_V = 0 freezes V̂: a single-layer NN).
+    w_max, v_max : float
+        Projection bounds W_m, V_m on ``tr(ŴᵀŴ)``, ``tr(V̂ᵀV̂)``.
+    a1, a2 : float
+        Switching radii on ``‖x‖`` (a2 > a1 > 0).
+    zeta : tuple of float
+        Robust-term amplitudes ζ_i (bounds on the components of f).
+    varsigma : float
+        ς, smoothness of the robust term.
+    v_init_scale : float
+        Standard deviation of the seeded random initial V̂ (Ŵ starts at zero).
+    """
+
+    n_in: int
+    n_hidden: int
+    n_out: int = 3
+    activation: str = "sigmoid"
+    gamma_w: float = 100.0
+    gamma_v: float = 1.0
+    w_max: float = 1e4
+    v_max: float = 1e3
+    a1: float = 20.0
+    a2: float = 30.0
+    zeta: tuple[float, ...] = (50.0, 50.0, 50.0)
+    varsigma: float = 0.1
+    v_init_scale: float = 0.5
+
+    def __post_init__(self) -> None:
+        if self.activation not in ACTIVATIONS:
+            raise ValueError(f"activation {self.activation!r} not in {ACTIVATIONS}")
+        if not (self.a2 > self.a1 > 0.0):
+            raise ValueError(f"switching radii need a2 > a1 > 0 (got a1={self.a1}, a2={self.a2})")
+        if len(self.zeta) != self.n_out:
+            raise ValueError(f"zeta needs {self.n_out} entries (got {len(self.zeta)})")
+
+
+@dataclass
+class NNOutput:
+    """What one evaluation gives: the switched estimate and what the update needs."""
+
+    f_hat: np.ndarray  # (N3,) ϑ f̂ + (1−ϑ) δ
+    f_nn: np.ndarray  # (N3,) Ŵᵀσ̂ (the network alone)
+    theta: float  # ϑ(‖x‖)
+    x: np.ndarray  # (N1+1,)
+    sh: np.ndarray  # σ̂ (N2+1,)
+    dsh_diag: np.ndarray  # σ'(z) (N2,)
+    z: np.ndarray  # V̂ᵀx (N2,)
+
+
+class MultilayerNN:
+    """One network with explicit weight state ``W`` (N2+1, N3) and ``V`` (N1+1, N2)."""
+
+    def __init__(self, cfg: NNConfig, rng: np.random.Generator):
+        self.cfg = cfg
+        self.W = np.zeros((cfg.n_hidden + 1, cfg.n_out))
+        self.V = rng.normal(0.0, cfg.v_init_scale, size=(cfg.n_in + 1, cfg.n_hidden))
+        project_frobenius(self.V, cfg.v_max)
+        self._zeta = np.asarray(cfg.zeta, dtype=float)
+
+    def evaluate(self, x: np.ndarray, e: np.ndarray) -> NNOutput:
+        """Switched estimate at input ``x`` (with leading 1) for error ``e`` (N3,)."""
+        cfg = self.cfg
+        z = self.V.T @ x
+        s, ds = activation(cfg.activation, z)
+        sh = np.empty(cfg.n_hidden + 1)
+        sh[0] = 1.0
+        sh[1:] = s
+        f_nn = self.W.T @ sh
+        theta = smooth_switch(float(np.linalg.norm(x)), cfg.a1, cfg.a2)
+        if theta < 1.0:
+            f_hat = theta * f_nn + (1.0 - theta) * robust_term(self._zeta, e, cfg.varsigma)
+        else:
+            f_hat = f_nn
+        return NNOutput(f_hat=f_hat, f_nn=f_nn, theta=theta, x=x, sh=sh, dsh_diag=ds, z=z)
+
+    def rates(self, out: NNOutput, e: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Unprojected ``(Ŵ̇, V̂̇)`` of eqs. (32)/(50)-(51) for error ``e``."""
+        cfg = self.cfg
+        th = out.theta
+        # σ̂' V̂ᵀ x = [0, σ'(z) ⊙ z]
+        z1 = out.sh.copy()
+        z1[1:] -= out.dsh_diag * out.z
+        z1 *= th
+        Wdot = cfg.gamma_w * np.outer(z1, e)
+        if cfg.gamma_v > 0.0:
+            # z2 = ϑ eᵀ Ŵᵀ σ̂'  → (N2,): (Ŵ[1:] e) ⊙ σ'(z)
+            z2 = th * (self.W[1:, :] @ e) * out.dsh_diag
+            Vdot = cfg.gamma_v * np.outer(out.x, z2)
+        else:
+            Vdot = np.zeros_like(self.V)
+        return Wdot, Vdot
+
+    def update(self, out: NNOutput, e: np.ndarray, dt: float) -> None:
+        """One Euler step of the projected update laws; bounds hold exactly afterwards."""
+        cfg = self.cfg
+        Wdot, Vdot = self.rates(out, e)
+        Wdot = projected_rate(self.W, Wdot, cfg.w_max)
+        self.W += dt * Wdot
+        project_frobenius(self.W, cfg.w_max)
+        if cfg.gamma_v > 0.0:
+            Vdot = projected_rate(self.V, Vdot, cfg.v_max)
+            self.V += dt * Vdot
+            project_frobenius(self.V, cfg.v_max)
+
+    def norms(self) -> tuple[float, float]:
+        """``(‖Ŵ‖_F, ‖V̂‖_F)``."""
+        return float(np.linalg.norm(self.W)), float(np.linalg.norm(self.V))

@@ -1,0 +1,187 @@
+"""Offline simulation: controller and plant in one process on a simulated clock.
+
+This wires the pure pieces together exactly as the live loop does (measure →
+filter → law → actuators → plant), without any I/O, so the results are
+reproducible bit for bit from (scenario, vehicle, controller, rate, seed).
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+
+from autopilot.config import Scenario, Vehicle, load_scenario, load_vehicle
+from autopilot.core.controllers import make_controller
+from autopilot.core.estimator import FilterConfig, StateFilter
+from autopilot.core.law import VehicleModel
+from autopilot.core.types import RefSample
+from autopilot.frames import rot_zyx
+from autopilot.metrics import rmse, time_to_converge, ultimate_bound
+from autopilot.reference import Helix
+from hil_plant.disturbances import Table2Disturbance
+from hil_plant.dynamics import PlantParams, make_state, rk4_step
+from hil_plant.sensors import NoiseModel, measure
+
+
+def reference_of(sc: Scenario) -> Helix:
+    r = sc.reference
+    return Helix(radius_m=r.radius_m, omega_radps=r.omega_radps, direction=r.direction,
+                 climb_mps=r.climb_mps, centre_ned_m=r.centre_ned_m)
+
+
+def plant_params_of(veh: Vehicle, profile: str) -> PlantParams:
+    return PlantParams(M=veh.M, I=veh.I, weight_N=veh.weight_N, buoyancy_N=veh.buoyancy_N, profile=profile,
+                       linear_damping=veh.linear_damping, quadratic_damping=veh.quadratic_damping, cob_m=veh.cob_m)
+
+
+def model_of(veh: Vehicle) -> VehicleModel:
+    return VehicleModel(M=veh.M, I=veh.I, net_weight_N=veh.net_weight_N)
+
+
+def initial_state(sc: Scenario, ref: Helix) -> np.ndarray:
+    """Plant state at t = 0 from the scenario's ``[initial]`` table."""
+    eta_d, deta_d, _ = ref(0.0)
+    pos = eta_d if sc.initial.position_ned_m is None else np.array(sc.initial.position_ned_m)
+    yaw = math.atan2(deta_d[1], deta_d[0]) if sc.initial.yaw_rad is None else sc.initial.yaw_rad
+    R = rot_zyx(0.0, 0.0, yaw)
+    v1 = R.T @ deta_d if sc.initial.velocity == "reference" else np.zeros(3)
+    return make_state(pos, R, v1, np.zeros(3))
+
+
+@dataclass
+class SimResult:
+    """Per-step arrays (one row per control period) and the summary metrics."""
+
+    scenario: str
+    controller: str
+    rate_hz: float
+    duration_s: float
+    arrays: dict[str, np.ndarray]
+    weights_within_bounds: bool
+    diverged_at_s: float | None
+    wall_s: float
+    extra: dict = field(default_factory=dict)
+
+    def summary(self) -> dict:
+        a = self.arrays
+        en = a["e_norms"]
+        pe = a["pos_err"]
+        n = en.shape[0]
+        T = np.abs(a["wrench"][:, :2]) if n else np.zeros((0, 2))
+        tau = np.abs(a["wrench"][:, 2:]) if n else np.zeros((0, 3))
+        ttc = time_to_converge(a["t"], pe)
+        out = {
+            "scenario": self.scenario,
+            "controller": self.controller,
+            "duration_s": self.duration_s,
+            "rate_hz": self.rate_hz,
+            "ub": [float(v) for v in ultimate_bound(en)],
+            "rmse": [float(v) for v in rmse(en)],
+            "max_pos_err_last_half_m": float(ultimate_bound(pe)) if n else None,
+            "max_abs_T_N": [float(v) for v in T.max(axis=0)] if n else [None, None],
+            "max_abs_tau_Nm": [float(v) for v in tau.max(axis=0)] if n else [None] * 3,
+            "weights_within_bounds": bool(self.weights_within_bounds),
+            "diverged_at_s": self.diverged_at_s,
+            "converged": bool(self.diverged_at_s is None and ttc is not None),
+            "time_to_converge_s": ttc,
+            "wall_s": self.wall_s,
+            "rtf": (self.duration_s / self.wall_s) if self.wall_s > 0 else None,
+        }
+        out.update(self.extra)
+        return out
+
+
+def simulate(
+    scenario: str | Scenario,
+    controller: str = "mlnn",
+    vehicle: str | Vehicle | None = None,
+    rate_hz: float | None = None,
+    duration_s: float | None = None,
+    progress: Callable[[float, float], None] | None = None,
+    record: bool = True,
+) -> SimResult:
+    """Run one closed-loop simulation with ideal actuators (the paper's setting).
+
+    Parameters
+    ----------
+    scenario, vehicle : name, path or loaded config (vehicle defaults to the scenario's).
+    controller : ``mlnn``, ``slnn-s``, ``slnn-l`` or ``pid``.
+    rate_hz, duration_s : override the scenario's.
+    progress : called as ``progress(t, duration)`` about 100 times.
+    record : keep the full per-step arrays (False keeps only what the metrics need).
+    """
+    sc = load_scenario(scenario) if isinstance(scenario, str) else scenario
+    veh = vehicle if isinstance(vehicle, Vehicle) else load_vehicle(vehicle or sc.vehicle)
+    rate = float(rate_hz or sc.rate_hz)
+    dur = float(duration_s or sc.duration_s)
+    dt = 1.0 / rate
+    n_steps = int(round(dur * rate))
+    ref = reference_of(sc)
+    pp = plant_params_of(veh, sc.plant_profile)
+    dist = Table2Disturbance(sc.disturbance_scale) if sc.disturbance == "table2" else None
+    noise = NoiseModel(**vars(sc.noise))
+    rng = np.random.default_rng(sc.seed)
+    ctrl = make_controller(controller, model_of(veh), dt, sc.controller, source=sc.source, seed=sc.seed)
+    filt = StateFilter(FilterConfig(**sc.filter), dt)
+    x = initial_state(sc, ref)
+    sub = sc.plant_substeps
+    hdt = dt / sub
+
+    t_arr = np.arange(n_steps) * dt
+    e_norms = np.zeros((n_steps, 3))
+    pos_err = np.zeros(n_steps)
+    wrench_log = np.zeros((n_steps, 5))
+    rec: dict[str, np.ndarray] = {}
+    if record:
+        for key, width in (("eta1", 3), ("eta_d", 3), ("eta1_meas", 3), ("eta1_filt", 3), ("v1", 3), ("v1_meas", 3),
+                           ("v1_filt", 3), ("v2", 3), ("v2_meas", 3), ("v2_filt", 3), ("e1", 3), ("e2", 3), ("e3", 3),
+                           ("f1", 3), ("f1_hat", 3), ("f2", 3), ("f2_hat", 3), ("norms", 4)):
+            rec[key] = np.zeros((n_steps, width))
+    diverged = None
+    every = max(1, n_steps // 100)
+    w6 = np.zeros(6)
+    t0 = time.perf_counter()
+    k = 0
+    for k in range(n_steps):
+        t = k * dt
+        m = measure(x, noise, rng)
+        est = filt.step(m.eta1, m.R, m.v1, m.v2)
+        eta_d, deta_d, ddeta_d = ref(t)
+        wrench, diag = ctrl.step(est, RefSample(eta_d, deta_d, ddeta_d))
+        e_norms[k, 0] = math.sqrt(float(diag.e1 @ diag.e1))
+        e_norms[k, 1] = math.sqrt(float(diag.e2 @ diag.e2))
+        e_norms[k, 2] = math.sqrt(float(diag.e3 @ diag.e3))
+        dp = x[0:3] - eta_d
+        pos_err[k] = math.sqrt(float(dp @ dp))
+        wrench_log[k] = wrench
+        if record:
+            rec["eta1"][k] = x[0:3]; rec["eta_d"][k] = eta_d
+            rec["eta1_meas"][k] = m.eta1; rec["eta1_filt"][k] = est.eta1
+            rec["v1"][k] = x[7:10]; rec["v1_meas"][k] = m.v1; rec["v1_filt"][k] = est.v1
+            rec["v2"][k] = x[10:13]; rec["v2_meas"][k] = m.v2; rec["v2_filt"][k] = est.v2
+            rec["e1"][k] = diag.e1; rec["e2"][k] = diag.e2; rec["e3"][k] = diag.e3
+            if dist is not None:
+                d1, d2 = dist(x[7:10], x[10:13], t)
+                rec["f1"][k] = d1; rec["f2"][k] = d2
+            if hasattr(diag, "f1_hat"):
+                rec["f1_hat"][k] = diag.f1_hat; rec["f2_hat"][k] = diag.f2_hat
+                rec["norms"][k] = (diag.w1_norm, diag.v1_norm, diag.w2_norm, diag.v2_norm)
+        if not (np.isfinite(wrench).all() and pos_err[k] < 1e3):
+            diverged = t
+            break
+        w6[0], w6[2], w6[3], w6[4], w6[5] = wrench
+        for j in range(sub):
+            x = rk4_step(x, w6, t + j * hdt, hdt, pp, dist)
+        if progress is not None and k % every == 0:
+            progress(t, dur)
+    wall = time.perf_counter() - t0
+    n = k + 1 if diverged is not None else n_steps
+    arrays = {"t": t_arr[:n], "e_norms": e_norms[:n], "pos_err": pos_err[:n], "wrench": wrench_log[:n]}
+    arrays.update({key: v[:n] for key, v in rec.items()})
+    return SimResult(
+        scenario=sc.name, controller=controller, rate_hz=rate, duration_s=dur, arrays=arrays,
+        weights_within_bounds=ctrl.weights_within_bounds(), diverged_at_s=diverged, wall_s=wall,
+    )
