@@ -47,6 +47,9 @@ _F = np.array([1.0, -1.0, -1.0])
 class Table2Disturbance:
     """Callable ``d(v1, v2, t) -> (d1, d2)`` in body FRD, Table 2 through the frame map F.
 
+    ``d_ours(v, t) = F · d_paper(F v, t)`` with ``F = diag(1, −1, −1)``, written out
+    component-wise here (the plant calls this four times per RK4 step).
+
     Attributes
     ----------
     scale : float
@@ -55,6 +58,21 @@ class Table2Disturbance:
 
     scale: float = 1.0
 
-    def __call__(self, v1: np.ndarray, v2: np.ndarray, t: float):
-        d1, d2 = table2_paper_frame(_F * v1, _F * v2, t)
-        return self.scale * _F * d1, self.scale * _F * d2
+    def __call__(self, v1, v2, t: float):
+        # F v: flip the y and z components.
+        v11, v12, v13 = float(v1[0]), -float(v1[1]), -float(v1[2])
+        v21, v22, v23 = float(v2[0]), -float(v2[1]), -float(v2[2])
+        c1, s1 = math.cos(0.05 * t), math.sin(0.05 * t)
+        c2, s2 = math.cos(0.03 * t), math.sin(0.03 * t)
+        k = self.scale
+        d1 = (
+            k * (10.0 * (v11 + v11 * v12 + 2.0 * v12 * v13) + 5.0 * (c1 + s2)),
+            -k * (10.0 * (v11 * v12 + v12 + 2.0 * v13) + 10.0 * s1 * c2),
+            -k * (10.0 * (2.0 * v12 * v13 + v11 * v12 * v13) + 2.0 * c1 + 8.0 * s1),
+        )
+        d2 = (
+            k * (5.0 * (v11 * v23 + v11 * v21 + v21 * v22 + 2.0 * v13 * v23) + 5.0 * c2 + 2.5 * s1),
+            -k * (5.0 * (2.0 * v11 * v12 * v21 + v12 * v22 + v13 * v23) + 5.0 * s2 * c1 + 2.5 * s2),
+            -k * (5.0 * (2.0 * v11 * v22 + v12 * v21 + v13 * v23) + 7.5 * s2 + 2.5 * c1),
+        )
+        return d1, d2

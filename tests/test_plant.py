@@ -88,3 +88,15 @@ def test_realistic_profile_damps_and_rights_itself():
     roll = math.atan2(rot_from_quat(x[3:7])[2, 1], rot_from_quat(x[3:7])[2, 2])
     assert abs(x[7]) < 0.05  # surge damped out
     assert abs(roll) < 0.05  # centre of buoyancy above CG rights the vehicle
+
+
+def test_table2_fast_form_equals_the_printed_table_through_F():
+    """The component-wise disturbance equals F · d_paper(F v, t) computed from the table as printed."""
+    rng = np.random.default_rng(11)
+    d = Table2Disturbance(scale=0.7)
+    for _ in range(100):
+        v1, v2, t = rng.normal(size=3), rng.normal(size=3), rng.uniform(0, 600)
+        p1, p2 = table2_paper_frame(F_ZUP @ v1, F_ZUP @ v2, t)
+        a1, a2 = d(v1, v2, t)
+        np.testing.assert_allclose(a1, 0.7 * F_ZUP @ p1, atol=1e-12)
+        np.testing.assert_allclose(a2, 0.7 * F_ZUP @ p2, atol=1e-12)

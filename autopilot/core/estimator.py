@@ -4,9 +4,12 @@ The law sees ``η1, v1, v2`` through one of:
 
 * ``td``: the second-order tracking differentiator per component, discretised
   exactly (:mod:`autopilot.core.td`), bandwidths ``k_eta1, k_v1, k_v2`` (rad/s);
-* ``kalman``: a constant-velocity Kalman filter per component (filterpy), with
-  measurement standard deviation ``r`` and white-acceleration spectral density ``q``
-  per signal;
+* ``kalman``: Kalman filters (filterpy) with a constant-velocity model per NED
+  axis that fuse the position measurement *and* the measured velocity rotated to
+  NED (``R v1``): position and velocity are redundant (η̇1 = R v1), which the
+  per-signal TDs ignore; and a constant-rate model per body axis for v2.
+  ``r_*`` are the measurement standard deviations, ``q_*`` the white-acceleration
+  (or angular-acceleration) spectral densities;
 * ``none``: the measurements as they are.
 
 The attitude ``R`` is passed through (the paper filters η1, v1, v2 only).
@@ -35,8 +38,10 @@ class FilterConfig:
         TD bandwidths (rad/s) for position, body velocity, body rate.
     r_eta1, r_v1, r_v2 : float
         Kalman measurement standard deviations (m, m/s, rad/s).
-    q_eta1, q_v1, q_v2 : float
-        Kalman white-acceleration spectral densities (signal units² / s³).
+    q_v1, q_v2 : float
+        Kalman white-acceleration spectral densities: linear (m²/s³, per NED axis)
+        and angular (rad²/s³, per body axis). ``q_eta1`` is unused (kept for
+        symmetry of the configuration).
     """
 
     kind: str = "td"
@@ -55,37 +60,68 @@ class FilterConfig:
             raise ValueError(f"filter kind {self.kind!r} not in {FILTER_KINDS}")
 
 
-class _KalmanChannels:
-    """Constant-velocity Kalman filters, one per component (filterpy)."""
+def _cv_blocks(n: int, dt: float, q: float) -> tuple[np.ndarray, np.ndarray]:
+    """Constant-velocity transition and white-acceleration process noise for n axes, state [x0, ẋ0, x1, ẋ1, …]."""
+    from filterpy.common import Q_discrete_white_noise
 
-    def __init__(self, n: int, dt: float, r: float, q: float):
-        from filterpy.common import Q_discrete_white_noise
+    F1 = np.array([[1.0, dt], [0.0, 1.0]])
+    Q1 = Q_discrete_white_noise(dim=2, dt=dt, var=q)
+    return np.kron(np.eye(n), F1), np.kron(np.eye(n), Q1)
+
+
+class _KalmanTranslation:
+    """Per NED axis: state [p, v]; measurements p (r_p) and v = R v1 (r_v)."""
+
+    def __init__(self, dt: float, r_p: float, r_v: float, q: float):
         from filterpy.kalman import KalmanFilter
 
-        self.filters = []
-        for _ in range(n):
-            kf = KalmanFilter(dim_x=2, dim_z=1)
-            kf.F = np.array([[1.0, dt], [0.0, 1.0]])
-            kf.H = np.array([[1.0, 0.0]])
-            kf.R = np.array([[r * r]])
-            kf.Q = Q_discrete_white_noise(dim=2, dt=dt, var=q)
-            kf.P = np.diag([r * r, 1.0])
-            self.filters.append(kf)
+        kf = KalmanFilter(dim_x=6, dim_z=6)
+        kf.F, kf.Q = _cv_blocks(3, dt, q)
+        kf.H = np.eye(6)
+        kf.R = np.diag([r_p * r_p, r_v * r_v] * 3)
+        kf.P = np.diag([r_p * r_p, r_v * r_v] * 3)
+        self.kf = kf
         self.initialised = False
 
-    def step(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        xf = np.empty(len(self.filters))
-        xm = np.empty(len(self.filters))
-        for i, kf in enumerate(self.filters):
-            if not self.initialised:
-                kf.x = np.array([[z[i]], [0.0]])
-            else:
-                kf.predict()
-                kf.update(np.array([[z[i]]]))
-            xf[i] = kf.x[0, 0]
-            xm[i] = kf.x[1, 0]
-        self.initialised = True
-        return xf, xm
+    def step(self, p_ned: np.ndarray, v_ned: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        z = np.empty(6)
+        z[0::2] = p_ned
+        z[1::2] = v_ned
+        if not self.initialised:
+            self.kf.x = z.reshape(6, 1).copy()
+            self.initialised = True
+        else:
+            self.kf.predict()
+            self.kf.update(z.reshape(6, 1))
+        x = self.kf.x[:, 0]
+        return x[0::2].copy(), x[1::2].copy()
+
+
+class _KalmanRates:
+    """Per body axis: state [ω, ω̇]; measurement ω."""
+
+    def __init__(self, dt: float, r: float, q: float):
+        from filterpy.kalman import KalmanFilter
+
+        kf = KalmanFilter(dim_x=6, dim_z=3)
+        kf.F, kf.Q = _cv_blocks(3, dt, q)
+        H = np.zeros((3, 6))
+        H[0, 0] = H[1, 2] = H[2, 4] = 1.0
+        kf.H = H
+        kf.R = np.eye(3) * r * r
+        kf.P = np.diag([r * r, 1.0] * 3)
+        self.kf = kf
+        self.initialised = False
+
+    def step(self, w: np.ndarray) -> np.ndarray:
+        if not self.initialised:
+            self.kf.x = np.zeros((6, 1))
+            self.kf.x[0::2, 0] = w
+            self.initialised = True
+        else:
+            self.kf.predict()
+            self.kf.update(np.asarray(w, float).reshape(3, 1))
+        return self.kf.x[0::2, 0].copy()
 
 
 class StateFilter:
@@ -100,16 +136,18 @@ class StateFilter:
                 TrackingDifferentiator.create(cfg.k_v2, 3, dt),
             )
         elif cfg.kind == "kalman":
-            self._f = (
-                _KalmanChannels(3, dt, cfg.r_eta1, cfg.q_eta1),
-                _KalmanChannels(3, dt, cfg.r_v1, cfg.q_v1),
-                _KalmanChannels(3, dt, cfg.r_v2, cfg.q_v2),
-            )
+            self._kt = _KalmanTranslation(dt, cfg.r_eta1, cfg.r_v1, cfg.q_v1)
+            self._kr = _KalmanRates(dt, cfg.r_v2, cfg.q_v2)
+            self._f = None
         else:
             self._f = None
 
     def step(self, eta1: np.ndarray, R: np.ndarray, v1: np.ndarray, v2: np.ndarray) -> StateEstimate:
         """Filter one sample (SI, NED/FRD) and return the estimate."""
+        if self.cfg.kind == "kalman":
+            R = np.array(R, float)
+            p, v = self._kt.step(np.asarray(eta1, float), R @ np.asarray(v1, float))
+            return StateEstimate(eta1=p, R=R, v1=R.T @ v, v2=self._kr.step(v2))
         if self._f is None:
             return StateEstimate(eta1=np.array(eta1, float), R=np.array(R, float), v1=np.array(v1, float), v2=np.array(v2, float))
         fe, fv1, fv2 = self._f

@@ -32,7 +32,6 @@ import numpy as np
 from autopilot.core.nn import MultilayerNN, NNConfig, NNOutput
 from autopilot.core.td import TrackingDifferentiator
 from autopilot.core.types import RefSample, StateEstimate
-from autopilot.frames import skew
 
 
 @dataclass(frozen=True)
@@ -114,6 +113,27 @@ class LawDiagnostics:
     nu: np.ndarray
 
 
+def _solve_sym3(G: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Solve ``G y = b`` for a symmetric positive definite 3×3 ``G`` (adjugate formula)."""
+    g00, g01, g02 = G[0]
+    g11, g12, g22 = G[1, 1], G[1, 2], G[2, 2]
+    c00 = g11 * g22 - g12 * g12
+    c01 = g02 * g12 - g01 * g22
+    c02 = g01 * g12 - g02 * g11
+    c11 = g00 * g22 - g02 * g02
+    c12 = g01 * g02 - g00 * g12
+    c22 = g00 * g11 - g01 * g01
+    det = g00 * c00 + g01 * c01 + g02 * c02
+    b0, b1, b2 = b
+    return np.array(
+        [
+            (c00 * b0 + c01 * b1 + c02 * b2) / det,
+            (c01 * b0 + c11 * b1 + c12 * b2) / det,
+            (c02 * b0 + c12 * b1 + c22 * b2) / det,
+        ]
+    )
+
+
 class NNBacksteppingLaw:
     """The control law with explicit state (NN weights, ν differentiator).
 
@@ -143,9 +163,22 @@ class NNBacksteppingLaw:
         self._M = np.asarray(model.M, dtype=float)
         self._I = np.asarray(model.I, dtype=float)
         self._rho = np.asarray(cfg.rho, dtype=float)
-        self._D2 = np.array([cfg.t_ref_N, cfg.t_ref_N, cfg.w_ref_radps, cfg.w_ref_radps, cfg.w_ref_radps]) ** 2
+        self._t2 = cfg.t_ref_N**2
+        self._w2 = cfg.w_ref_radps**2
         self._Mrho = self._M * self._rho
-        self._S_Mrho = skew(self._Mrho)
+
+    def _A(self, c: np.ndarray) -> np.ndarray:
+        """``A = S(Mρ) + S(Mc) − M S(c)`` (3×3), written out with ``a = M(ρ + c)``."""
+        M0, M1, M2 = self._M
+        a0, a1, a2 = self._Mrho + self._M * c
+        c0, c1, c2 = c
+        return np.array(
+            [
+                [0.0, -a2 + M0 * c2, a1 - M0 * c1],
+                [a2 - M1 * c2, 0.0, -a0 + M1 * c0],
+                [-a1 + M2 * c1, a0 - M2 * c0, 0.0],
+            ]
+        )
 
     def step(
         self, est: StateEstimate, ref: RefSample, adapt: bool = True
@@ -173,11 +206,7 @@ class NNBacksteppingLaw:
         e1 = Rt @ (est.eta1 - ref.eta_d)
         e2 = est.v1 - c + cfg.lambda1 * e1 / M - self._rho
         Me2 = M * e2
-        A = self._S_Mrho + skew(M * c) - M[:, None] * skew(c)
-        Theta = np.zeros((3, 5))
-        Theta[0, 0] = 1.0
-        Theta[2, 1] = 1.0
-        Theta[:, 2:] = A
+        A = self._A(c)
 
         x1 = np.empty(4)
         x1[0] = 1.0
@@ -192,11 +221,15 @@ class NNBacksteppingLaw:
             + e1 / M
             + out1.f_hat
         )
-        ThD2 = Theta * self._D2  # Θ D²
-        G = ThD2 @ Theta.T  # Θ D² Θᵀ (3×3, SPD when ρ1 > 0)
-        omega_d = -(ThD2.T @ np.linalg.solve(G, bracket))
-        T = omega_d[:2]
-        v2d = omega_d[2:]
+        # ω_d = −L bracket with L = D²Θᵀ(ΘD²Θᵀ)⁻¹, Θ = [u_x, u_z, A], D² = diag(t², t², w², w², w²):
+        # ΘD²Θᵀ = t² diag(1, 0, 1) + w² A Aᵀ (symmetric, invertible when ρ1 > 0).
+        t2, w2 = self._t2, self._w2
+        G = w2 * (A @ A.T)
+        G[0, 0] += t2
+        G[2, 2] += t2
+        y = _solve_sym3(G, bracket)
+        T = np.array([-t2 * y[0], -t2 * y[2]])
+        v2d = -w2 * (A.T @ y)
         _, nu = self.td_nu.step(v2d)
         e3 = est.v2 - v2d
 

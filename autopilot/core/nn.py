@@ -181,7 +181,7 @@ class MultilayerNN:
         sh[0] = 1.0
         sh[1:] = s
         f_nn = self.W.T @ sh
-        theta = smooth_switch(float(np.linalg.norm(x)), cfg.a1, cfg.a2)
+        theta = smooth_switch(math.sqrt(float(x @ x)), cfg.a1, cfg.a2)
         if theta < 1.0:
             f_hat = theta * f_nn + (1.0 - theta) * robust_term(self._zeta, e, cfg.varsigma)
         else:
@@ -196,11 +196,11 @@ class MultilayerNN:
         z1 = out.sh.copy()
         z1[1:] -= out.dsh_diag * out.z
         z1 *= th
-        Wdot = cfg.gamma_w * np.outer(z1, e)
+        Wdot = cfg.gamma_w * z1[:, None] * e
         if cfg.gamma_v > 0.0:
             # z2 = ϑ eᵀ Ŵᵀ σ̂'  → (N2,): (Ŵ[1:] e) ⊙ σ'(z)
             z2 = th * (self.W[1:, :] @ e) * out.dsh_diag
-            Vdot = cfg.gamma_v * np.outer(out.x, z2)
+            Vdot = cfg.gamma_v * out.x[:, None] * z2
         else:
             Vdot = np.zeros_like(self.V)
         return Wdot, Vdot
@@ -219,4 +219,4 @@ class MultilayerNN:
 
     def norms(self) -> tuple[float, float]:
         """``(‖Ŵ‖_F, ‖V̂‖_F)``."""
-        return float(np.linalg.norm(self.W)), float(np.linalg.norm(self.V))
+        return math.sqrt(float(np.vdot(self.W, self.W))), math.sqrt(float(np.vdot(self.V, self.V)))

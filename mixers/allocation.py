@@ -1,0 +1,262 @@
+"""Control allocation: controlled wrench [X, Z, K, M, N] → per-thruster thrust.
+
+Frames and units: body FRD, SI. The controlled wrench ``w`` (shape (5,)) is
+[X N, Z N, K N·m, M N·m, N N·m]; thrusts ``f`` (shape (n,)) are in N, positive along
+each thruster's axis, bounded by ``lower_N <= f <= upper_N`` with
+``upper_N = limit_scale * max_forward_N`` and ``lower_N = -limit_scale * max_reverse_N``.
+``B`` is :func:`mixers.geometry.controlled_matrix` of the thrusters, so the achieved
+wrench is ``B @ f``.
+
+Algorithm
+---------
+1. Unsaturated: ``f = P w`` with ``P = (W B)⁺ W`` precomputed once. When B has full
+   row rank (5, as on the paper and BlueROV layouts) this *is* the exact
+   minimum-norm solution ``B⁺ w`` (the weights cancel); if ``f`` is inside the box it
+   is returned. This path is two small matrix-vector products and no ``np.linalg``.
+2. Saturated: the box-constrained weighted least-squares problem::
+
+       minimise ‖W (B f − w)‖²   subject to   lower_N <= f <= upper_N
+
+   is solved by a primal active-set method (bounded-variable least squares,
+   Stark & Parker 1995) warm-started from the clipped unconstrained solution.
+   Each iteration takes the minimum-norm least-squares step of the free thrusters
+   (their weighted pseudo-inverses, one per subset of free thrusters, are all
+   precomputed at construction: no factorisation per call), stops at the first
+   bound on the way (ratio test) and fixes that thruster there, or, once the free
+   subproblem is solved, frees the fixed thruster whose gradient points most into
+   the box. It stops at a KKT point or after ``max_iterations`` (default 3n); the
+   iterate is always inside the box, and a final clip guards the limits.
+
+Priority
+--------
+``W = diag(dof_weights) · diag(priority_weight on the primary DOFs, 1 elsewhere)``.
+Defaults: primary = (Z, K, M), ``priority_weight = 1e3``, ``dof_weights = 1`` (per
+N and N·m). A residual on a primary DOF therefore costs 10⁶ times the same residual
+on X or N: depth and attitude are held first and surge/yaw get what remains. When
+the primary and secondary DOFs are served by disjoint thrusters (the 2 + 4 layout)
+the problem separates and the priority is exact (lexicographic); with shared
+(tilted) thrusters it is lexicographic up to a factor 10⁻⁶.
+
+Non-finite input: zero thrust, ``feasible = False``, ``finite_input = False``,
+``achieved = 0`` and ``unallocated`` = the request with non-finite entries set to 0
+(so no NaN leaves the mixer).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import NamedTuple
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from mixers.geometry import CONTROLLED_LABELS, Thruster, controlled_matrix
+
+__all__ = [
+    "DEFAULT_PRIMARY",
+    "DEFAULT_PRIORITY_WEIGHT",
+    "FEASIBLE_RTOL",
+    "SATURATION_RTOL",
+    "AllocationResult",
+    "Allocator",
+]
+
+#: Primary (first-served) DOFs: depth holding and attitude.
+DEFAULT_PRIMARY: tuple[str, ...] = ("Z", "K", "M")
+#: Weight ratio primary : secondary in the least-squares metric (squared: 10⁶).
+DEFAULT_PRIORITY_WEIGHT: float = 1e3
+#: A thruster within this fraction of its limit counts as saturated.
+SATURATION_RTOL: float = 1e-9
+#: The request is met when every |unallocated_i| <= FEASIBLE_RTOL · (1 + max|w|).
+FEASIBLE_RTOL: float = 1e-9
+#: Singular values below this fraction of the largest are treated as zero in the
+#: precomputed pseudo-inverses (a subset of thrusters that cannot act on a DOF).
+_PINV_RCOND: float = 1e-10
+#: Relative tolerance on the KKT gradient test (float noise of W²·B·w).
+_GRADIENT_RTOL: float = 1e-13
+#: Above this many thrusters the 2**n subset pseudo-inverses are not precomputed.
+_MAX_PRECOMPUTED_THRUSTERS: int = 12
+
+
+class AllocationResult(NamedTuple):
+    """Outcome of one allocation (arrays are read-only).
+
+    Attributes
+    ----------
+    thrust_N : numpy.ndarray, shape (n,)
+        Thrust per thruster, N, along its axis; always within the (scaled) limits.
+    achieved : numpy.ndarray, shape (5,)
+        ``B @ thrust_N``: [X N, Z N, K N·m, M N·m, N N·m], body FRD.
+    unallocated : numpy.ndarray, shape (5,)
+        ``requested − achieved`` (what the thrusters could not produce); the
+        controller uses it to stop integrating/adapting.
+    saturated : numpy.ndarray of bool, shape (n,)
+        Thruster at its forward or reverse limit (within :data:`SATURATION_RTOL`).
+    feasible : bool
+        The request was met (within :data:`FEASIBLE_RTOL`).
+    finite_input : bool
+        False when the request had a non-finite entry (then thrust is zero).
+    """
+
+    thrust_N: np.ndarray
+    achieved: np.ndarray
+    unallocated: np.ndarray
+    saturated: np.ndarray
+    feasible: bool
+    finite_input: bool
+
+
+def _readonly(array: np.ndarray) -> np.ndarray:
+    array.flags.writeable = False
+    return array
+
+
+class Allocator:
+    """Allocate a controlled wrench to thrusters within their limits.
+
+    Built once per vehicle; :meth:`allocate` is a pure function of its argument
+    (the allocator holds only constant precomputed matrices).
+
+    Parameters
+    ----------
+    thrusters : sequence of Thruster, length n (1 <= n)
+    dof_weights : array_like, shape (5,), optional
+        Positive weights of [X, Z, K, M, N] residuals in the saturated solve, per N
+        or N·m (default all 1).
+    primary : sequence of str, optional
+        DOFs served first, labels from ``("X", "Z", "K", "M", "N")``; default
+        ``("Z", "K", "M")``. Empty = plain weighted least squares.
+    priority_weight : float, optional
+        Extra weight (>= 1) on the primary DOFs, default 1e3.
+    limit_scale : float, optional
+        Factor in (0, 1] on every thrust limit, e.g. 0.3 for a first dive.
+    max_iterations : int, optional
+        Bound on active-set iterations of the saturated solve (default 3n).
+    """
+
+    def __init__(self, thrusters: Sequence[Thruster], *, dof_weights: ArrayLike | None = None,
+                 primary: Sequence[str] = DEFAULT_PRIMARY,
+                 priority_weight: float = DEFAULT_PRIORITY_WEIGHT,
+                 limit_scale: float = 1.0, max_iterations: int | None = None) -> None:
+        thrusters = tuple(thrusters)
+        n = len(thrusters)
+        if n == 0:
+            raise ValueError("Allocator needs at least one thruster")
+        if not (isinstance(limit_scale, (int, float)) and 0.0 < limit_scale <= 1.0):
+            raise ValueError(f"limit_scale must be in (0, 1], got {limit_scale!r}")
+        if not (isinstance(priority_weight, (int, float)) and math.isfinite(priority_weight)
+                and priority_weight >= 1.0):
+            raise ValueError(f"priority_weight must be a finite number >= 1, got {priority_weight!r}")
+        unknown = [p for p in primary if p not in CONTROLLED_LABELS]
+        if unknown:
+            raise ValueError(f"primary DOFs {unknown} unknown; choose from {CONTROLLED_LABELS}")
+        weights = np.ones(5) if dof_weights is None else np.array(dof_weights, dtype=float)
+        if weights.shape != (5,) or not np.all(np.isfinite(weights)) or np.any(weights <= 0):
+            raise ValueError(f"dof_weights must be 5 finite positive numbers [X, Z, K, M, N], got {dof_weights!r}")
+        for i, label in enumerate(CONTROLLED_LABELS):
+            if label in primary:
+                weights[i] *= priority_weight
+        self.max_iterations = 3 * n if max_iterations is None else int(max_iterations)
+        if self.max_iterations < 1:
+            raise ValueError(f"max_iterations must be >= 1, got {max_iterations!r}")
+
+        self.thrusters: tuple[Thruster, ...] = thrusters
+        self.names: tuple[str, ...] = tuple(t.name for t in thrusters)
+        self.limit_scale = float(limit_scale)
+        self.weights = _readonly(weights)
+        self.B = _readonly(controlled_matrix(thrusters))
+        self.upper_N = _readonly(np.array([limit_scale * t.max_forward_N for t in thrusters]))
+        self.lower_N = _readonly(np.array([-limit_scale * t.max_reverse_N for t in thrusters]))
+        # P = (W B)⁺ W: the weighted minimum-norm least-squares inverse (= B⁺ at full row rank).
+        self.P = _readonly(self._subset_inverse(np.ones(n, dtype=bool)))
+        self._gradient = weights[None, :] ** 2 * self.B.T  # Bᵀ W², (n, 5)
+        self._gradient_scale = _GRADIENT_RTOL * float(weights.max()) ** 2 * float(np.abs(self.B).max())
+        self._thrust_scale = float(np.abs(self.B).max()) * float(np.maximum(self.upper_N, -self.lower_N).sum())
+        self._saturation_tol = SATURATION_RTOL * np.maximum(self.upper_N, -self.lower_N)
+        self._bit_values = 1 << np.arange(n, dtype=np.int64)
+        self._subsets: np.ndarray | None = None
+        if n <= _MAX_PRECOMPUTED_THRUSTERS:
+            masks = np.arange(1 << n)[:, None] & self._bit_values[None, :] != 0
+            self._subsets = np.stack([self._subset_inverse(m) for m in masks])  # (2**n, n, 5)
+
+    def _subset_inverse(self, free: np.ndarray) -> np.ndarray:
+        """(W B_S)⁺ W scattered into an (n, 5) array, zero rows for thrusters not in S."""
+        out = np.zeros((self.B.shape[1], 5))
+        if free.any():
+            weighted = self.weights[:, None] * self.B[:, free]
+            out[free] = np.linalg.pinv(weighted, rcond=_PINV_RCOND) * self.weights[None, :]
+        return out
+
+    def _step_matrix(self, free: np.ndarray) -> np.ndarray:
+        if self._subsets is not None:
+            return self._subsets[int(self._bit_values @ free)]
+        return self._subset_inverse(free)
+
+    def allocate(self, wrench: ArrayLike) -> AllocationResult:
+        """Allocate one controlled wrench.
+
+        Parameters
+        ----------
+        wrench : array_like, shape (5,)
+            Requested [X N, Z N, K N·m, M N·m, N N·m], body FRD.
+
+        Returns
+        -------
+        AllocationResult
+        """
+        w = np.asarray(wrench, dtype=float)
+        if w.shape != (5,):
+            raise ValueError(f"wrench must have shape (5,) [X, Z, K, M, N], got {w.shape}")
+        if not np.isfinite(w).all():
+            return self._fault(w)
+        f = self.P @ w
+        if (f > self.upper_N).any() or (f < self.lower_N).any():
+            f = self._solve_box(w, f)
+            np.clip(f, self.lower_N, self.upper_N, out=f)  # final guard: limits are never exceeded
+        achieved = self.B @ f
+        unallocated = w - achieved
+        saturated = (f >= self.upper_N - self._saturation_tol) | (f <= self.lower_N + self._saturation_tol)
+        feasible = bool(np.abs(unallocated).max() <= FEASIBLE_RTOL * (1.0 + np.abs(w).max()))
+        return AllocationResult(_readonly(f), _readonly(achieved), _readonly(unallocated),
+                                _readonly(saturated), feasible, True)
+
+    def _fault(self, w: np.ndarray) -> AllocationResult:
+        n = self.B.shape[1]
+        return AllocationResult(_readonly(np.zeros(n)), _readonly(np.zeros(5)),
+                                _readonly(np.where(np.isfinite(w), w, 0.0)),
+                                _readonly(np.zeros(n, dtype=bool)), False, False)
+
+    def _solve_box(self, w: np.ndarray, f: np.ndarray) -> np.ndarray:
+        """Active-set bounded least squares from the unconstrained solution ``f`` (modified).
+
+        ``side`` is +1 for a thruster fixed at its upper limit, -1 at its lower
+        limit and 0 for a free one.
+        """
+        upper, lower, B = self.upper_N, self.lower_N, self.B
+        side = (f >= upper).astype(float) - (f <= lower)
+        np.clip(f, lower, upper, out=f)
+        gradient_tol = self._gradient_scale * (1.0 + float(np.abs(w).max()) + self._thrust_scale)
+        for _ in range(self.max_iterations):
+            step = self._step_matrix(side == 0.0) @ (w - B @ f)  # zero for fixed thrusters
+            towards_upper = step > 0.0
+            bound = np.where(towards_upper, upper, lower)
+            ratio = np.divide(bound - f, step, out=np.full(f.shape, np.inf),
+                              where=towards_upper | (step < 0.0))
+            t = float(ratio.min())
+            if t < 1.0:
+                # Move to the first bound met; fix every thruster that reaches a bound there.
+                f += max(t, 0.0) * step
+                hit = ratio <= t * (1.0 + 1e-12) + 1e-15
+                f = np.where(hit, bound, f)
+                side = np.where(hit, np.where(towards_upper, 1.0, -1.0), side)
+                continue
+            f += step
+            # KKT test: gradient of ½‖W(Bf − w)‖²; a fixed thruster is freed if moving it
+            # back into the box lowers the cost (side · gradient > 0).
+            violation = side * (self._gradient @ (B @ f - w))
+            j = int(violation.argmax())
+            if violation[j] <= gradient_tol:
+                break
+            side[j] = 0.0
+        return f

@@ -1,0 +1,353 @@
+"""Thrust curves: newtons ↔ wire units (normalised, PWM µs, DroneCAN raw).
+
+Wire conventions (shared by every curve):
+
+* normalised command ``u`` in [-1, 1], 0 = stop;
+* PWM ``pwm_us = 1500 + 400 u`` (1100–1900 µs, 1500 µs = stop);
+* DroneCAN ``esc.RawCommand`` value ``raw = rint(8191 u)`` in [-8191, 8191]
+  (reversible ESC, 0 = stop). ``numpy.rint`` rounds halves to even.
+
+Curves:
+
+``"linear"``
+    ``u = F / max_forward_N`` for F >= 0 and ``u = F / max_reverse_N`` for F < 0
+    (asymmetric limits from the thruster). No dead band.
+``"t200_12v"``, ``"t200_16v"``
+    Blue Robotics T200 bollard-pull tables (``mixers/data/``, see its README).
+    ``u = (pwm_us - 1500) / 400`` with the PWM read off a monotone fit of the table.
+
+Monotone fit of a table (why and how): the 12 V table has two single-step dips of
+about 0.13 N (at 1104 and 1896 µs), inside the sensor's resolution, and an inverse
+of a non-monotone curve is ambiguous. The fit is the least-squares non-decreasing
+fit of thrust vs PWM (isotonic regression, pool-adjacent-violators): each dip is
+pooled with its neighbour to their mean (12 V: 1100/1104 µs → −28.54 N,
+1892/1896 µs → 36.28 N; the 16 V table is monotone and unchanged), so the fit is
+within half a dip (0.07 N) of every measurement. A pooled run is then given a
+slope of :data:`POOLED_SLOPE_N` per step away from neutral so that the fit is
+strictly monotone outside the dead band; ``thrust_to_pwm_us`` and
+``pwm_us_to_thrust`` interpolate the same points linearly and are exact inverses
+there. The ends of the fit stay at 1100 and 1900 µs, so ±max thrust ↔ 1100/1900 µs.
+
+Dead band (explicit): the run of zero-thrust table points around 1500 µs (1464–1536
+µs at 12 V, 1472–1528 µs at 16 V). PWM inside it gives 0 N. A thrust of exactly 0 N
+maps to 1500 µs. A small non-zero thrust maps just outside the dead-band edge
+(linear interpolation between the edge, 0 N, and the first measured non-zero point),
+so it tends to the edge (e.g. 1528 µs at 16 V) as F → 0+ and is actually produced
+rather than lost in the dead band.
+
+Clamping: thrust is clamped to ``[-max_reverse_N, max_forward_N]``, PWM to the
+table's range, ``u`` to [-1, 1], raw to [-8191, 8191]. Non-finite inputs map to stop
+(0 N, 1500 µs, u = 0, raw = 0), so NaN never reaches a wire.
+
+All conversions accept a scalar (returning a Python ``float``/``int``) or an array
+(returning an array of the same shape).
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from abc import ABC, abstractmethod
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+__all__ = [
+    "CURVE_NAMES",
+    "DRONECAN_RAW_MAX",
+    "LIMIT_SLACK_N",
+    "POOLED_SLOPE_N",
+    "PWM_HALF_RANGE_US",
+    "PWM_MAX_US",
+    "PWM_MIN_US",
+    "PWM_NEUTRAL_US",
+    "CurveError",
+    "LinearCurve",
+    "TableCurve",
+    "ThrustCurve",
+    "get_curve",
+]
+
+PWM_NEUTRAL_US: float = 1500.0  #: stop, µs
+PWM_HALF_RANGE_US: float = 400.0  #: |u| = 1 ↔ 1500 ± 400 µs
+PWM_MIN_US: float = PWM_NEUTRAL_US - PWM_HALF_RANGE_US  #: full reverse, µs
+PWM_MAX_US: float = PWM_NEUTRAL_US + PWM_HALF_RANGE_US  #: full forward, µs
+DRONECAN_RAW_MAX: int = 8191  #: esc.RawCommand full scale (int14, reversible)
+
+#: Slack on a thruster limit above a measured curve's capability, N: about the
+#: force sensor's resolution (0.045 N), so that a limit copied rounded from the
+#: table (51.44 N for 51.436 N) is accepted. The curve then clamps at its capability.
+LIMIT_SLACK_N: float = 0.05
+
+#: Slope given to a pooled (flat) run of the monotone fit, N per table step, so that
+#: the inverse is single-valued; far below the sensor's 0.045 N resolution.
+POOLED_SLOPE_N: float = 1e-6
+
+_DATA_DIR = Path(__file__).resolve().parent / "data"
+_TABLE_FILES: dict[str, str] = {"t200_12v": "t200_12V.csv", "t200_16v": "t200_16V.csv"}
+
+#: Every name :func:`get_curve` knows.
+CURVE_NAMES: tuple[str, ...] = ("linear", *_TABLE_FILES)
+
+
+class CurveError(ValueError):
+    """Unknown curve name, bad limits for a curve, or a malformed thrust table."""
+
+
+def _finite_or(values: np.ndarray, fill: float) -> np.ndarray:
+    return np.where(np.isfinite(values), values, fill)
+
+
+def _shape_like(result: np.ndarray, scalar: bool, kind: type = float) -> Any:
+    return kind(result) if scalar else result
+
+
+class ThrustCurve(ABC):
+    """Thrust ↔ wire-unit conversion of one thruster type.
+
+    Subclasses define :meth:`thrust_to_normalised` and :meth:`normalised_to_thrust`;
+    PWM and DroneCAN conversions follow from the wire conventions of this module.
+
+    Attributes
+    ----------
+    name : str
+        Registry name.
+    max_forward_N, max_reverse_N : float
+        The thrust range the curve commands, ``[-max_reverse_N, max_forward_N]`` N
+        (``max_reverse_N`` is a magnitude); thrust requests are clamped to it.
+    """
+
+    name: str
+    max_forward_N: float
+    max_reverse_N: float
+
+    def _clamp_thrust(self, thrust_N: ArrayLike) -> tuple[np.ndarray, bool]:
+        thrust = np.asarray(thrust_N, dtype=float)
+        clamped = np.clip(_finite_or(thrust, 0.0), -self.max_reverse_N, self.max_forward_N)
+        return clamped, thrust.ndim == 0
+
+    @abstractmethod
+    def thrust_to_normalised(self, thrust_N: ArrayLike) -> Any:
+        """Thrust (N, shape any) → normalised command u in [-1, 1] (same shape)."""
+
+    @abstractmethod
+    def normalised_to_thrust(self, u: ArrayLike) -> Any:
+        """Normalised command u (clamped to [-1, 1]) → thrust, N (same shape)."""
+
+    def thrust_to_pwm_us(self, thrust_N: ArrayLike) -> Any:
+        """Thrust (N) → PWM pulse width, µs in [1100, 1900] (float; rounding is the adapter's)."""
+        u = np.asarray(self.thrust_to_normalised(thrust_N), dtype=float)
+        return _shape_like(PWM_NEUTRAL_US + PWM_HALF_RANGE_US * u, u.ndim == 0)
+
+    def pwm_us_to_thrust(self, pwm_us: ArrayLike) -> Any:
+        """PWM pulse width (µs, clamped to [1100, 1900]) → thrust, N."""
+        pwm = np.asarray(pwm_us, dtype=float)
+        u = (_finite_or(pwm, PWM_NEUTRAL_US) - PWM_NEUTRAL_US) / PWM_HALF_RANGE_US
+        return self.normalised_to_thrust(u if pwm.ndim else float(u))
+
+    def thrust_to_dronecan_raw(self, thrust_N: ArrayLike) -> Any:
+        """Thrust (N) → DroneCAN ``esc.RawCommand`` value, int in [-8191, 8191], 0 = stop."""
+        u = np.asarray(self.thrust_to_normalised(thrust_N), dtype=float)
+        raw = np.clip(np.rint(DRONECAN_RAW_MAX * u), -DRONECAN_RAW_MAX, DRONECAN_RAW_MAX).astype(np.int32)
+        return _shape_like(raw, u.ndim == 0, int)
+
+    def dronecan_raw_to_thrust(self, raw: ArrayLike) -> Any:
+        """DroneCAN raw value (clamped to [-8191, 8191]) → thrust, N."""
+        value = np.asarray(raw, dtype=float)
+        u = _finite_or(value, 0.0) / DRONECAN_RAW_MAX
+        return self.normalised_to_thrust(u if value.ndim else float(u))
+
+
+class LinearCurve(ThrustCurve):
+    """Normalised command proportional to thrust, with asymmetric limits.
+
+    Parameters
+    ----------
+    max_forward_N, max_reverse_N : float
+        Thrust at u = +1 and magnitude of thrust at u = -1, N (> 0).
+    """
+
+    def __init__(self, max_forward_N: float, max_reverse_N: float) -> None:
+        _check_limits("linear", max_forward_N, max_reverse_N)
+        self.name = "linear"
+        self.max_forward_N = float(max_forward_N)
+        self.max_reverse_N = float(max_reverse_N)
+
+    def thrust_to_normalised(self, thrust_N: ArrayLike) -> Any:
+        thrust, scalar = self._clamp_thrust(thrust_N)
+        u = np.where(thrust >= 0.0, thrust / self.max_forward_N, thrust / self.max_reverse_N)
+        return _shape_like(u, scalar)
+
+    def normalised_to_thrust(self, u: ArrayLike) -> Any:
+        value = np.asarray(u, dtype=float)
+        clipped = np.clip(_finite_or(value, 0.0), -1.0, 1.0)
+        thrust = np.where(clipped >= 0.0, clipped * self.max_forward_N, clipped * self.max_reverse_N)
+        return _shape_like(thrust, value.ndim == 0)
+
+
+class TableCurve(ThrustCurve):
+    """Measured thrust-vs-PWM curve with a monotone fit and an explicit dead band.
+
+    Parameters
+    ----------
+    name : str
+        Registry name.
+    pwm_us : array_like, shape (m,)
+        Strictly increasing PWM values of the table, µs; must contain 1500.
+    thrust_N : array_like, shape (m,)
+        Measured thrust at each PWM, N: 0 in the dead band around 1500 µs,
+        positive above it, negative below it.
+    max_forward_N, max_reverse_N : float, optional
+        Thrust range to command, N; default (and upper bound, within
+        :data:`LIMIT_SLACK_N`) the table's extremes.
+
+    Attributes
+    ----------
+    measured_pwm_us, measured_thrust_N : numpy.ndarray, shape (m,)
+        The table as given (read-only).
+    fit_pwm_us, fit_thrust_N : numpy.ndarray, shape (m,)
+        The monotone fit at the table's PWM values (read-only), see the module docstring.
+    deadband_us : tuple of float
+        ``(low, high)`` edges of the dead band, µs.
+    capability_forward_N, capability_reverse_N : float
+        Thrust of the fit at the table's ends (magnitudes), N.
+    """
+
+    def __init__(self, name: str, pwm_us: ArrayLike, thrust_N: ArrayLike, *,
+                 max_forward_N: float | None = None, max_reverse_N: float | None = None) -> None:
+        pwm = np.array(pwm_us, dtype=float)
+        thrust = np.array(thrust_N, dtype=float)
+        fit_pwm, fit_thrust, lo, hi = _monotone_fit(name, pwm, thrust)
+        self.name = name
+        self.capability_forward_N = float(fit_thrust[-1])
+        self.capability_reverse_N = float(-fit_thrust[0])
+        self.max_forward_N = _limit(name, "max_forward_N", max_forward_N, self.capability_forward_N)
+        self.max_reverse_N = _limit(name, "max_reverse_N", max_reverse_N, self.capability_reverse_N)
+        self.deadband_us = (float(fit_pwm[lo]), float(fit_pwm[hi]))
+        for array in (pwm, thrust, fit_pwm, fit_thrust):
+            array.flags.writeable = False
+        self.measured_pwm_us, self.measured_thrust_N = pwm, thrust
+        self.fit_pwm_us, self.fit_thrust_N = fit_pwm, fit_thrust
+        # Branches of the inverse: both strictly increasing in thrust.
+        self._fwd_thrust, self._fwd_pwm = fit_thrust[hi:], fit_pwm[hi:]
+        self._rev_thrust, self._rev_pwm = fit_thrust[: lo + 1], fit_pwm[: lo + 1]
+
+    def thrust_to_pwm_us(self, thrust_N: ArrayLike) -> Any:
+        thrust, scalar = self._clamp_thrust(thrust_N)
+        forward = np.interp(thrust, self._fwd_thrust, self._fwd_pwm)
+        reverse = np.interp(thrust, self._rev_thrust, self._rev_pwm)
+        pwm = np.where(thrust > 0.0, forward, np.where(thrust < 0.0, reverse, PWM_NEUTRAL_US))
+        return _shape_like(pwm, scalar)
+
+    def pwm_us_to_thrust(self, pwm_us: ArrayLike) -> Any:
+        value = np.asarray(pwm_us, dtype=float)
+        pwm = _finite_or(value, PWM_NEUTRAL_US)
+        # np.interp clamps to the end values outside the table's range.
+        return _shape_like(np.interp(pwm, self.fit_pwm_us, self.fit_thrust_N), value.ndim == 0)
+
+    def thrust_to_normalised(self, thrust_N: ArrayLike) -> Any:
+        pwm = np.asarray(self.thrust_to_pwm_us(thrust_N), dtype=float)
+        u = np.clip((pwm - PWM_NEUTRAL_US) / PWM_HALF_RANGE_US, -1.0, 1.0)
+        return _shape_like(u, pwm.ndim == 0)
+
+    def normalised_to_thrust(self, u: ArrayLike) -> Any:
+        value = np.asarray(u, dtype=float)
+        clipped = np.clip(_finite_or(value, 0.0), -1.0, 1.0)
+        return self.pwm_us_to_thrust(PWM_NEUTRAL_US + PWM_HALF_RANGE_US * clipped if value.ndim
+                                     else float(PWM_NEUTRAL_US + PWM_HALF_RANGE_US * clipped))
+
+    @classmethod
+    def from_csv(cls, name: str, path: Path, **limits: float | None) -> TableCurve:
+        """Load a table with columns ``pwm_us`` and ``thrust_n`` (see ``mixers/data/README.md``)."""
+        with open(path, newline="", encoding="utf-8") as handle:
+            rows = list(csv.DictReader(handle))
+        try:
+            pwm = [float(row["pwm_us"]) for row in rows]
+            thrust = [float(row["thrust_n"]) for row in rows]
+        except (KeyError, TypeError, ValueError) as exc:
+            raise CurveError(f"{path}: expected numeric columns pwm_us and thrust_n ({exc})") from None
+        return cls(name, pwm, thrust, **limits)
+
+
+def _check_limits(name: str, max_forward_N: Any, max_reverse_N: Any) -> None:
+    for field, value in (("max_forward_N", max_forward_N), ("max_reverse_N", max_reverse_N)):
+        if value is None or not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
+            raise CurveError(f"curve {name!r} needs {field} as a finite number > 0, got {value!r}")
+
+
+def _limit(name: str, field: str, value: float | None, capability: float) -> float:
+    if value is None:
+        return capability
+    if not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
+        raise CurveError(f"curve {name!r}: {field} must be a finite number > 0, got {value!r}")
+    if value > capability + LIMIT_SLACK_N:
+        raise CurveError(f"curve {name!r} produces at most {capability:.3f} N ({field}); "
+                         f"{value!r} N is beyond it: lower the limit or choose another curve")
+    return min(float(value), capability)
+
+
+def _isotonic(values: np.ndarray) -> np.ndarray:
+    """Least-squares non-decreasing fit (pool-adjacent-violators), equal weights."""
+    blocks: list[list[float]] = []  # [sum, count] of pooled runs
+    for value in values:
+        blocks.append([float(value), 1.0])
+        while len(blocks) > 1 and blocks[-2][0] * blocks[-1][1] > blocks[-1][0] * blocks[-2][1]:
+            total, count = blocks.pop()
+            blocks[-1][0] += total
+            blocks[-1][1] += count
+    return np.concatenate([np.full(int(count), total / count) for total, count in blocks])
+
+
+def _monotone_fit(name: str, pwm: np.ndarray, thrust: np.ndarray) -> tuple[np.ndarray, np.ndarray, int, int]:
+    """Monotone fit of the table, and the indices of the dead-band edges."""
+    if pwm.ndim != 1 or pwm.shape != thrust.shape or pwm.size < 3:
+        raise CurveError(f"table {name!r}: pwm and thrust must be 1-D of equal length >= 3")
+    if not (np.all(np.isfinite(pwm)) and np.all(np.isfinite(thrust)) and np.all(np.diff(pwm) > 0)):
+        raise CurveError(f"table {name!r}: values must be finite and PWM strictly increasing")
+    centre = np.flatnonzero(pwm == PWM_NEUTRAL_US)
+    if centre.size != 1 or thrust[centre[0]] != 0.0:
+        raise CurveError(f"table {name!r}: needs a row at {PWM_NEUTRAL_US:g} µs with zero thrust")
+    lo = hi = int(centre[0])
+    while lo > 0 and thrust[lo - 1] == 0.0:
+        lo -= 1
+    while hi < pwm.size - 1 and thrust[hi + 1] == 0.0:
+        hi += 1
+    if lo == 0 or hi == pwm.size - 1 or np.any(thrust[:lo] >= 0) or np.any(thrust[hi + 1:] <= 0):
+        raise CurveError(f"table {name!r}: expected negative thrust below the dead band "
+                         "and positive thrust above it")
+    # The signs checked above keep every pooled run on one side of the dead band,
+    # so the fit is exactly 0 on [lo, hi].
+    fit = _isotonic(thrust)
+    for i in range(hi + 1, fit.size):  # forward: strictly increasing away from the edge
+        fit[i] = max(fit[i], fit[i - 1] + POOLED_SLOPE_N)
+    for i in range(lo - 1, -1, -1):  # reverse: strictly decreasing away from the edge
+        fit[i] = min(fit[i], fit[i + 1] - POOLED_SLOPE_N)
+    return pwm.copy(), fit, lo, hi
+
+
+def get_curve(name: str, *, max_forward_N: float | None = None,
+              max_reverse_N: float | None = None) -> ThrustCurve:
+    """Build the thrust curve called ``name``.
+
+    Parameters
+    ----------
+    name : str
+        One of :data:`CURVE_NAMES`.
+    max_forward_N, max_reverse_N : float, optional
+        Thruster limits, N (magnitudes, > 0). Required for ``"linear"`` (they define
+        u = ±1). For a measured curve they default to the table's extremes and may
+        not exceed them by more than :data:`LIMIT_SLACK_N`.
+
+    Raises
+    ------
+    CurveError
+        Unknown name (the message lists the known ones) or invalid limits.
+    """
+    if name == "linear":
+        return LinearCurve(max_forward_N, max_reverse_N)  # type: ignore[arg-type]
+    if name in _TABLE_FILES:
+        return TableCurve.from_csv(name, _DATA_DIR / _TABLE_FILES[name],
+                                   max_forward_N=max_forward_N, max_reverse_N=max_reverse_N)
+    raise CurveError(f"unknown thrust curve {name!r}; known curves: {', '.join(CURVE_NAMES)}")
