@@ -13,32 +13,37 @@ from typing import Callable
 
 import numpy as np
 
-from autopilot.config import Scenario, Vehicle, load_scenario, load_vehicle
-from autopilot.core.controllers import make_controller
-from autopilot.core.estimator import FilterConfig, StateFilter
-from autopilot.core.law import VehicleModel
-from autopilot.core.types import RefSample
+from autopilot.config import ConfigError, Scenario, Vehicle, load_scenario, load_vehicle
 from autopilot.frames import rot_zyx
 from autopilot.metrics import rmse, time_to_converge, ultimate_bound
+from autopilot.pipeline import ControlPipeline, model_of, reference_of
 from autopilot.reference import Helix
 from hil_plant.disturbances import Table2Disturbance
 from hil_plant.dynamics import PlantParams, make_state, rk4_step
 from hil_plant.sensors import NoiseModel, measure
+from hil_plant.thrusters import ThrusterBank
+
+__all__ = ["simulate", "SimResult", "initial_state", "model_of", "reference_of", "plant_params_of"]
 
 
-def reference_of(sc: Scenario) -> Helix:
-    r = sc.reference
-    return Helix(radius_m=r.radius_m, omega_radps=r.omega_radps, direction=r.direction,
-                 climb_mps=r.climb_mps, centre_ned_m=r.centre_ned_m)
+def plant_params_of(veh: Vehicle, profile: str, mass_scale: float = 1.0) -> PlantParams:
+    k = mass_scale
+    return PlantParams(M=tuple(k * m for m in veh.M), I=tuple(k * i for i in veh.I), weight_N=k * veh.weight_N,
+                       buoyancy_N=veh.buoyancy_N, profile=profile, linear_damping=veh.linear_damping,
+                       quadratic_damping=veh.quadratic_damping, cob_m=veh.cob_m)
 
 
-def plant_params_of(veh: Vehicle, profile: str) -> PlantParams:
-    return PlantParams(M=veh.M, I=veh.I, weight_N=veh.weight_N, buoyancy_N=veh.buoyancy_N, profile=profile,
-                       linear_damping=veh.linear_damping, quadratic_damping=veh.quadratic_damping, cob_m=veh.cob_m)
+def plant_vehicle_of(sc: Scenario, veh: Vehicle) -> Vehicle:
+    return load_vehicle(sc.plant_vehicle) if sc.plant_vehicle else veh
 
 
-def model_of(veh: Vehicle) -> VehicleModel:
-    return VehicleModel(M=veh.M, I=veh.I, net_weight_N=veh.net_weight_N)
+def thruster_gains_of(sc: Scenario, veh: Vehicle) -> list[float]:
+    names = [t.name for t in veh.thrusters]
+    for name in sc.plant_thruster_gains:
+        if name not in names:
+            raise ConfigError(f"{sc.source}: plant.thruster_gains.{name}: no such thruster in {veh.source} "
+                              f"(known: {', '.join(names)})")
+    return [sc.plant_thruster_gains.get(n, 1.0) for n in names]
 
 
 def initial_state(sc: Scenario, ref: Helix) -> np.ndarray:
@@ -63,6 +68,7 @@ class SimResult:
     weights_within_bounds: bool
     diverged_at_s: float | None
     wall_s: float
+    actuators: str = "ideal"
     extra: dict = field(default_factory=dict)
 
     def summary(self) -> dict:
@@ -89,7 +95,11 @@ class SimResult:
             "time_to_converge_s": ttc,
             "wall_s": self.wall_s,
             "rtf": (self.duration_s / self.wall_s) if self.wall_s > 0 else None,
+            "actuators": self.actuators,
         }
+        if "thrust" in a and n:
+            out["thruster_saturation_fraction"] = float(np.mean(a["saturated_any"]))
+            out["max_abs_thrust_N"] = [float(v) for v in np.abs(a["thrust"]).max(axis=0)]
         out.update(self.extra)
         return out
 
@@ -102,8 +112,9 @@ def simulate(
     duration_s: float | None = None,
     progress: Callable[[float, float], None] | None = None,
     record: bool = True,
+    actuators: str = "ideal",
 ) -> SimResult:
-    """Run one closed-loop simulation with ideal actuators (the paper's setting).
+    """Run one closed-loop simulation.
 
     Parameters
     ----------
@@ -112,6 +123,8 @@ def simulate(
     rate_hz, duration_s : override the scenario's.
     progress : called as ``progress(t, duration)`` about 100 times.
     record : keep the full per-step arrays (False keeps only what the metrics need).
+    actuators : ``ideal`` (the paper's: the plant gets the law's wrench) or ``thrusters``
+        (mixer → per-thruster thrust → the plant's thrusters: curve, limits, lag).
     """
     sc = load_scenario(scenario) if isinstance(scenario, str) else scenario
     veh = vehicle if isinstance(vehicle, Vehicle) else load_vehicle(vehicle or sc.vehicle)
@@ -119,13 +132,14 @@ def simulate(
     dur = float(duration_s or sc.duration_s)
     dt = 1.0 / rate
     n_steps = int(round(dur * rate))
-    ref = reference_of(sc)
-    pp = plant_params_of(veh, sc.plant_profile)
+    pipe = ControlPipeline(veh, sc, controller, dt, actuators=actuators)
+    ref = pipe.ref
+    pveh = plant_vehicle_of(sc, veh)
+    pp = plant_params_of(pveh, sc.plant_profile, sc.plant_mass_scale)
+    bank = ThrusterBank(pveh.thrusters, thruster_gains_of(sc, pveh)) if actuators == "thrusters" else None
     dist = Table2Disturbance(sc.disturbance_scale) if sc.disturbance == "table2" else None
     noise = NoiseModel(**vars(sc.noise))
     rng = np.random.default_rng(sc.seed)
-    ctrl = make_controller(controller, model_of(veh), dt, sc.controller, source=sc.source, seed=sc.seed)
-    filt = StateFilter(FilterConfig(**sc.filter), dt)
     x = initial_state(sc, ref)
     sub = sc.plant_substeps
     hdt = dt / sub
@@ -135,10 +149,13 @@ def simulate(
     pos_err = np.zeros(n_steps)
     wrench_log = np.zeros((n_steps, 5))
     rec: dict[str, np.ndarray] = {}
+    if bank is not None:
+        rec["thrust"] = np.zeros((n_steps, len(pveh.thrusters)))
+        rec["saturated_any"] = np.zeros(n_steps, bool)
     if record:
         for key, width in (("eta1", 3), ("eta_d", 3), ("eta1_meas", 3), ("eta1_filt", 3), ("v1", 3), ("v1_meas", 3),
                            ("v1_filt", 3), ("v2", 3), ("v2_meas", 3), ("v2_filt", 3), ("e1", 3), ("e2", 3), ("e3", 3),
-                           ("f1", 3), ("f1_hat", 3), ("f2", 3), ("f2_hat", 3), ("norms", 4)):
+                           ("f1", 3), ("f1_hat", 3), ("f2", 3), ("f2_hat", 3), ("norms", 4), ("achieved", 5)):
             rec[key] = np.zeros((n_steps, width))
     diverged = None
     every = max(1, n_steps // 100)
@@ -148,21 +165,25 @@ def simulate(
     for k in range(n_steps):
         t = k * dt
         m = measure(x, noise, rng)
-        est = filt.step(m.eta1, m.R, m.v1, m.v2)
-        eta_d, deta_d, ddeta_d = ref(t)
-        wrench, diag = ctrl.step(est, RefSample(eta_d, deta_d, ddeta_d))
+        out = pipe.step(t, m.eta1, m.R, m.v1, m.v2)
+        diag, wrench, eta_d = out.diag, out.wrench, out.ref.eta_d
         e_norms[k, 0] = math.sqrt(float(diag.e1 @ diag.e1))
         e_norms[k, 1] = math.sqrt(float(diag.e2 @ diag.e2))
         e_norms[k, 2] = math.sqrt(float(diag.e3 @ diag.e3))
         dp = x[0:3] - eta_d
         pos_err[k] = math.sqrt(float(dp @ dp))
         wrench_log[k] = wrench
+        if bank is not None:
+            rec["thrust"][k] = bank.thrust_N
+            rec["saturated_any"][k] = bool(out.saturated.any())
         if record:
+            est = out.est
             rec["eta1"][k] = x[0:3]; rec["eta_d"][k] = eta_d
             rec["eta1_meas"][k] = m.eta1; rec["eta1_filt"][k] = est.eta1
             rec["v1"][k] = x[7:10]; rec["v1_meas"][k] = m.v1; rec["v1_filt"][k] = est.v1
             rec["v2"][k] = x[10:13]; rec["v2_meas"][k] = m.v2; rec["v2_filt"][k] = est.v2
             rec["e1"][k] = diag.e1; rec["e2"][k] = diag.e2; rec["e3"][k] = diag.e3
+            rec["achieved"][k] = out.achieved
             if dist is not None:
                 d1, d2 = dist(x[7:10], x[10:13], t)
                 rec["f1"][k] = d1; rec["f2"][k] = d2
@@ -172,9 +193,15 @@ def simulate(
         if not (np.isfinite(wrench).all() and pos_err[k] < 1e3):
             diverged = t
             break
-        w6[0], w6[2], w6[3], w6[4], w6[5] = wrench
-        for j in range(sub):
-            x = rk4_step(x, w6, t + j * hdt, hdt, pp, dist)
+        if bank is None:
+            w6[0], w6[2], w6[3], w6[4], w6[5] = wrench
+            for j in range(sub):
+                x = rk4_step(x, w6, t + j * hdt, hdt, pp, dist)
+        else:
+            bank.set_thrust(out.thrust_N)
+            for j in range(sub):
+                bank.step(hdt)
+                x = rk4_step(x, bank.wrench(), t + j * hdt, hdt, pp, dist)
         if progress is not None and k % every == 0:
             progress(t, dur)
     wall = time.perf_counter() - t0
@@ -183,5 +210,6 @@ def simulate(
     arrays.update({key: v[:n] for key, v in rec.items()})
     return SimResult(
         scenario=sc.name, controller=controller, rate_hz=rate, duration_s=dur, arrays=arrays,
-        weights_within_bounds=ctrl.weights_within_bounds(), diverged_at_s=diverged, wall_s=wall,
+        weights_within_bounds=pipe.law.weights_within_bounds(), diverged_at_s=diverged, wall_s=wall,
+        actuators=actuators,
     )

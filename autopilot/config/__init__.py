@@ -183,8 +183,17 @@ class Scenario:
     disturbance_scale: float
     noise: NoiseLevels
     plant_profile: str
+    plant_vehicle: str | None = None  # the plant's own vehicle file (None: the scenario's vehicle)
+    plant_mass_scale: float = 1.0  # plant mass and inertia = scale × the file's (model mismatch)
+    plant_thruster_gains: dict[str, float] = field(default_factory=dict)  # name → thrust gain (0.7 = 30 % weak)
     filter: dict[str, Any] = field(default_factory=dict)
     controller: dict[str, dict[str, Any]] = field(default_factory=dict)
+
+
+def _gains(t: Table) -> dict[str, float]:
+    out = {k: t.float(k, lo=0.0, hi=2.0) for k in list(t.data)}
+    t.check_unknown()
+    return out
 
 
 _FILTER_KEYS = {
@@ -264,6 +273,9 @@ def load_scenario(name_or_path: str) -> Scenario:
             attitude_rad=n.float("attitude_rad", 0.0, lo=0.0, hi=1.0),
         ),
         plant_profile=p.str("profile", "paper", choices=("paper", "realistic")),
+        plant_vehicle=p.str("vehicle", None) if p.has("vehicle") else None,
+        plant_mass_scale=p.float("mass_scale", 1.0, lo=0.1, hi=10.0),
+        plant_thruster_gains=_gains(p.sub("thruster_gains")),
         filter=filt,
         controller=ctrl,
     )
