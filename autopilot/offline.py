@@ -141,6 +141,10 @@ def simulate(
     noise = NoiseModel(**vars(sc.noise))
     rng = np.random.default_rng(sc.seed)
     x = initial_state(sc, ref)
+    if bank is not None and sc.initial.thrusters == "trim":
+        # Already flying: the heave thrusters hold the net weight (level attitude at t = 0).
+        f0 = bank.trim(np.array([0.0, 0.0, -pp.net_weight_N, 0.0, 0.0, 0.0]))
+        pipe.set_thrust_state(f0)
     sub = sc.plant_substeps
     hdt = dt / sub
 
@@ -166,6 +170,9 @@ def simulate(
         t = k * dt
         m = measure(x, noise, rng)
         out = pipe.step(t, m.eta1, m.R, m.v1, m.v2)
+        if out.fault is not None:  # non-finite state or law output: the run has diverged
+            diverged = t
+            break
         diag, wrench, eta_d = out.diag, out.wrench, out.ref.eta_d
         e_norms[k, 0] = math.sqrt(float(diag.e1 @ diag.e1))
         e_norms[k, 1] = math.sqrt(float(diag.e2 @ diag.e2))
@@ -205,7 +212,7 @@ def simulate(
         if progress is not None and k % every == 0:
             progress(t, dur)
     wall = time.perf_counter() - t0
-    n = k + 1 if diverged is not None else n_steps
+    n = k if diverged is not None and out.fault is not None else (k + 1 if diverged is not None else n_steps)
     arrays = {"t": t_arr[:n], "e_norms": e_norms[:n], "pos_err": pos_err[:n], "wrench": wrench_log[:n]}
     arrays.update({key: v[:n] for key, v in rec.items()})
     return SimResult(

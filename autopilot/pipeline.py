@@ -3,10 +3,21 @@
 Pure (no clock, no I/O): the offline simulator, the live MAVLink/CAN loop and
 replay all call :meth:`ControlPipeline.step` with a measurement and the time.
 
-Anti-windup: when the previous period's allocation saturated (some commanded
-wrench could not be produced, ``‖unallocated‖`` above a small tolerance), NN
-adaptation is frozen for this period (``adapt=False``; the 1-period delay keeps
-the law and the mixer separate). The PID's integrators freeze the same way.
+Anti-windup (``anti_windup``):
+
+* ``compensate`` (default): the achieved − commanded wrench of the previous
+  period (allocation limits, and lag-compensation clipping through the thrust
+  model) goes back to the law, whose command-filtered form adapts on compensated
+  errors (see :mod:`autopilot.core.law`); needs ``command_filter = true``,
+  otherwise it behaves as ``freeze``;
+* ``freeze``: when the previous period saturated (``‖unallocated‖`` above a small
+  tolerance, or a clipped lag-compensated command), NN adaptation (or the PID's
+  integrators) is frozen for this period;
+* ``none``: adapt always (to show what the others prevent).
+
+Thruster lag: with ``lag_compensation`` (default on) the per-thruster thrust goes
+through :class:`~autopilot.core.actuator.LagCompensator` (deadbeat inverse of the
+first-order lag declared in the vehicle file) before it is sent.
 """
 from __future__ import annotations
 
@@ -15,6 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from autopilot.config import Scenario, Vehicle
+from autopilot.core.actuator import LagCompensator
 from autopilot.core.controllers import make_controller
 from autopilot.core.estimator import FilterConfig, StateFilter
 from autopilot.core.law import VehicleModel
@@ -55,7 +67,11 @@ class ControlPipeline:
     """Explicit state: filter, law (NN weights, ν), the previous saturation flag."""
 
     def __init__(self, vehicle: Vehicle, scenario: Scenario, controller: str, dt: float,
-                 actuators: str = "thrusters", thrust_scale: float = 1.0):
+                 actuators: str = "thrusters", thrust_scale: float = 1.0, lag_compensation: bool = True,
+                 anti_windup: str = "compensate"):
+        if anti_windup not in ("compensate", "freeze", "none"):
+            raise ValueError(f"anti_windup must be compensate, freeze or none (got {anti_windup!r})")
+        self.anti_windup = anti_windup
         if actuators not in ("ideal", "thrusters"):
             raise ValueError(f"actuators must be 'ideal' or 'thrusters' (got {actuators!r})")
         self.dt = dt
@@ -66,7 +82,22 @@ class ControlPipeline:
                                    source=scenario.source, seed=scenario.seed)
         self.allocator = Allocator(vehicle.thrusters, limit_scale=thrust_scale) if actuators == "thrusters" else None
         self.saturated_prev = False
+        self.wrench_error_prev = np.zeros(5)
         self.n_thrusters = len(vehicle.thrusters)
+        cf = getattr(getattr(self.law, "cfg", None), "command_filter", False)
+        if anti_windup == "compensate" and not cf:
+            self.anti_windup = "freeze"
+        self.lag = None
+        if self.allocator is not None and lag_compensation:
+            th = vehicle.thrusters
+            self.lag = LagCompensator(np.array([t.time_constant_s for t in th]), dt,
+                                      -thrust_scale * np.array([t.max_reverse_N for t in th]),
+                                      thrust_scale * np.array([t.max_forward_N for t in th]))
+
+    def set_thrust_state(self, thrust_N: np.ndarray) -> None:
+        """Tell the lag model what the thrusters produce now (0 after disarm/failsafe, trim at a flying start)."""
+        if self.lag is not None:
+            self.lag.f_hat = np.asarray(thrust_N, float).copy()
 
     def neutral(self) -> np.ndarray:
         return np.zeros(self.n_thrusters)
@@ -78,16 +109,29 @@ class ControlPipeline:
         if not (np.isfinite(eta1).all() and np.isfinite(R).all() and np.isfinite(v1).all() and np.isfinite(v2).all()):
             return self._neutral_output(ref, "nonfinite_input")
         est = self.filter.step(eta1, R, v1, v2)
-        adapt = not self.saturated_prev
-        wrench, diag = self.law.step(est, ref, adapt=adapt)
+        if self.anti_windup == "compensate":
+            adapt = True
+            wrench, diag = self.law.step(est, ref, adapt=True, wrench_error=self.wrench_error_prev)
+        else:
+            adapt = self.anti_windup == "none" or not self.saturated_prev
+            wrench, diag = self.law.step(est, ref, adapt=adapt)
         if not np.isfinite(wrench).all():
             return self._neutral_output(ref, "nonfinite_output", est, diag)
         if self.allocator is None:
             return PipelineOutput(wrench, wrench.copy(), None, None, adapt, ref, est, diag)
         res = self.allocator.allocate(wrench)
-        self.saturated_prev = bool(np.max(np.abs(res.unallocated)) > SATURATION_TOL)
-        return PipelineOutput(wrench, np.array(res.achieved), np.array(res.thrust_N), np.array(res.saturated),
-                              adapt, ref, est, diag)
+        thrust = np.array(res.thrust_N)
+        saturated = np.array(res.saturated)
+        sat = bool(np.max(np.abs(res.unallocated)) > SATURATION_TOL)
+        achieved = np.array(res.achieved)
+        if self.lag is not None:
+            thrust, limited = self.lag.step(thrust)
+            saturated = saturated | limited
+            sat = sat or bool(limited.any())
+            achieved = self.allocator.B @ self.lag.f_hat  # what the modelled thrusters deliver
+        self.saturated_prev = sat
+        self.wrench_error_prev = achieved - wrench
+        return PipelineOutput(wrench, achieved, thrust, saturated, adapt, ref, est, diag)
 
     def _neutral_output(self, ref, fault, est=None, diag=None) -> PipelineOutput:
         z = np.zeros(5)

@@ -88,41 +88,31 @@ def derivative(
     x: np.ndarray, wrench6: np.ndarray, t: float, p: PlantParams, dist: DisturbanceFn | None
 ) -> np.ndarray:
     """``ẋ`` for state ``x`` under body wrench ``[X, Y, Z, K, M, N]`` (N, N·m) at time ``t``."""
-    qw, qx, qy, qz = x[3], x[4], x[5], x[6]
+    # Plain floats: one conversion, then scalar arithmetic (much cheaper than numpy scalars).
+    _, _, _, qw, qx, qy, qz, u, v, w, pp, qq, rr = x.tolist()
+    X, Y, Z, mx, my, mz = wrench6.tolist() if isinstance(wrench6, np.ndarray) else wrench6
     n = math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
     qw, qx, qy, qz = qw / n, qx / n, qy / n, qz / n
     # R (body→NED) entries from the unit quaternion.
     r00 = 1 - 2 * (qy * qy + qz * qz); r01 = 2 * (qx * qy - qz * qw); r02 = 2 * (qx * qz + qy * qw)
     r10 = 2 * (qx * qy + qz * qw); r11 = 1 - 2 * (qx * qx + qz * qz); r12 = 2 * (qy * qz - qx * qw)
     r20 = 2 * (qx * qz - qy * qw); r21 = 2 * (qy * qz + qx * qw); r22 = 1 - 2 * (qx * qx + qy * qy)
-    u, v, w = x[7], x[8], x[9]
-    pp, qq, rr = x[10], x[11], x[12]
     m1, m2, m3 = p.M
     i1, i2, i3 = p.I
 
-    out = np.empty(13)
-    out[0] = r00 * u + r01 * v + r02 * w
-    out[1] = r10 * u + r11 * v + r12 * w
-    out[2] = r20 * u + r21 * v + r22 * w
-    out[3] = 0.5 * (-qx * pp - qy * qq - qz * rr)
-    out[4] = 0.5 * (qw * pp + qy * rr - qz * qq)
-    out[5] = 0.5 * (qw * qq - qx * rr + qz * pp)
-    out[6] = 0.5 * (qw * rr + qx * qq - qy * pp)
-
     # −S(v2) M v1 = −(v2 × M v1)
     mu, mv, mw = m1 * u, m2 * v, m3 * w
-    fx = -(qq * mw - rr * mv) + wrench6[0]
-    fy = -(rr * mu - pp * mw) + wrench6[1]
-    fz = -(pp * mv - qq * mu) + wrench6[2]
+    fx = -(qq * mw - rr * mv) + X
+    fy = -(rr * mu - pp * mw) + Y
+    fz = -(pp * mv - qq * mu) + Z
     # Rᵀ W u_z = W * third row of R
     W = p.net_weight_N
     fx += W * r20
     fy += W * r21
     fz += W * r22
-    mx, my, mz = wrench6[3], wrench6[4], wrench6[5]
 
     if dist is not None:
-        d1, d2 = dist(x[7:10], x[10:13], t)
+        d1, d2 = dist((u, v, w), (pp, qq, rr), t)
         fx += d1[0]; fy += d1[1]; fz += d1[2]
         mx += d2[0]; my += d2[1]; mz += d2[2]
 
@@ -152,13 +142,23 @@ def derivative(
         my += zb * bx - xb * bz
         mz += xb * by - yb * bx
 
-    out[7] = fx / m1
-    out[8] = fy / m2
-    out[9] = fz / m3
-    out[10] = mx / i1
-    out[11] = my / i2
-    out[12] = mz / i3
-    return out
+    return np.array(
+        [
+            r00 * u + r01 * v + r02 * w,
+            r10 * u + r11 * v + r12 * w,
+            r20 * u + r21 * v + r22 * w,
+            0.5 * (-qx * pp - qy * qq - qz * rr),
+            0.5 * (qw * pp + qy * rr - qz * qq),
+            0.5 * (qw * qq - qx * rr + qz * pp),
+            0.5 * (qw * rr + qx * qq - qy * pp),
+            fx / m1,
+            fy / m2,
+            fz / m3,
+            mx / i1,
+            my / i2,
+            mz / i3,
+        ]
+    )
 
 
 def rk4_step(

@@ -44,6 +44,14 @@ class ThrusterBank:
         u = [c.thrust_to_normalised(float(f)) for c, f in zip(self.curves, thrust_N)]
         self.set_normalised(np.array(u))
 
+    def trim(self, body_wrench: np.ndarray) -> np.ndarray:
+        """Least-squares thrust (N) giving ``body_wrench`` (6,); sets it as the current thrust and target."""
+        f = np.linalg.pinv(self.E * self.gains) @ np.asarray(body_wrench, float)
+        f = np.clip(f, self.lower, self.upper)
+        self.thrust_N = f.copy()
+        self.target_N = f.copy()
+        return f
+
     def stop(self) -> None:
         self.target_N = np.zeros_like(self.target_N)
 

@@ -155,6 +155,7 @@ class Initial:
     position_ned_m: tuple[float, float, float] | None = None
     yaw_rad: float | None = None
     velocity: str = "reference"  # or "rest"
+    thrusters: str = "trim"  # "trim": thrusters already hold the net weight at t = 0; "off": start at zero
 
 
 @dataclass(frozen=True)
@@ -236,6 +237,8 @@ def load_scenario(name_or_path: str) -> Scenario:
         position_ned_m=None if pos == "reference" else i.vector("position_ned_m", 3, lo=-1e5, hi=1e5),
         yaw_rad=None if yaw == "reference" else i.float("yaw_rad", lo=-math.pi, hi=math.pi),
         velocity=i.str("velocity", "reference", choices=("reference", "rest")),
+        thrusters=i.str("thrusters", "trim" if i.raw("velocity", "reference") == "reference" else "off",
+                        choices=("trim", "off")),
     )
     i.check_unknown()
 

@@ -17,12 +17,15 @@ from autopilot.core.pid import CascadedPID, PIDConfig
 
 CONTROLLERS = ("mlnn", "slnn-s", "slnn-l", "pid")
 
-_LAW = LawConfig(lambda1=32.0, lambda2=3.0e4, lambda3=2000.0, rho=(0.048, 0.0, 0.0), nu_k=100.0)
-# MLNN estimation gains: Γ_W1 = 300, Γ_V1 = 10, Γ_W2 = 150, Γ_V2 = 5 (measured sweep in the README).
+_LAW = LawConfig(lambda1=32.0, lambda2=3.0e4, lambda3=2000.0, rho=(0.048, 0.0, 0.0), nu_k=100.0,
+                 command_filter=True)
+# MLNN estimation gains Γ_W1 = 10, Γ_V1 = 1, Γ_W2 = 5, Γ_V2 = 0.5. Larger Γ_W (100–300) gave slightly
+# smaller ideal-actuator errors but adapted violently on the initial e2 = −ρ (f̂1 spikes of ±60 N in
+# the first second), which through lagged, limited thrusters diverged within seconds (README).
 _BASE = dataclasses.replace(
     _LAW,
-    nn1=dataclasses.replace(_LAW.nn1, gamma_w=300.0, gamma_v=10.0),
-    nn2=dataclasses.replace(_LAW.nn2, gamma_w=150.0, gamma_v=5.0),
+    nn1=dataclasses.replace(_LAW.nn1, gamma_w=10.0, gamma_v=1.0),
+    nn2=dataclasses.replace(_LAW.nn2, gamma_w=5.0, gamma_v=0.5),
 )
 
 
@@ -32,8 +35,8 @@ def default_law_config(name: str) -> LawConfig:
         return _BASE
     if name in ("slnn-s", "slnn-l"):
         # SLNN-L: the MLNN's Γ_W with V̂ fixed (isolates the hidden layer's adaptation);
-        # SLNN-S: 30x smaller Γ_W. (10x larger Γ_W, 3000/1500, diverged within 5 s.)
-        gw1, gw2 = (10.0, 5.0) if name == "slnn-s" else (300.0, 150.0)
+        # SLNN-S: 10x smaller Γ_W.
+        gw1, gw2 = (1.0, 0.5) if name == "slnn-s" else (10.0, 5.0)
         return dataclasses.replace(
             _BASE,
             nn1=dataclasses.replace(_BASE.nn1, gamma_w=gw1, gamma_v=0.0),

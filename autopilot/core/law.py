@@ -20,11 +20,26 @@ rate), and ``ν ≈ v̇2d`` the derivative state of a tracking differentiator on
 ``I ė3 = −λ3 e3 − Aᵀ M e2 + (f2 − f̂_n2)``, the cross terms cancel in the
 Lyapunov function ``½ e1ᵀe1 + ½ e2ᵀ M² e2 + ½ e3ᵀ I e3``.
 
+Command filtering (``command_filter = True``; Farrell, Polycarpou, Sharma, Dong,
+"Command filtered backstepping", IEEE TAC 54(6), 2009): the virtual control
+``v2d`` passes through the ν differentiator with magnitude and rate limits
+(``v2d_max``, ``v2d_rate_max``); ``e3 = v2 − v2d_c`` uses the filtered command and
+ν its derivative. The parts of the error dynamics that the filter and the
+actuators did not deliver drive compensating signals
+
+    M ξ̇2 = −λ2 M⁻¹ ξ2 + A (v2d_c − v2d) + N (T_achieved − T)
+    I ξ̇3 = −λ3 ξ3 + (τ_achieved − τ)
+
+and the NNs adapt on the compensated errors ``ē2 = e2 − ξ2``, ``ē3 = e3 − ξ3``, so
+they do not learn (wind up on) what saturation took away. ``T_achieved``,
+``τ_achieved`` come from the mixer one period late (``wrench_error``).
+
 The same class gives the single-layer baselines (SLNN-S, SLNN-L) with
 ``gamma_v = 0`` (fixed random V̂, only Ŵ adapted).
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -67,6 +82,10 @@ class LawConfig:
         Weights of the right inverse L.
     nu_k : float
         Bandwidth (rad/s) of the tracking differentiator that gives ν ≈ v̇2d.
+    command_filter : bool
+        Command-filtered form (see the module docstring); False is the paper's form.
+    v2d_max, v2d_rate_max : (3,) tuples
+        Magnitude (rad/s) and rate (rad/s²) limits of the filtered ``v2d`` (body p, q, r).
     nn1, nn2 : NNConfig
     seed : int
         Seed of the random initial V̂.
@@ -79,6 +98,9 @@ class LawConfig:
     t_ref_N: float = 1000.0
     w_ref_radps: float = 0.1
     nu_k: float = 40.0
+    command_filter: bool = False
+    v2d_max: tuple[float, float, float] = (math.inf, math.inf, math.inf)
+    v2d_rate_max: tuple[float, float, float] = (math.inf, math.inf, math.inf)
     nn1: NNConfig = field(
         default_factory=lambda: NNConfig(
             n_in=3, n_hidden=3, gamma_w=100.0, gamma_v=1.0, a1=20.0, a2=30.0,
@@ -111,6 +133,9 @@ class LawDiagnostics:
     v2_norm: float
     v2d: np.ndarray
     nu: np.ndarray
+    v2d_c: np.ndarray | None = None
+    xi2: np.ndarray | None = None
+    xi3: np.ndarray | None = None
 
 
 def _solve_sym3(G: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -166,6 +191,15 @@ class NNBacksteppingLaw:
         self._t2 = cfg.t_ref_N**2
         self._w2 = cfg.w_ref_radps**2
         self._Mrho = self._M * self._rho
+        self._vmax = np.asarray(cfg.v2d_max, float)
+        self._amax = np.asarray(cfg.v2d_rate_max, float)
+        self.xi2 = np.zeros(3)
+        self.xi3 = np.zeros(3)
+        # Exact decay of the compensating filters over one period.
+        self._k2 = np.exp(-dt * cfg.lambda2 / self._M**2)
+        self._g2 = (1.0 - self._k2) / (cfg.lambda2 / self._M)  # input (N) → ξ2 (m/s) gain over dt
+        self._k3 = np.exp(-dt * cfg.lambda3 / self._I)
+        self._g3 = (1.0 - self._k3) / cfg.lambda3
 
     def _A(self, c: np.ndarray) -> np.ndarray:
         """``A = S(Mρ) + S(Mc) − M S(c)`` (3×3), written out with ``a = M(ρ + c)``."""
@@ -181,7 +215,7 @@ class NNBacksteppingLaw:
         )
 
     def step(
-        self, est: StateEstimate, ref: RefSample, adapt: bool = True
+        self, est: StateEstimate, ref: RefSample, adapt: bool = True, wrench_error: np.ndarray | None = None
     ) -> tuple[np.ndarray, LawDiagnostics]:
         """One control step.
 
@@ -192,7 +226,9 @@ class NNBacksteppingLaw:
         ref : RefSample
             Reference at this step.
         adapt : bool
-            False freezes the NN updates (used while the thrusters saturate).
+            False freezes the NN updates (the "freeze" anti-windup).
+        wrench_error : (5,) array, optional
+            Previous period's achieved − commanded wrench (command-filtered form only).
 
         Returns
         -------
@@ -230,16 +266,32 @@ class NNBacksteppingLaw:
         y = _solve_sym3(G, bracket)
         T = np.array([-t2 * y[0], -t2 * y[2]])
         v2d = -w2 * (A.T @ y)
-        _, nu = self.td_nu.step(v2d)
-        e3 = est.v2 - v2d
+        if cfg.command_filter:
+            v2d_c, nu = self.td_nu.step_limited(v2d, self._vmax, self._amax)
+            e3 = est.v2 - v2d_c
+            u2 = A @ (v2d_c - v2d)
+            u3 = np.zeros(3)
+            if wrench_error is not None:
+                u2[0] += wrench_error[0]
+                u2[2] += wrench_error[1]
+                u3 = wrench_error[2:]
+            self.xi2 = self._k2 * self.xi2 + self._g2 * u2
+            self.xi3 = self._k3 * self.xi3 + self._g3 * u3
+            e_adapt1 = M * (e2 - self.xi2)
+            e_adapt2 = e3 - self.xi3
+        else:
+            v2d_c = v2d
+            _, nu = self.td_nu.step(v2d)
+            e3 = est.v2 - v2d
+            e_adapt1, e_adapt2 = Me2, e3
 
         x2 = self._x2(out1, est, c)
         out2 = self.nn2.evaluate(x2, e3)
         tau = -cfg.lambda3 * e3 - A.T @ Me2 - out2.f_hat + I * nu
 
         if adapt:
-            self.nn1.update(out1, Me2, dt)
-            self.nn2.update(out2, e3, dt)
+            self.nn1.update(out1, e_adapt1, dt)
+            self.nn2.update(out2, e_adapt2, dt)
 
         w1n, v1n = self.nn1.norms()
         w2n, v2n = self.nn2.norms()
@@ -248,6 +300,7 @@ class NNBacksteppingLaw:
             e1=e1, e2=e2, e3=e3, f1_hat=out1.f_hat, f2_hat=out2.f_hat,
             theta1=out1.theta, theta2=out2.theta,
             w1_norm=w1n, v1_norm=v1n, w2_norm=w2n, v2_norm=v2n, v2d=v2d, nu=nu,
+            v2d_c=v2d_c, xi2=self.xi2.copy(), xi3=self.xi3.copy(),
         )
         return wrench, diag
 

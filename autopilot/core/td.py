@@ -104,3 +104,27 @@ class TrackingDifferentiator:
         xm = self._p10 * self.xf + self._p11 * self.xm + self._g1 * x
         self.xf, self.xm = xf, xm
         return xf, xm
+
+    def step_limited(self, x: np.ndarray, mag_limit: np.ndarray, rate_limit: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Command filter: track ``clip(x, ±mag_limit)`` with the derivative state clipped to ``±rate_limit``.
+
+        With infinite limits this is exactly :meth:`step`. When the rate limit is
+        active the filtered value integrates the clipped rate (``xf += dt·xm``), so
+        ``xm`` stays the derivative of ``xf`` (used as ν in the law); ``xf`` never
+        moves more than ``rate_limit·dt`` in a period nor leaves ``±mag_limit``.
+        """
+        xin = np.clip(x, -mag_limit, mag_limit)
+        if not self.initialised:
+            self.reset(xin)
+            return self.xf.copy(), self.xm.copy()
+        xf = self._p00 * self.xf + self._p01 * self.xm + self._g0 * xin
+        xm = self._p10 * self.xf + self._p11 * self.xm + self._g1 * xin
+        over = np.abs(xm) > rate_limit
+        if over.any():
+            xm = np.clip(xm, -rate_limit, rate_limit)
+            xf = np.where(over, self.xf + self.dt * xm, xf)
+        # The exact map can move xf by a little more than rate·dt within a period: clip the step too.
+        step = self.dt * rate_limit
+        xf = np.clip(np.clip(xf, self.xf - step, self.xf + step), -mag_limit, mag_limit)
+        self.xf, self.xm = xf, xm
+        return xf, xm

@@ -1,0 +1,65 @@
+"""Thruster-lag compensation: invert each thruster's first-order lag with a model of it.
+
+The backstepping law assumes the commanded wrench is applied at once. Real
+thrusters follow their command with a lag, ``ḟ = (u − f)/τ_a``; with
+τ_a = 50 ms the paper's law (rate-loop bandwidth λ3/I ≈ 150 rad/s) rings up and
+diverges within a second even with unlimited thrust (measured; README, issue 3).
+
+The controller knows τ_a (vehicle file), so it keeps a model ``f̂`` of the thrust
+each thruster produces and commands the one-step deadbeat inverse of the exact
+discrete lag, ``f⁺ = f + α (u − f)`` with ``α = 1 − e^{−dt/τ_a}``:
+
+    u_k = clip(f̂_k + (f_d,k − f̂_k) / α, lower, upper)
+    f̂_{k+1} = f̂_k + α (u_k − f̂_k)
+
+so the thrust reaches the desired ``f_d,k`` one period later whenever the limits
+allow it; when they do not, ``u`` sits at the limit, the thruster is reported as
+saturated and ``f̂`` follows what is really produced. A thruster with τ_a = 0 is
+passed through. Pure: explicit state ``f_hat``, ``dt`` fixed at construction.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+
+class LagCompensator:
+    """Deadbeat inverse of per-thruster first-order lags (N in, N out).
+
+    Parameters
+    ----------
+    tau_s : (n,) array
+        Time constants (s); 0 = no lag.
+    dt : float
+        Control period (s).
+    lower_N, upper_N : (n,) arrays
+        Command limits (negative reverse limit, positive forward limit).
+    """
+
+    def __init__(self, tau_s: np.ndarray, dt: float, lower_N: np.ndarray, upper_N: np.ndarray):
+        tau = np.asarray(tau_s, float)
+        self.alpha = np.array([1.0 if t <= 0.0 else 1.0 - math.exp(-dt / t) for t in tau])
+        self.lower = np.asarray(lower_N, float)
+        self.upper = np.asarray(upper_N, float)
+        self.f_hat = np.zeros(tau.size)
+
+    def step(self, f_desired: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Command for this period and which thrusters the limits stopped.
+
+        Returns
+        -------
+        u : (n,) array
+            Thrust command (N) to send, within limits.
+        limited : (n,) bool array
+            True where the deadbeat command had to be clipped.
+        """
+        raw = self.f_hat + (np.asarray(f_desired, float) - self.f_hat) / self.alpha
+        u = np.clip(raw, self.lower, self.upper)
+        limited = np.abs(u - raw) > 1e-9
+        self.f_hat = self.f_hat + self.alpha * (u - self.f_hat)
+        return u, limited
+
+    def reset(self) -> None:
+        """Thrust known to be zero (disarmed, failsafe)."""
+        self.f_hat[:] = 0.0
