@@ -113,6 +113,8 @@ def simulate(
     progress: Callable[[float, float], None] | None = None,
     record: bool = True,
     actuators: str = "ideal",
+    lag_compensation: bool = True,
+    anti_windup: str = "compensate",
 ) -> SimResult:
     """Run one closed-loop simulation.
 
@@ -125,6 +127,7 @@ def simulate(
     record : keep the full per-step arrays (False keeps only what the metrics need).
     actuators : ``ideal`` (the paper's: the plant gets the law's wrench) or ``thrusters``
         (mixer → per-thruster thrust → the plant's thrusters: curve, limits, lag).
+    lag_compensation, anti_windup : see :class:`autopilot.pipeline.ControlPipeline`.
     """
     sc = load_scenario(scenario) if isinstance(scenario, str) else scenario
     veh = vehicle if isinstance(vehicle, Vehicle) else load_vehicle(vehicle or sc.vehicle)
@@ -132,7 +135,8 @@ def simulate(
     dur = float(duration_s or sc.duration_s)
     dt = 1.0 / rate
     n_steps = int(round(dur * rate))
-    pipe = ControlPipeline(veh, sc, controller, dt, actuators=actuators)
+    pipe = ControlPipeline(veh, sc, controller, dt, actuators=actuators, lag_compensation=lag_compensation,
+                           anti_windup=anti_windup)
     ref = pipe.ref
     pveh = plant_vehicle_of(sc, veh)
     pp = plant_params_of(pveh, sc.plant_profile, sc.plant_mass_scale)
@@ -177,7 +181,7 @@ def simulate(
         e_norms[k, 0] = math.sqrt(float(diag.e1 @ diag.e1))
         e_norms[k, 1] = math.sqrt(float(diag.e2 @ diag.e2))
         e_norms[k, 2] = math.sqrt(float(diag.e3 @ diag.e3))
-        dp = x[0:3] - eta_d
+        dp = x[0:3] - pipe.path(t)[0]  # true error to the path (not to the approach blend)
         pos_err[k] = math.sqrt(float(dp @ dp))
         wrench_log[k] = wrench
         if bank is not None:
@@ -185,7 +189,7 @@ def simulate(
             rec["saturated_any"][k] = bool(out.saturated.any())
         if record:
             est = out.est
-            rec["eta1"][k] = x[0:3]; rec["eta_d"][k] = eta_d
+            rec["eta1"][k] = x[0:3]; rec["eta_d"][k] = eta_d  # the reference the law tracked
             rec["eta1_meas"][k] = m.eta1; rec["eta1_filt"][k] = est.eta1
             rec["v1"][k] = x[7:10]; rec["v1_meas"][k] = m.v1; rec["v1_filt"][k] = est.v1
             rec["v2"][k] = x[10:13]; rec["v2_meas"][k] = m.v2; rec["v2_filt"][k] = est.v2

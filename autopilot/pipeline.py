@@ -31,7 +31,7 @@ from autopilot.core.controllers import make_controller
 from autopilot.core.estimator import FilterConfig, StateFilter
 from autopilot.core.law import VehicleModel
 from autopilot.core.types import RefSample, StateEstimate
-from autopilot.reference import Helix
+from autopilot.reference import ApproachBlend, Helix
 from mixers import Allocator
 
 SATURATION_TOL = 1e-6
@@ -76,7 +76,10 @@ class ControlPipeline:
             raise ValueError(f"actuators must be 'ideal' or 'thrusters' (got {actuators!r})")
         self.dt = dt
         self.vehicle = vehicle
-        self.ref = reference_of(scenario)
+        self.path = reference_of(scenario)
+        self.ref = self.path
+        self._approach = (scenario.approach_speed_mps, scenario.approach_min_m) if scenario.approach else None
+        self._engaged = False
         self.filter = StateFilter(FilterConfig(**scenario.filter), dt)
         self.law = make_controller(controller, model_of(vehicle), dt, scenario.controller,
                                    source=scenario.source, seed=scenario.seed)
@@ -103,7 +106,15 @@ class ControlPipeline:
         return np.zeros(self.n_thrusters)
 
     def step(self, t: float, eta1: np.ndarray, R: np.ndarray, v1: np.ndarray, v2: np.ndarray) -> PipelineOutput:
-        """One period at time ``t`` (s) with a measurement (η1 NED m, R body→NED, v1 m/s, v2 rad/s body)."""
+        """One period at time ``t`` (s) with a measurement (η1 NED m, R body→NED, v1 m/s, v2 rad/s body).
+
+        The first finite measurement engages the guidance: off the path, the
+        reference blends from the vehicle's position onto it (``ApproachBlend``).
+        """
+        if not self._engaged and np.isfinite(eta1).all():
+            self._engaged = True
+            if self._approach is not None:
+                self.ref = ApproachBlend.engage(self.path, t, eta1, *self._approach)
         eta_d, deta_d, ddeta_d = self.ref(t)
         ref = RefSample(eta_d, deta_d, ddeta_d)
         if not (np.isfinite(eta1).all() and np.isfinite(R).all() and np.isfinite(v1).all() and np.isfinite(v2).all()):

@@ -59,6 +59,11 @@ def format_table(s: dict) -> str:
         f"weights within bounds: {s['weights_within_bounds']}   "
         f"wall {s['wall_s']:.1f} s ({s['rtf']:.0f}x real time)",
     ]
+    if "thruster_saturation_fraction" in s:
+        lines.append(f"thrusters: saturated in {100 * s['thruster_saturation_fraction']:.2f} % of periods; "
+                     f"max |thrust| (N): {', '.join(f'{v:.0f}' for v in s['max_abs_thrust_N'])}")
+    if s.get("time_to_converge_s") is not None:
+        lines.append(f"converged (true position error < 0.2 m for good) at t = {s['time_to_converge_s']:.1f} s")
     if s.get("diverged_at_s") is not None:
         lines.append(f"DIVERGED at t = {s['diverged_at_s']:.2f} s")
     return "\n".join(lines)
@@ -72,6 +77,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--vehicle", default=None, help="vehicle name or TOML path (default: the scenario's)")
     ap.add_argument("--rate", type=float, default=None, metavar="HZ", help="control rate (default: the scenario's)")
     ap.add_argument("--duration", type=float, default=None, metavar="S", help="duration (default: the scenario's)")
+    ap.add_argument("--actuators", default="ideal", choices=("ideal", "thrusters"),
+                    help="ideal: the plant gets the law's wrench (the paper's setting); thrusters: mixer, limits, lag")
+    ap.add_argument("--no-lag-compensation", action="store_true",
+                    help="do not invert the thrusters' first-order lag (thrusters only)")
+    ap.add_argument("--anti-windup", default="compensate", choices=("compensate", "freeze", "none"),
+                    help="how NN adaptation treats saturation (see autopilot/pipeline.py)")
     ap.add_argument("--json", action="store_true", help="print one JSON object on stdout instead of the table")
     ap.add_argument("--plots", default=None, metavar="DIR", help="write PNG figures to DIR")
     args = ap.parse_args(argv)
@@ -82,7 +93,9 @@ def main(argv: list[str] | None = None) -> int:
     prog = Progress(f"{args.scenario}/{args.controller}", not args.json)
     try:
         res = simulate(args.scenario, args.controller, vehicle=args.vehicle, rate_hz=args.rate,
-                       duration_s=args.duration, progress=prog, record=args.plots is not None)
+                       duration_s=args.duration, progress=prog, record=args.plots is not None,
+                       actuators=args.actuators, lag_compensation=not args.no_lag_compensation,
+                       anti_windup=args.anti_windup)
     except (ConfigError, OverrideError) as exc:
         prog.done()
         print(f"error: {exc}", file=sys.stderr)

@@ -189,6 +189,9 @@ class Scenario:
     plant_thruster_gains: dict[str, float] = field(default_factory=dict)  # name → thrust gain (0.7 = 30 % weak)
     filter: dict[str, Any] = field(default_factory=dict)
     controller: dict[str, dict[str, Any]] = field(default_factory=dict)
+    approach: bool = True  # guidance: blend onto the reference when engaging off it (autopilot.reference.ApproachBlend)
+    approach_speed_mps: float = 0.35
+    approach_min_m: float = 1.0
 
 
 def _gains(t: Table) -> dict[str, float]:
@@ -216,6 +219,7 @@ def load_scenario(name_or_path: str) -> Scenario:
     p = root.sub("plant")
     f = root.sub("filter")
     c = root.sub("controller")
+    g = root.sub("guidance")
     root.check_unknown()
 
     rtype = r.str("type", "helix", choices=("helix",))
@@ -281,7 +285,10 @@ def load_scenario(name_or_path: str) -> Scenario:
         plant_thruster_gains=_gains(p.sub("thruster_gains")),
         filter=filt,
         controller=ctrl,
+        approach=g.bool("approach", True),
+        approach_speed_mps=g.float("approach_speed_mps", 0.35, lo=0.01, hi=10.0),
+        approach_min_m=g.float("approach_min_m", 1.0, lo=0.0, hi=1e4),
     )
-    for t in (s, d, n, p):
+    for t in (s, d, n, p, g):
         t.check_unknown()
     return sc

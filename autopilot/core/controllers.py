@@ -17,8 +17,11 @@ from autopilot.core.pid import CascadedPID, PIDConfig
 
 CONTROLLERS = ("mlnn", "slnn-s", "slnn-l", "pid")
 
+# Command filter on v2d: roll/pitch rates within ±1 rad/s and ±3 rad/s², yaw rate within ±10 rad/s
+# and ±10 rad/s² (the paper vehicle's 150 N·m of yaw moment gives 11 rad/s²). They never engage on
+# paper-helix; on the far starts they stop the yaw bursts that diverged (README).
 _LAW = LawConfig(lambda1=32.0, lambda2=3.0e4, lambda3=2000.0, rho=(0.048, 0.0, 0.0), nu_k=100.0,
-                 command_filter=True)
+                 command_filter=True, v2d_max=(1.0, 1.0, 10.0), v2d_rate_max=(3.0, 3.0, 10.0))
 # MLNN estimation gains Γ_W1 = 10, Γ_V1 = 1, Γ_W2 = 5, Γ_V2 = 0.5. Larger Γ_W (100–300) gave slightly
 # smaller ideal-actuator errors but adapted violently on the initial e2 = −ρ (f̂1 spikes of ±60 N in
 # the first second), which through lagged, limited thrusters diverged within seconds (README).
