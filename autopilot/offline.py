@@ -115,6 +115,7 @@ def simulate(
     actuators: str = "ideal",
     lag_compensation: bool = True,
     anti_windup: str = "compensate",
+    thrust_scale: float = 1.0,
 ) -> SimResult:
     """Run one closed-loop simulation.
 
@@ -127,7 +128,8 @@ def simulate(
     record : keep the full per-step arrays (False keeps only what the metrics need).
     actuators : ``ideal`` (the paper's: the plant gets the law's wrench) or ``thrusters``
         (mixer → per-thruster thrust → the plant's thrusters: curve, limits, lag).
-    lag_compensation, anti_windup : see :class:`autopilot.pipeline.ControlPipeline`.
+    lag_compensation, anti_windup, thrust_scale : see :class:`autopilot.pipeline.ControlPipeline`
+        (``thrust_scale`` < 1 limits what the controller commands, as for a first dive).
     """
     sc = load_scenario(scenario) if isinstance(scenario, str) else scenario
     veh = vehicle if isinstance(vehicle, Vehicle) else load_vehicle(vehicle or sc.vehicle)
@@ -136,7 +138,7 @@ def simulate(
     dt = 1.0 / rate
     n_steps = int(round(dur * rate))
     pipe = ControlPipeline(veh, sc, controller, dt, actuators=actuators, lag_compensation=lag_compensation,
-                           anti_windup=anti_windup)
+                           anti_windup=anti_windup, thrust_scale=thrust_scale)
     ref = pipe.ref
     pveh = plant_vehicle_of(sc, veh)
     pp = plant_params_of(pveh, sc.plant_profile, sc.plant_mass_scale)

@@ -31,7 +31,8 @@ def activation(name: str, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     the pre-activation, which V̂ scales and shifts).
     """
     if name == "sigmoid":
-        s = 1.0 / (1.0 + np.exp(-np.clip(z, -60.0, 60.0)))
+        # 1/(1+e^{−z}) written as ½(1 + tanh(z/2)): one ufunc, no overflow for large |z|.
+        s = 0.5 + 0.5 * np.tanh(0.5 * z)
         return s, s * (1.0 - s)
     if name == "tanh":
         t = np.tanh(z)
@@ -209,12 +210,10 @@ class MultilayerNN:
         """One Euler step of the projected update laws; bounds hold exactly afterwards."""
         cfg = self.cfg
         Wdot, Vdot = self.rates(out, e)
-        Wdot = projected_rate(self.W, Wdot, cfg.w_max)
-        self.W += dt * Wdot
+        self.W += dt * projected_rate(self.W, Wdot, cfg.w_max)
         project_frobenius(self.W, cfg.w_max)
         if cfg.gamma_v > 0.0:
-            Vdot = projected_rate(self.V, Vdot, cfg.v_max)
-            self.V += dt * Vdot
+            self.V += dt * projected_rate(self.V, Vdot, cfg.v_max)
             project_frobenius(self.V, cfg.v_max)
 
     def norms(self) -> tuple[float, float]:
