@@ -45,7 +45,8 @@ __all__ = [
     "sensor_messages", "decode_sensor", "body_velocity", "depth_to_pressure_hPa", "pressure_to_depth_m",
     "encode_actuator_controls", "decode_actuator_controls", "controls_by_channel", "normalised_by_channel",
     "set_message_interval", "request_data_stream", "arm_disarm", "command_ack", "statustext",
-    "heartbeat", "vehicle_heartbeat", "sys_status", "MSG_ID", "FRAME_MARKER", "N_CONTROLS",
+    "heartbeat", "vehicle_heartbeat", "sys_status", "frame_time_s", "MSG_ID", "MSG_NAME", "FRAME_MARKER",
+    "SENSOR_MESSAGES", "N_CONTROLS",
 ]
 
 RHO_WATER_KGPM3 = 1025.0  #: sea water density used for depth ↔ pressure, kg/m³
@@ -335,14 +336,14 @@ Sample = AttitudeSample | PositionSample | RateSample | DepthSample
 
 
 def _finite(name: str, values: Sequence[float]) -> np.ndarray:
-    a = np.array(values, dtype=float)
-    if not np.isfinite(a).all():
-        raise SampleRejected("nonfinite", f"{name} = {list(values)}")
-    return a
+    for v in values:
+        if not math.isfinite(v):
+            raise SampleRejected("nonfinite", f"{name} = {list(values)}")
+    return np.array(values, dtype=float)
 
 
 def _bounded(name: str, a: np.ndarray, limit: float) -> np.ndarray:
-    if np.abs(a).max() > limit:
+    if max(abs(float(v)) for v in a) > limit:
         raise SampleRejected("out_of_range", f"{name} = {a.tolist()} beyond ±{limit:g}")
     return a
 

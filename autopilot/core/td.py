@@ -113,18 +113,19 @@ class TrackingDifferentiator:
         ``xm`` stays the derivative of ``xf`` (used as ν in the law); ``xf`` never
         moves more than ``rate_limit·dt`` in a period nor leaves ``±mag_limit``.
         """
-        xin = np.clip(x, -mag_limit, mag_limit)
+        lo, hi = -mag_limit, mag_limit
+        xin = np.minimum(np.maximum(x, lo), hi)
         if not self.initialised:
             self.reset(xin)
             return self.xf.copy(), self.xm.copy()
         xf = self._p00 * self.xf + self._p01 * self.xm + self._g0 * xin
         xm = self._p10 * self.xf + self._p11 * self.xm + self._g1 * xin
-        over = np.abs(xm) > rate_limit
-        if over.any():
-            xm = np.clip(xm, -rate_limit, rate_limit)
+        if (np.abs(xm) > rate_limit).any():
+            over = np.abs(xm) > rate_limit
+            xm = np.minimum(np.maximum(xm, -rate_limit), rate_limit)
             xf = np.where(over, self.xf + self.dt * xm, xf)
         # The exact map can move xf by a little more than rate·dt within a period: clip the step too.
         step = self.dt * rate_limit
-        xf = np.clip(np.clip(xf, self.xf - step, self.xf + step), -mag_limit, mag_limit)
+        xf = np.minimum(np.maximum(xf, np.maximum(self.xf - step, lo)), np.minimum(self.xf + step, hi))
         self.xf, self.xm = xf, xm
         return xf, xm

@@ -8,16 +8,22 @@ whole periods that were missed entirely are skipped (counted in
 ``skipped_periods``) so that the loop does not burst to catch up.
 
 Jitter is ``wake time − deadline`` (ns, ≥ 0 on a live clock), one sample per cycle.
+
+While waiting, an ``idle(deadline_ns)`` callback may do work that must return
+before the deadline (the runner receives sensor messages as they arrive).
+:meth:`Scheduler.shift` moves the whole grid forward by less than one period
+(to put the deadlines just after the sensor frames arrive); it is counted.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Callable
 
 import numpy as np
 
 from autopilot.loop.clock import Clock
 
-__all__ = ["Scheduler", "LoopStats", "Wake"]
+__all__ = ["Scheduler", "LoopStats", "Wake", "phase_shift_ns"]
 
 
 @dataclass(frozen=True)
@@ -47,6 +53,7 @@ class LoopStats:
         self.cycles = 0
         self.overruns = 0
         self.skipped_periods = 0
+        self.shifts = 0
         self.jitter_max_ns = 0
         self._ring = np.zeros(capacity, dtype=np.int64)
 
@@ -66,7 +73,7 @@ class LoopStats:
         j = self.jitter_ns()
         p50, p99 = (np.percentile(j, [50, 99]) / 1e3) if j.size else (0.0, 0.0)
         return {"rate_hz": float(rate_hz), "cycles": self.cycles, "overruns": self.overruns,
-                "skipped_periods": self.skipped_periods, "jitter_p50_us": float(p50),
+                "skipped_periods": self.skipped_periods, "shifts": self.shifts, "jitter_p50_us": float(p50),
                 "jitter_p99_us": float(p99), "jitter_max_us": self.jitter_max_ns / 1e3}
 
 
@@ -96,8 +103,23 @@ class Scheduler:
         self.stats.record(w)
         return w
 
-    def wait_next(self) -> Wake:
-        """Sleep until the next deadline (or return at once after an overrun)."""
+    @property
+    def next_deadline_ns(self) -> int | None:
+        return self._next
+
+    def shift(self, delta_ns: int) -> None:
+        """Move every later deadline by ``delta_ns`` (0 ≤ delta < period): one period is that much longer."""
+        if not 0 <= delta_ns < self.period_ns:
+            raise ValueError(f"shift must be in [0, {self.period_ns}) ns (got {delta_ns})")
+        if self._next is not None and delta_ns:
+            self._next += int(delta_ns)
+            self.stats.shifts += 1
+
+    def wait_next(self, idle: Callable[[int], None] | None = None) -> Wake:
+        """Sleep until the next deadline (or return at once after an overrun).
+
+        ``idle(deadline_ns)``, if given, runs first and must return by the deadline.
+        """
         if self._next is None:
             return self.start()
         self._next += self.period_ns
@@ -108,7 +130,30 @@ class Scheduler:
             skipped = (now - self._next) // self.period_ns
             self._next += skipped * self.period_ns
         else:
+            if idle is not None:
+                idle(self._next)
             self.clock.sleep_until_ns(self._next)
         w = Wake(self._next, self.clock.now_ns(), overrun, int(skipped))
         self.stats.record(w)
         return w
+
+
+def phase_shift_ns(arrivals_ns: list[int], deadline_ns: int, period_ns: int, margin_ns: int,
+                   tolerance_ns: int = 500_000) -> int | None:
+    """Forward shift (ns, in [0, period)) that puts the deadlines ``margin_ns`` after periodic arrivals.
+
+    ``arrivals_ns``: recent arrival times of a message that comes once per period
+    (the vehicle's frame marker). Their phase on the deadline grid is the circular
+    mean of ``(arrival − deadline) mod period``. Returns None when there is nothing to
+    align to (fewer than 8 arrivals, or not at the loop rate within 10 %), 0 when the
+    grid is already within ``[−tolerance/2, +tolerance]`` of the target, else the shift.
+    """
+    P = period_ns
+    a = np.asarray(arrivals_ns, dtype=np.int64)
+    if a.size < 8 or abs(float(np.median(np.diff(a))) - P) > 0.1 * P:
+        return None
+    theta = 2.0 * np.pi * ((a - deadline_ns) % P) / P
+    arrival = np.arctan2(np.sin(theta).mean(), np.cos(theta).mean()) / (2.0 * np.pi) * P
+    delta = int(round(arrival + margin_ns)) % P
+    off = delta if delta <= P // 2 else delta - P  # signed distance of the target from the grid
+    return 0 if -tolerance_ns // 2 <= off <= tolerance_ns else delta

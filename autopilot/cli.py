@@ -1,0 +1,221 @@
+"""``autopilot``: command-line entry (subcommands ``run`` and ``demo``; ``replay`` and ``check`` to come).
+
+Examples
+--------
+    autopilot demo                                   # paper-helix through the thrusters, lockstep, 120 s
+    autopilot demo --duration 20 --json
+    autopilot demo --realtime --duration 10 --controller pid
+    autopilot run --connect udpin:127.0.0.1:14550 --scenario paper-helix --controller mlnn
+    autopilot run --connect udpin:127.0.0.1:14550 --lockstep --duration 30 --log-dir runs/hil
+
+Exit status: 0 done, 1 the run diverged, 2 bad arguments/configuration, 3 the
+link or the plant failed.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import signal
+import sys
+from pathlib import Path
+
+from autopilot.config import ConfigError, builtin_scenarios
+
+CONTROLLER_CHOICES = ("mlnn", "slnn-s", "slnn-l", "pid")
+
+
+def _common(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--scenario", default="paper-helix",
+                   help=f"built-in ({', '.join(builtin_scenarios())}) or path to a scenario TOML")
+    p.add_argument("--controller", default="mlnn", choices=CONTROLLER_CHOICES)
+    p.add_argument("--vehicle", default=None, help="vehicle name or TOML path (default: the scenario's)")
+    p.add_argument("--rate", type=float, default=None, metavar="HZ", help="control rate (default: the scenario's)")
+    p.add_argument("--duration", type=float, default=None, metavar="S")
+    p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+    p.add_argument("--rt-priority", type=int, default=None, metavar="N",
+                   help="run under SCHED_FIFO priority N (1-99; needs CAP_SYS_NICE; the demo's plant inherits it)")
+
+
+def parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="autopilot", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = ap.add_subparsers(dest="command", required=True)
+
+    run = sub.add_parser("run", help="fly a vehicle (or the HIL plant) over MAVLink")
+    _common(run)
+    run.add_argument("--connect", required=True, metavar="URL",
+                     help="pymavlink connection string: udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT, /dev/tty…[,BAUD]")
+    run.add_argument("--lockstep", action="store_true", help="one cycle per plant frame (HIL plant only)")
+    run.add_argument("--system-id", type=int, default=255, help="our MAVLink system id")
+    run.add_argument("--component-id", type=int, default=191, help="our component id (191 = onboard computer)")
+    run.add_argument("--vehicle-system-id", type=int, default=1, help="only messages from this system are used")
+    run.add_argument("--vehicle-component-id", type=int, default=1)
+    run.add_argument("--stale-periods", type=float, default=1.5,
+                     help="staleness limit of each input, in loop periods (default 1.5: FAILSAFE within 3 periods)")
+    run.add_argument("--no-recover", action="store_true", help="stay in FAILSAFE once entered")
+    run.add_argument("--no-arm", action="store_true", help="never send an arm command")
+    run.add_argument("--frame-timeout", type=float, default=1.0, metavar="S", help="lockstep: FAILSAFE after this")
+    run.add_argument("--exit-on-peer-loss", action="store_true", help="lockstep: stop after a frame timeout")
+    run.add_argument("--ref-origin", choices=("vehicle", "start"), default="vehicle",
+                     help="reference time: the vehicle's clock (HIL) or since the first ACTIVE cycle")
+    run.add_argument("--log-dir", default=None, help="write autopilot.npz and summary.json here")
+    run.add_argument("--quiet", action="store_true", help="no console messages")
+
+    demo = sub.add_parser("demo", help="HIL plant child process + autopilot over UDP loopback")
+    _common(demo)
+    demo.add_argument("--realtime", action="store_true", help="wall-clock pacing (default: lockstep)")
+    demo.add_argument("--run-dir", default=None, help="default runs/<UTC timestamp>-<scenario>-<controller>/")
+    return ap
+
+
+def _stderr(text: str) -> None:
+    print(f"autopilot: {text}", file=sys.stderr, flush=True)
+
+
+def _install_signals(stop) -> None:
+    def handler(signum, frame):
+        stop()
+
+    signal.signal(signal.SIGINT, handler)
+    signal.signal(signal.SIGTERM, handler)
+
+
+def _check(ap: argparse.ArgumentParser, args) -> None:
+    if args.rate is not None and not 1.0 <= args.rate <= 10000.0:
+        ap.error("--rate must be between 1 and 10000 Hz")
+    if args.duration is not None and not args.duration > 0:
+        ap.error("--duration must be > 0")
+    if args.rt_priority is not None and not 1 <= args.rt_priority <= 99:
+        ap.error("--rt-priority must be between 1 and 99")
+
+
+def set_rt_priority(priority: int) -> bool:
+    """SCHED_FIFO at ``priority`` for this process (children inherit it); False (and a warning) if refused.
+
+    A loaded machine delays an ordinary process's wake-ups by milliseconds; a
+    real-time policy keeps the loop's jitter in the tens of µs (tools/bench_loop.py).
+    """
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+        return True
+    except (OSError, AttributeError) as exc:
+        _stderr(f"warning: cannot set SCHED_FIFO priority {priority}: {exc}; running at normal priority")
+        return False
+
+
+class _Progress:
+    """A progress bar on stderr when it is a terminal, else a line every 10 %."""
+
+    def __init__(self, label: str, enabled: bool):
+        self.label, self.enabled, self.tty, self.last = label, enabled, sys.stderr.isatty(), -1
+
+    def __call__(self, t: float, dur: float) -> None:
+        if not self.enabled or not dur:
+            return
+        frac = min(1.0, max(0.0, t / dur))
+        if self.tty:
+            n = int(frac * 30)
+            sys.stderr.write(f"\r{self.label} [{'#' * n}{'.' * (30 - n)}] {t:7.1f}/{dur:.0f} s")
+            sys.stderr.flush()
+        elif int(frac * 10) > self.last:
+            self.last = int(frac * 10)
+            _stderr(f"{self.label} {t:.1f}/{dur:.0f} s")
+
+    def done(self) -> None:
+        if self.enabled and self.tty:
+            sys.stderr.write("\r" + " " * 80 + "\r")
+
+
+def _demo(ap, args) -> int:
+    from autopilot.demo import Demo, DemoError, DemoOptions
+    from autopilot.io.mavlink_link import LinkError
+    from autopilot.report import format_table
+
+    opts = DemoOptions(scenario=args.scenario, controller=args.controller, vehicle=args.vehicle,
+                       duration_s=args.duration or 120.0, realtime=args.realtime, rate_hz=args.rate,
+                       run_dir=args.run_dir)
+    prog = _Progress(f"{Path(args.scenario).stem}/{args.controller}", True)
+    demo = Demo(opts, console=_stderr, progress=prog)
+    _install_signals(demo.request_stop)
+    try:
+        s = demo.run()
+    except (DemoError, LinkError, OSError) as exc:
+        prog.done()
+        _stderr(f"error: {exc}")
+        return 3
+    prog.done()
+    if args.json:
+        print(json.dumps(s))
+    else:
+        print(format_table(s))
+    return 1 if s.get("diverged_at_s") is not None else 0
+
+
+def _run(ap, args) -> int:
+    from autopilot.config import load_scenario, load_vehicle
+    from autopilot.io.mavlink_link import LinkError, MavlinkLink
+    from autopilot.loop.runner import Runner, RunnerConfig, initial_thrust_of
+    from autopilot.pipeline import ControlPipeline
+
+    sc = load_scenario(args.scenario)
+    veh = load_vehicle(args.vehicle or sc.vehicle)
+    rate = float(args.rate or sc.rate_hz)
+    try:
+        cfg = RunnerConfig(rate_hz=rate, lockstep=args.lockstep, system_id=args.system_id,
+                           component_id=args.component_id, vehicle_system=args.vehicle_system_id,
+                           vehicle_component=args.vehicle_component_id, stale_periods=args.stale_periods,
+                           recover=not args.no_recover, arm=not args.no_arm, duration_s=args.duration,
+                           frame_timeout_s=args.frame_timeout, exit_on_peer_loss=args.exit_on_peer_loss,
+                           ref_origin=args.ref_origin)
+    except ValueError as exc:
+        ap.error(str(exc))
+    pipe = ControlPipeline(veh, sc, args.controller, 1.0 / rate, actuators="thrusters")
+    try:
+        link = MavlinkLink(args.connect, args.system_id, args.component_id, peer_system=args.vehicle_system_id)
+    except LinkError as exc:
+        _stderr(f"error: {exc}")
+        return 2
+    runner = Runner(link, pipe, veh, cfg, console=None if args.quiet else _stderr,
+                    initial_thrust_N=initial_thrust_of(sc, veh) if args.lockstep else None)
+    _install_signals(runner.request_stop)
+    if not args.quiet:
+        _stderr(f"{'lockstep' if args.lockstep else 'realtime'} {rate:g} Hz on {args.connect}, "
+                f"scenario {sc.name}, controller {args.controller}")
+    try:
+        runner.run()
+    except LinkError as exc:
+        _stderr(f"error: {exc}")
+        return 3
+    finally:
+        link.close()
+    s = runner.summary()
+    if args.log_dir:
+        d = Path(args.log_dir)
+        d.mkdir(parents=True, exist_ok=True)
+        runner.log.save(d / "autopilot.npz", {"scenario": sc.name, "controller": args.controller, "runner": s})
+        (d / "summary.json").write_text(json.dumps(s, indent=2, default=str))
+    if args.json:
+        print(json.dumps(s, default=str))
+    elif not args.quiet:
+        lp = s["loop"]
+        _stderr(f"stopped in {s['mode']} after {s['cycles']} cycles; messages in {s['messages_in']}, "
+                f"out {s['messages_out']}; overruns {lp['overruns']}, jitter p99 {lp['jitter_p99_us']:.0f} µs")
+    return 1 if runner.diverged_at_s is not None else 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = parser()
+    args = ap.parse_args(argv)
+    _check(ap, args)
+    if args.rt_priority is not None:
+        set_rt_priority(args.rt_priority)
+    try:
+        return _demo(ap, args) if args.command == "demo" else _run(ap, args)
+    except ConfigError as exc:
+        _stderr(f"error: {exc}")
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,9 @@
+"""I/O adapters behind small interfaces (STYLE habit 11).
+
+:mod:`autopilot.io.mavlink_link`: a MAVLink link over pymavlink ``mavutil``
+connection strings (UDP, TCP, serial) and an in-memory fake with the same
+interface for tests.
+"""
+from autopilot.io.mavlink_link import FakeLink, Link, LinkError, LinkIOError, LinkOpenError, LinkStats, MavlinkLink
+
+__all__ = ["FakeLink", "Link", "LinkError", "LinkIOError", "LinkOpenError", "LinkStats", "MavlinkLink"]

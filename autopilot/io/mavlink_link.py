@@ -1,0 +1,294 @@
+"""MAVLink link: bytes on a transport ↔ parsed messages, with counters and typed errors.
+
+The interface (:class:`Link`) is four calls: ``poll(timeout_s)`` (wait until
+something is readable), ``read(max_datagrams)`` (parsed messages, non-blocking),
+``send(msg)`` and ``close()``, plus ``stats``. :class:`MavlinkLink` opens a
+pymavlink ``mavutil`` connection string and then reads and writes the transport
+itself, parsing with :class:`autopilot.codec.mavlink.Parser` (one datagram at a
+time on UDP, so a truncated frame cannot swallow the next one).
+:class:`FakeLink` is the in-memory equivalent for tests.
+
+Connection strings: ``udpin:HOST:PORT`` (listen; replies go to the vehicle's
+address, learned from the first datagram carrying a message from
+``peer_system``, so a stray sender never receives commands), ``udpout:HOST:PORT``
+(send to a listener; bound to 127.0.0.1 when the destination is loopback),
+``tcp:HOST:PORT``, or a serial device ``/dev/ttyACM0[,BAUD]``.
+"""
+from __future__ import annotations
+
+import errno
+import select
+import socket
+from collections import deque
+from dataclasses import dataclass, field
+from typing import Callable, Protocol
+
+from autopilot.codec.mavlink import Parser, new_codec, pack
+
+__all__ = ["Link", "LinkError", "LinkOpenError", "LinkIOError", "LinkStats", "MavlinkLink", "FakeLink"]
+
+UDP_MAX = 65535
+_TRANSIENT = (errno.EAGAIN, errno.EWOULDBLOCK, errno.ECONNREFUSED, errno.ENOBUFS, errno.EINTR)
+
+
+class LinkError(Exception):
+    """Base of the link's errors."""
+
+
+class LinkOpenError(LinkError):
+    """The connection string is invalid or the transport cannot be opened."""
+
+
+class LinkIOError(LinkError):
+    """The transport failed while open (closed socket, device unplugged)."""
+
+
+@dataclass
+class LinkStats:
+    datagrams_in: int = 0
+    bytes_in: int = 0
+    messages_in: int = 0
+    messages_out: int = 0
+    bytes_out: int = 0
+    send_dropped: int = 0  # no peer known yet (udpin before the vehicle spoke)
+    send_errors: int = 0  # transient errors (ECONNREFUSED, ENOBUFS)
+    parser: object = field(default=None)
+
+    def as_dict(self) -> dict:
+        d = {k: v for k, v in vars(self).items() if k != "parser"}
+        if self.parser is not None:
+            d.update(vars(self.parser))
+        return d
+
+
+class Link(Protocol):
+    stats: LinkStats
+
+    def poll(self, timeout_s: float) -> bool: ...
+
+    def read(self, max_datagrams: int = 1000) -> list: ...
+
+    def send(self, msg) -> bool: ...
+
+    def close(self) -> None: ...
+
+
+def _is_loopback(host: str) -> bool:
+    return host == "localhost" or host.startswith("127.")
+
+
+class MavlinkLink:
+    """A live link (see the module docstring for connection strings).
+
+    Parameters
+    ----------
+    url : str
+    system_id, component_id : int
+        Our MAVLink ids (the header of everything we send).
+    peer_system : int
+        System id of the vehicle: on ``udpin`` its datagrams set the reply address.
+    """
+
+    def __init__(self, url: str, system_id: int = 255, component_id: int = 191, peer_system: int = 1):
+        from pymavlink import mavutil
+
+        self.url = url
+        self.peer_system = peer_system
+        self.mav = new_codec(system_id, component_id)
+        self._peer: tuple | None = None
+        kind, _, rest = url.partition(":")
+        self.kind = {"udp": "udpin"}.get(kind, kind)
+        try:
+            if self.kind in ("udpin", "udpout"):
+                host, port = _host_port(rest)
+                self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+                self._sock.setblocking(False)
+                self._sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 21)
+                if self.kind == "udpin":
+                    self._sock.bind((host, port))
+                else:
+                    self._dest = (socket.gethostbyname(host), port)
+                    if _is_loopback(host):
+                        self._sock.bind(("127.0.0.1", 0))
+                    self._peer = self._dest
+                self._conn = None
+                self.parser = Parser(datagram=True)
+            elif self.kind == "tcp":
+                host, port = _host_port(rest)
+                self._sock = socket.create_connection((host, port), timeout=2.0)
+                self._sock.setblocking(False)
+                self._sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+                self._conn = None
+                self.parser = Parser(datagram=False)
+            elif url.startswith("/dev/") or url.upper().startswith("COM"):
+                dev, _, baud = url.partition(",")
+                self._conn = mavutil.mavlink_connection(dev, baud=int(baud or 115200), source_system=system_id,
+                                                        source_component=component_id)
+                self._sock = None
+                self.kind = "serial"
+                self.parser = Parser(datagram=False)
+            else:
+                raise LinkOpenError(f"{url!r}: unsupported connection string (udpin:, udpout:, tcp:, /dev/…)")
+        except LinkOpenError:
+            raise
+        except (OSError, ValueError, ImportError) as exc:
+            raise LinkOpenError(f"{url!r}: cannot open: {exc}") from None
+        self.stats = LinkStats(parser=self.parser.stats)
+
+    @property
+    def local_address(self) -> tuple | None:
+        """(host, port) we are bound to (UDP/TCP), e.g. to learn an ephemeral port."""
+        return self._sock.getsockname() if self._sock is not None else None
+
+    def fileno(self) -> int:
+        return self._sock.fileno() if self._sock is not None else self._conn.fd
+
+    def poll(self, timeout_s: float) -> bool:
+        try:
+            r, _, _ = select.select([self.fileno()], [], [], max(0.0, timeout_s))
+        except (OSError, ValueError) as exc:
+            raise LinkIOError(f"{self.url}: poll failed: {exc}") from None
+        return bool(r)
+
+    def read(self, max_datagrams: int = 1000) -> list:
+        out: list = []
+        st = self.stats
+        for _ in range(max_datagrams):
+            try:
+                if self.kind in ("udpin", "udpout"):
+                    data, addr = self._sock.recvfrom(UDP_MAX)
+                elif self.kind == "tcp":
+                    data, addr = self._sock.recv(UDP_MAX), None
+                    if not data:
+                        raise LinkIOError(f"{self.url}: peer closed the connection")
+                else:
+                    data, addr = self._conn.recv(4096), None
+                    if not data:
+                        break
+            except (BlockingIOError, InterruptedError):
+                break
+            except OSError as exc:
+                if exc.errno in _TRANSIENT:
+                    st.send_errors += exc.errno == errno.ECONNREFUSED
+                    break
+                raise LinkIOError(f"{self.url}: receive failed: {exc}") from None
+            st.datagrams_in += 1
+            st.bytes_in += len(data)
+            msgs = self.parser.feed(data)
+            if self.kind == "udpin" and addr != self._peer and any(
+                    m.get_srcSystem() == self.peer_system for m in msgs):
+                self._peer = addr
+            st.messages_in += len(msgs)
+            out.extend(msgs)
+        return out
+
+    def send(self, msg) -> bool:
+        """Send one message; False if it could not go out (no peer yet, transient error)."""
+        buf = pack(self.mav, msg)
+        st = self.stats
+        try:
+            if self.kind in ("udpin", "udpout"):
+                if self._peer is None:
+                    st.send_dropped += 1
+                    return False
+                self._sock.sendto(buf, self._peer)
+            elif self.kind == "tcp":
+                self._sock.sendall(buf)
+            else:
+                self._conn.write(buf)
+        except OSError as exc:
+            if exc.errno in _TRANSIENT:
+                st.send_errors += 1
+                return False
+            raise LinkIOError(f"{self.url}: send failed: {exc}") from None
+        st.messages_out += 1
+        st.bytes_out += len(buf)
+        return True
+
+    def close(self) -> None:
+        if self._sock is not None:
+            self._sock.close()
+        if self._conn is not None:
+            self._conn.close()
+
+
+def _host_port(rest: str) -> tuple[str, int]:
+    host, sep, port = rest.rpartition(":")
+    if not sep or not host:
+        raise LinkOpenError(f"{rest!r}: expected HOST:PORT")
+    try:
+        p = int(port)
+    except ValueError:
+        raise LinkOpenError(f"{rest!r}: port {port!r} is not a number") from None
+    if not 0 <= p <= 65535:
+        raise LinkOpenError(f"{rest!r}: port {p} out of range")
+    return host, p
+
+
+class FakeLink:
+    """In-memory link for tests: datagrams in, parsed messages out.
+
+    ``inject(bytes)`` queues a raw datagram (garbage and bad frames go through the
+    same :class:`Parser` as live traffic); ``inject_msg(msg, system, component)``
+    packs a message as that sender. Everything sent is packed, parsed back and
+    appended to ``sent``; ``on_send(msg)``, if given, may inject replies (a fake
+    vehicle). ``poll`` never blocks: with nothing queued it advances ``clock`` (a
+    :class:`~autopilot.loop.clock.SimulatedClock`) by the timeout, as a real wait would.
+    """
+
+    def __init__(self, peer_system: int = 1, system_id: int = 255, component_id: int = 191, clock=None,
+                 on_send: Callable | None = None):
+        self.peer_system = peer_system
+        self.mav = new_codec(system_id, component_id)
+        self.parser = Parser(datagram=True)
+        self.stats = LinkStats(parser=self.parser.stats)
+        self.inbox: deque[bytes] = deque()
+        self.sent: list = []
+        self.clock = clock
+        self.on_send = on_send
+        self._senders: dict[tuple[int, int], object] = {}
+        self._echo = Parser(datagram=True)
+        self.closed = False
+
+    def inject(self, data: bytes) -> None:
+        self.inbox.append(bytes(data))
+
+    def inject_msg(self, msg, system: int = 1, component: int = 1) -> None:
+        key = (system, component)
+        if key not in self._senders:
+            self._senders[key] = new_codec(system, component)
+        self.inject(pack(self._senders[key], msg))
+
+    def poll(self, timeout_s: float) -> bool:
+        if not self.inbox and self.clock is not None:
+            self.clock.advance(max(0.0, timeout_s))
+        return bool(self.inbox)
+
+    def read(self, max_datagrams: int = 1000) -> list:
+        out: list = []
+        for _ in range(min(max_datagrams, len(self.inbox))):
+            data = self.inbox.popleft()
+            self.stats.datagrams_in += 1
+            self.stats.bytes_in += len(data)
+            msgs = self.parser.feed(data)
+            self.stats.messages_in += len(msgs)
+            out.extend(msgs)
+        return out
+
+    def send(self, msg) -> bool:
+        if self.closed:
+            raise LinkIOError("fake link closed")
+        buf = pack(self.mav, msg)
+        (echo,) = self._echo.feed(buf)
+        self.sent.append(echo)
+        self.stats.messages_out += 1
+        self.stats.bytes_out += len(buf)
+        if self.on_send is not None:
+            self.on_send(echo)
+        return True
+
+    def close(self) -> None:
+        self.closed = True
+
+    def sent_of(self, kind: str) -> list:
+        return [m for m in self.sent if m.get_type() == kind]

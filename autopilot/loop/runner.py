@@ -1,0 +1,583 @@
+"""The autopilot loop: read link → hold → mode → pipeline.step → thrust curves → write.
+
+One cycle per control period. ``realtime``: the :class:`Scheduler` wakes the loop
+on absolute deadlines of the loop clock (``time.monotonic_ns``); between
+deadlines the link is read as datagrams arrive (each sample is stamped with its
+arrival time), and the latest sample of each input is held. With
+``align_to_frames`` the deadline grid is shifted once (and again only if it
+drifts) to fall ``align_margin_s`` after the vehicle's frame marker arrives, when
+the vehicle streams it at the loop rate: the measurement is then about a
+millisecond old when the law uses it instead of up to a period (the law's
+tracking degrades quickly with delay: measured, 5 ms ≈ 10× the position error).
+``lockstep``: one cycle per sensor frame of the plant, on a
+:class:`SimulatedClock` set to the frame time (the protocol is in
+:mod:`hil_plant.server`); a wall-clock watchdog notices a silent peer.
+
+Per cycle, in this order:
+
+1. ingest messages from the vehicle's system id (others are counted and
+   dropped); sensor messages are decoded to SI by :mod:`autopilot.codec.mavlink`
+   (rejected values are counted) and held;
+2. the mode machine (:mod:`autopilot.loop.state`) sees which inputs are stale;
+3. in ACTIVE, the measurement ``(η1, R, v1 = Rᵀ v_ned, v2)`` goes through
+   ``pipeline.step``; the per-thruster thrust (N) goes through each thruster's
+   curve to a normalised command; in any other mode the command is neutral;
+4. the vehicle is armed if ACTIVE and not armed yet; HIL_ACTUATOR_CONTROLS is
+   sent (every cycle, also when neutral); HEARTBEAT at 1 Hz; stream requests
+   (SET_MESSAGE_INTERVAL, then REQUEST_DATA_STREAM as a fallback) until the
+   inputs arrive;
+5. one row of the per-cycle log.
+
+Every mode change is sent as STATUSTEXT and printed through ``console``.
+:meth:`Runner.shutdown` (always run, also on error or signal) sends neutral
+commands and a disarm.
+
+Reference time: ``ref_origin = "vehicle"`` evaluates the reference at the
+vehicle's clock (the plant's time in HIL; live, the newest rate sample's
+timestamp plus its age), so HIL runs start where the plant starts; ``"start"``
+counts from the first ACTIVE cycle.
+"""
+from __future__ import annotations
+
+import math
+from collections import Counter, deque
+from dataclasses import asdict, dataclass, field
+from typing import Callable
+
+import numpy as np
+
+from autopilot.codec import mavlink as codec
+from autopilot.codec.mavlink import FRAME_MARKER, MSG_ID, SampleRejected, mavlink2
+from autopilot.loop.clock import NS_PER_S, Clock, MonotonicClock, SimulatedClock
+from autopilot.loop.hold import SampleHold
+from autopilot.loop.scheduler import LoopStats, Scheduler, phase_shift_ns
+from autopilot.loop.state import Mode, StateMachine, Transition
+from autopilot.report import CycleLog
+from mixers import effectiveness_matrix, get_curve
+
+__all__ = ["RunnerConfig", "Runner", "GROUPS", "REQUIRED", "hover_trim_N", "initial_thrust_of"]
+
+GROUPS = {
+    "attitude": ("ATTITUDE_QUATERNION", "ATTITUDE"),
+    "position": ("LOCAL_POSITION_NED",),
+    "rates": ("HIGHRES_IMU", "ATTITUDE_QUATERNION", "ATTITUDE", "SCALED_IMU", "SCALED_IMU2", "SCALED_IMU3", "RAW_IMU"),
+    "depth": ("SCALED_PRESSURE",),
+}
+"""Input groups and the messages that provide them, most preferred first."""
+REQUIRED = ("attitude", "position", "rates")
+STREAMS = ("ATTITUDE_QUATERNION", "LOCAL_POSITION_NED", "HIGHRES_IMU")
+"""What the loop asks the vehicle for (at the loop rate)."""
+DATA_STREAMS = (mavlink2.MAV_DATA_STREAM_EXTRA1, mavlink2.MAV_DATA_STREAM_POSITION, mavlink2.MAV_DATA_STREAM_RAW_SENSORS)
+"""REQUEST_DATA_STREAM fallback: attitude, local position, IMU (ArduSub's grouping)."""
+
+
+@dataclass
+class RunnerConfig:
+    """Loop settings (SI; ids are MAVLink system/component ids).
+
+    Attributes
+    ----------
+    rate_hz : control rate.
+    lockstep : one cycle per plant frame on a simulated clock (else realtime).
+    stale_periods : default staleness limit of every input, in loop periods. Live, a sample is stamped
+        when it arrives; 1.5 periods declares a dead stream stale at the latest at the third cycle after
+        its last message, and tolerates one lost message when the deadlines are aligned to the frames.
+        Raise it for a vehicle that streams slower than the loop rate.
+    staleness_s : per-group overrides (s), groups of :data:`GROUPS`.
+    recover, recover_cycles : FAILSAFE → ACTIVE when inputs resume, after this many good cycles.
+    frame_timeout_s : lockstep: wall time without a new frame before FAILSAFE.
+    exit_on_peer_loss : lockstep: stop the run after a frame timeout (once frames have come).
+    duration_s : stop after this much reference time (None: until stopped).
+    diverge_limit_m : stop when ‖η1 − η_path‖ exceeds this (None: never), as the offline simulator does.
+    stop_on_fault : stop (counted as divergence) when the pipeline reports a fault, as the offline simulator does;
+        otherwise a fault means FAILSAFE.
+    """
+
+    rate_hz: float = 100.0
+    lockstep: bool = False
+    system_id: int = 255
+    component_id: int = mavlink2.MAV_COMP_ID_ONBOARD_COMPUTER
+    vehicle_system: int = 1
+    vehicle_component: int = 1
+    stale_periods: float = 1.5
+    staleness_s: dict = field(default_factory=dict)
+    recover: bool = True
+    recover_cycles: int = 5
+    arm: bool = True
+    duration_s: float | None = None
+    frame_timeout_s: float = 1.0
+    exit_on_peer_loss: bool = False
+    max_datagrams_per_cycle: int = 2000
+    request_retry_s: float = 2.0
+    diverge_limit_m: float | None = None
+    stop_on_fault: bool = False
+    ref_origin: str = "vehicle"
+    align_to_frames: bool = True
+    align_margin_s: float = 0.001
+
+    def __post_init__(self) -> None:
+        if not 1.0 <= self.rate_hz <= 10000.0:
+            raise ValueError(f"rate_hz must be in [1, 10000] (got {self.rate_hz})")
+        if self.ref_origin not in ("vehicle", "start"):
+            raise ValueError(f"ref_origin must be 'vehicle' or 'start' (got {self.ref_origin!r})")
+        unknown = set(self.staleness_s) - set(GROUPS)
+        if unknown:
+            raise ValueError(f"staleness_s: unknown inputs {sorted(unknown)} (known: {', '.join(GROUPS)})")
+
+    def staleness(self) -> dict[str, float]:
+        d = {g: self.stale_periods / self.rate_hz for g in GROUPS}
+        d["depth"] = max(d["depth"], 1.0)
+        d.update(self.staleness_s)
+        return d
+
+
+def _curve_groups(thrusters) -> list[tuple[object, np.ndarray]]:
+    """Thrusters that share a curve and limits, as ``(curve, indices)`` (one array call per group)."""
+    groups: dict[tuple, list[int]] = {}
+    for i, t in enumerate(thrusters):
+        groups.setdefault((t.curve, t.max_forward_N, t.max_reverse_N), []).append(i)
+    return [(get_curve(name, max_forward_N=fwd, max_reverse_N=rev), np.array(idx))
+            for (name, fwd, rev), idx in groups.items()]
+
+
+def hover_trim_N(vehicle) -> np.ndarray:
+    """Least-squares thrust (N, per thruster) holding the net weight at level attitude, within limits.
+
+    The same computation as the plant's ``ThrusterBank.trim([0, 0, −(m g − b), 0, 0, 0])``
+    (nominal thruster gains), from the autopilot's own vehicle model.
+    """
+    E = effectiveness_matrix(vehicle.thrusters)
+    f = np.linalg.pinv(E) @ np.array([0.0, 0.0, -vehicle.net_weight_N, 0.0, 0.0, 0.0])
+    lower = -np.array([t.max_reverse_N for t in vehicle.thrusters])
+    upper = np.array([t.max_forward_N for t in vehicle.thrusters])
+    return np.clip(f, lower, upper)
+
+
+def initial_thrust_of(scenario, vehicle) -> np.ndarray | None:
+    """The scenario's thrust at t = 0: :func:`hover_trim_N` for ``[initial] thrusters = "trim"``, else None."""
+    return hover_trim_N(vehicle) if getattr(scenario.initial, "thrusters", "off") == "trim" else None
+
+
+class Runner:
+    """The loop (see the module docstring).
+
+    Parameters
+    ----------
+    link : :class:`autopilot.io.mavlink_link.Link`
+    pipeline : :class:`autopilot.pipeline.ControlPipeline` with thruster actuators.
+    vehicle : the autopilot's vehicle (thruster curves and channels).
+    config : :class:`RunnerConfig`
+    clock : loop clock (default: monotonic live, simulated in lockstep).
+    watchdog : wall clock for the lockstep frame timeout and heartbeats (default: monotonic).
+    console : called with each announcement (e.g. print to stderr).
+    initial_thrust_N : what the thrusters produce when the loop first goes ACTIVE (N, per thruster;
+        e.g. :func:`hover_trim_N` for a simulated flying start); None = zero. After FAILSAFE it is zero.
+    """
+
+    def __init__(self, link, pipeline, vehicle, config: RunnerConfig, clock: Clock | None = None,
+                 watchdog: Clock | None = None, console: Callable[[str], None] | None = None,
+                 initial_thrust_N: np.ndarray | None = None):
+        self.link = link
+        self.pipeline = pipeline
+        self.cfg = config
+        self.period_ns = round(NS_PER_S / config.rate_hz)
+        self.dt = 1.0 / config.rate_hz
+        self.clock = clock or (SimulatedClock() if config.lockstep else MonotonicClock())
+        self.watchdog = watchdog or MonotonicClock()
+        self.console = console
+        thr = vehicle.thrusters
+        self.curves = _curve_groups(thr)
+        self.channels = [t.channel for t in thr]
+        self.hold = SampleHold(GROUPS, config.staleness(), required=REQUIRED)
+        self.sm = StateMachine(config.recover, config.recover_cycles)
+        self.counters: Counter = Counter()
+        self.log = CycleLog(len(thr))
+        self.loop_stats = LoopStats()
+        self.events: list[tuple[float, str]] = []
+        self.vehicle_seen = False
+        self.vehicle_armed = False
+        self.diverged_at_s: float | None = None
+        self._stop = False
+        self._shut = False
+        self._t0_ref: float | None = None  # ref_origin "start"
+        self._frame_t: float | None = None  # lockstep: time of the frame being answered
+        self._last_cmd = None
+        self._pending: deque = deque()
+        self._next_hb_ns: int | None = None
+        self._next_req_ns: int | None = None
+        self._req_attempts = 0
+        self._interval_ack: list[int] = []
+        self._last_arm_ns: int | None = None
+        self._stop_when: Callable[[], bool] | None = None
+        n = len(thr)
+        self._thrust_on_activate = np.zeros(n) if initial_thrust_N is None else np.asarray(initial_thrust_N, float)
+        self._markers: deque = deque(maxlen=16)  # arrival times of the vehicle's frame marker (ns)
+        self._aligned = False
+        self._gate_on_phase = False  # realtime loop with align_to_frames: wait for the phase (≤ 1 s)
+        self._unaligned_cycles = 0
+
+    # ---------------------------------------------------------------- public
+
+    @property
+    def mode(self) -> Mode:
+        return self.sm.mode
+
+    def request_stop(self) -> None:
+        """Ask the loop to end after the current cycle (safe from a signal handler)."""
+        self._stop = True
+
+    def run(self, progress: Callable[[float], None] | None = None,
+            stop_when: Callable[[], bool] | None = None) -> None:
+        """Run until stopped, the duration is reached, divergence, or ``stop_when()`` is true
+        (checked while waiting for frames and every realtime cycle); always ends with :meth:`shutdown`.
+
+        ``progress(t_ref)`` is called every 100 cycles.
+        """
+        self._stop_when = stop_when
+        try:
+            if self.cfg.lockstep:
+                self._run_lockstep(progress)
+            else:
+                self._run_realtime(progress)
+        finally:
+            self.shutdown()
+
+    def cycle(self, wake=None) -> None:
+        """One realtime cycle at the clock's current time (tests drive this directly)."""
+        now_ns = self.clock.now_ns()
+        now_s = now_ns / NS_PER_S
+        for m in self.link.read(self.cfg.max_datagrams_per_cycle):
+            self._ingest(m, now_s, now_ns)
+        self._housekeeping(now_ns)
+        self._control(now_ns, self._vehicle_time(now_s), wake)
+
+    def shutdown(self) -> None:
+        """Neutral commands (three times, against datagram loss), disarm, announce. Idempotent."""
+        if self._shut:
+            return
+        self._shut = True
+        t = self._command_time(self.clock.now_ns() / NS_PER_S)
+        neutral = codec.encode_actuator_controls(t, [0.0] * codec.N_CONTROLS, False, self.cfg.lockstep)
+        try:
+            for _ in range(3):
+                self.link.send(neutral)
+            if self.cfg.arm and self.vehicle_seen:
+                self.link.send(codec.arm_disarm(self.cfg.vehicle_system, self.cfg.vehicle_component, False))
+            self._announce("autopilot stopped: neutral thrust, disarm sent", mavlink2.MAV_SEVERITY_NOTICE)
+        except Exception as exc:  # the link may be what failed; the console still says so
+            self._console(f"shutdown: could not send neutral commands: {exc}")
+
+    def summary(self) -> dict:
+        st = self.link.stats
+        return {"mode": self.mode.name, "cycles": self.log.n, "messages_in": st.messages_in,
+                "messages_out": st.messages_out, "counters": dict(self.counters), "link": st.as_dict(),
+                "loop": self.loop_stats.summary(self.cfg.rate_hz), "events": self.events,
+                "diverged_at_s": self.diverged_at_s, "config": asdict(self.cfg)}
+
+    # ---------------------------------------------------------------- loops
+
+    def _run_realtime(self, progress) -> None:
+        sched = Scheduler(self.clock, self.period_ns, self.loop_stats)
+        self._gate_on_phase = self.cfg.align_to_frames
+        wake = sched.start()
+        while not self._stop:
+            if self._stop_when is not None and self._stop_when():
+                break
+            self.cycle(wake)
+            if progress is not None and self.log.n % 100 == 0:
+                progress(self._last_t_ref())
+            if self._done(self._vehicle_time(self.clock.now_ns() / NS_PER_S)):
+                break
+            if self.cfg.align_to_frames and (self.sm.mode is not Mode.ACTIVE or self.log.n % 25 == 0):
+                self._align(sched)
+            wake = sched.wait_next(idle=self._idle)
+
+    def _idle(self, deadline_ns: int) -> None:
+        """Receive until shortly before ``deadline_ns``, stamping samples with their arrival time."""
+        guard = 200_000  # ns left for the final sleep, so that the wake-up is on time
+        while not self._stop:
+            now = self.clock.now_ns()
+            remaining = deadline_ns - guard - now
+            if remaining <= 0:
+                return
+            if self.link.poll(remaining / NS_PER_S):
+                msgs = self.link.read(self.cfg.max_datagrams_per_cycle)
+                now = self.clock.now_ns()
+                for m in msgs:
+                    self._ingest(m, now / NS_PER_S, now)
+
+    def _align(self, sched: Scheduler) -> None:
+        """Shift the deadline grid to fall ``align_margin_s`` after the frame marker arrives (see module doc).
+
+        Until this has been decided (aligned, or nothing to align to), the loop stays in
+        WAIT_SENSORS, so that the grid never moves in the first seconds of flight.
+        """
+        if sched.next_deadline_ns is None:
+            return
+        delta = phase_shift_ns(list(self._markers), sched.next_deadline_ns, self.period_ns,
+                               round(self.cfg.align_margin_s * NS_PER_S),
+                               tolerance_ns=2_000_000 if self._aligned and self.sm.mode is Mode.ACTIVE else 500_000)
+        if delta is None:
+            self._aligned |= len(self._markers) >= 8  # markers, but not at the loop rate: nothing to align to
+            return
+        self._aligned = True
+        if delta:
+            sched.shift(delta)
+            self.counters["realignments"] += 1
+
+    def _run_lockstep(self, progress) -> None:
+        got_frames = False
+        while not self._stop:
+            t = self._next_frame()
+            if t is None:
+                if self._stop:
+                    break
+                self.counters["frame_timeouts"] += 1
+                if self.sm.mode is Mode.ACTIVE:
+                    self._transition(self.sm.fail(f"no sensor frame for {self.cfg.frame_timeout_s:g} s"))
+                    self._send_controls(np.zeros(len(self.channels)), False)
+                if self.cfg.exit_on_peer_loss and got_frames:
+                    break
+                continue
+            got_frames = True
+            self._housekeeping(self.watchdog.now_ns())
+            self._control(self.clock.now_ns(), t, None)
+            if progress is not None and self.log.n % 100 == 0:
+                progress(self._last_t_ref())
+            if self._done(t):
+                break
+
+    def _done(self, t_vehicle: float | None) -> bool:
+        if self.diverged_at_s is not None:
+            return True
+        d = self.cfg.duration_s
+        t = self._ref_time(t_vehicle)
+        return d is not None and t >= d - 1.5 * self.dt  # the cycle at d − dt is the last (as the offline simulator's)
+
+    def _last_t_ref(self) -> float | None:
+        return self.log.last("t_ref")
+
+    def _next_frame(self) -> float | None:
+        """Lockstep: ingest until a new frame marker; its time (s), or None after the timeout."""
+        start = self.watchdog.now_ns()
+        limit = round(self.cfg.frame_timeout_s * NS_PER_S)
+        while not self._stop:
+            while self._pending:
+                m = self._pending.popleft()
+                if m.get_type() == FRAME_MARKER and m.get_srcSystem() == self.cfg.vehicle_system:
+                    t = codec.frame_time_s(m)
+                    if self._frame_t is not None and t <= self._frame_t:
+                        if t == self._frame_t and self._last_cmd is not None:
+                            self.counters["duplicate_frames"] += 1
+                            self.link.send(self._last_cmd)  # our answer was lost: repeat it
+                        else:
+                            self.counters["rejected_time_backwards"] += 1
+                        continue
+                    self._frame_t = t
+                    if isinstance(self.clock, SimulatedClock):
+                        self.clock.set_ns(round(t * NS_PER_S))
+                    self._ingest(m, t)
+                    return t
+                self._ingest(m, self.clock.now_ns() / NS_PER_S)
+            waited = self.watchdog.now_ns() - start
+            if waited >= limit:
+                return None
+            if self._stop_when is not None and self._stop_when():
+                self._stop = True
+                return None
+            self._housekeeping(self.watchdog.now_ns())
+            if self.link.poll(min(0.05, (limit - waited) / NS_PER_S)):
+                self._pending.extend(self.link.read(self.cfg.max_datagrams_per_cycle))
+        return None
+
+    # ---------------------------------------------------------------- input
+
+    def _ingest(self, m, now_s: float, now_ns: int | None = None) -> None:
+        c = self.counters
+        if m.get_srcSystem() != self.cfg.vehicle_system:
+            c["foreign_system"] += 1
+            return
+        kind = m.get_type()
+        self.vehicle_seen = True
+        if kind == "HEARTBEAT":
+            if m.get_srcComponent() == self.cfg.vehicle_component:  # not a camera's or gimbal's heartbeat
+                self.vehicle_armed = bool(m.base_mode & mavlink2.MAV_MODE_FLAG_SAFETY_ARMED)
+            return
+        if kind == "COMMAND_ACK":
+            self._on_ack(m)
+            return
+        if not self.hold.accepts(kind):
+            c["ignored"] += 1
+            return
+        try:
+            s = codec.decode_sensor(m)
+            if s is None:
+                c["ignored"] += 1
+                return
+            if self.cfg.lockstep:
+                self.hold.put(kind, s, s.time_s, self._frame_t)
+            else:
+                vnow = None if self.sm.mode is not Mode.ACTIVE else self._vehicle_time(now_s)
+                self.hold.put(kind, s, now_s, vnow)
+                if kind == FRAME_MARKER and now_ns is not None:
+                    self._markers.append(now_ns)
+        except SampleRejected as e:
+            c["rejected_" + e.reason] += 1
+            return
+        c["samples"] += 1
+
+    def _on_ack(self, m) -> None:
+        if m.command == mavlink2.MAV_CMD_COMPONENT_ARM_DISARM and m.result == mavlink2.MAV_RESULT_ACCEPTED:
+            self.vehicle_armed = self.sm.mode is Mode.ACTIVE
+        elif m.command == mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL:
+            self._interval_ack.append(m.result)
+            if m.result != mavlink2.MAV_RESULT_ACCEPTED:
+                self.counters["interval_refused"] += 1
+
+    def _vehicle_time(self, now_s: float) -> float | None:
+        """Vehicle time (s): the frame time in lockstep; live, the newest fresh rate sample's
+        time plus its age (so it follows the vehicle's clock, also when that clock starts late)."""
+        if self.cfg.lockstep:
+            return self._frame_t
+        h = self.hold.best("rates", now_s)
+        return None if h is None else h.time_s + (now_s - h.stamp_s)
+
+    def _measurement(self, now_s: float):
+        att = self.hold.best("attitude", now_s).sample
+        pos = self.hold.best("position", now_s).sample
+        rate = self.hold.best("rates", now_s).sample
+        return pos.pos_ned_m, att.R, codec.body_velocity(att.R, pos.vel_ned_mps), rate.rate_body_radps
+
+    # ---------------------------------------------------------------- control and output
+
+    def _control(self, now_ns: int, t_vehicle: float | None, wake) -> None:
+        wall0 = self.watchdog.now_ns()
+        now_s = now_ns / NS_PER_S
+        missing = self.hold.missing(now_s)
+        if t_vehicle is None and not missing:
+            missing = ["vehicle time"]
+        if self._gate_on_phase and not self._aligned and not missing and self.sm.mode is Mode.WAIT_SENSORS:
+            self._unaligned_cycles += 1
+            if self._unaligned_cycles < self.cfg.rate_hz:  # at most 1 s (a vehicle without the marker)
+                missing = ["frame phase"]
+        self._transition(self.sm.update(missing))
+        row = self.log.row()
+        n = len(self.channels)
+        u = np.zeros(n)
+        active = self.sm.mode is Mode.ACTIVE
+        if active and self._t0_ref is None:
+            self._t0_ref = t_vehicle
+        t_ref = self._ref_time(t_vehicle)
+        if active:
+            eta1, R, v1, v2 = self._measurement(now_s)
+            row["input_age_us"][0] = 1e6 * (now_s - min(self.hold.best(g, now_s).stamp_s for g in REQUIRED))
+            out = self.pipeline.step(t_ref, eta1, R, v1, v2)
+            if out.fault is not None:
+                self._transition(self.sm.fail(f"pipeline fault: {out.fault}"))
+                active = False
+                if self.cfg.stop_on_fault:
+                    self.diverged_at_s = t_ref
+            else:
+                d = out.diag
+                row["e_norms"][:] = (math.sqrt(float(d.e1 @ d.e1)), math.sqrt(float(d.e2 @ d.e2)),
+                                     math.sqrt(float(d.e3 @ d.e3)))
+                row["wrench"][:] = out.wrench
+                row["thrust_N"][:] = out.thrust_N
+                row["saturated_any"][0] = bool(out.saturated.any())
+                row["eta1"][:] = eta1
+                row["R"][:] = R.ravel()
+                row["v1"][:] = v1
+                row["v2"][:] = v2
+                row["stepped"][0] = 1.0
+                for curve, idx in self.curves:  # newtons → normalised (wire units) through each thruster's curve
+                    u[idx] = curve.thrust_to_normalised(out.thrust_N[idx])
+                limit = self.cfg.diverge_limit_m
+                if limit is not None:
+                    path = getattr(self.pipeline, "path", None)
+                    dp = eta1 - (path(t_ref)[0] if path is not None else out.ref.eta_d)
+                    if not math.sqrt(float(dp @ dp)) < limit:
+                        self.diverged_at_s = t_ref
+                        self._announce(f"diverged at t = {t_ref:.2f} s: stopping", mavlink2.MAV_SEVERITY_CRITICAL)
+        if active and self.cfg.arm and not self.vehicle_armed and self.vehicle_seen:
+            if self._last_arm_ns is None or now_ns - self._last_arm_ns >= NS_PER_S // 2:
+                self._last_arm_ns = now_ns
+                self.link.send(codec.arm_disarm(self.cfg.vehicle_system, self.cfg.vehicle_component, True))
+                self.counters["arm_requests"] += 1
+        self._send_controls(u, active, t_vehicle)
+        row["controls"][:] = u
+        row["t_clock"][0] = now_s
+        row["t_ref"][0] = t_ref
+        row["mode"][0] = int(self.sm.mode)
+        if wake is not None:
+            row["jitter_us"][0] = wake.jitter_ns / 1e3
+            row["overrun"][0] = float(wake.overrun)
+        row["compute_us"][0] = (self.watchdog.now_ns() - wall0) / 1e3  # wall time, also in lockstep
+
+    def _ref_time(self, t_vehicle: float | None) -> float:
+        """Reference time (s) from vehicle time; NaN while unknown (logged only, never sent)."""
+        if t_vehicle is None:
+            return math.nan
+        if self.cfg.ref_origin == "start":
+            return math.nan if self._t0_ref is None else t_vehicle - self._t0_ref
+        return t_vehicle
+
+    def _command_time(self, now_s: float, t_vehicle: float | None = None) -> float:
+        if self.cfg.lockstep:
+            return self._frame_t or 0.0
+        t = t_vehicle if t_vehicle is not None else self._vehicle_time(now_s)
+        return max(0.0, t if t is not None else now_s)
+
+    def _send_controls(self, u: np.ndarray, armed: bool, t_vehicle: float | None = None) -> None:
+        controls = codec.controls_by_channel(u, self.channels)
+        t = self._command_time(self.clock.now_ns() / NS_PER_S, t_vehicle)
+        msg = codec.encode_actuator_controls(t, controls, armed, self.cfg.lockstep)
+        self._last_cmd = msg
+        self.link.send(msg)
+
+    def _housekeeping(self, now_ns: int) -> None:
+        """HEARTBEAT at 1 Hz; stream requests while an input is missing (on the given clock)."""
+        if self._next_hb_ns is None or now_ns >= self._next_hb_ns:
+            self._next_hb_ns = now_ns + NS_PER_S
+            status = {Mode.WAIT_SENSORS: mavlink2.MAV_STATE_STANDBY, Mode.ACTIVE: mavlink2.MAV_STATE_ACTIVE,
+                      Mode.FAILSAFE: mavlink2.MAV_STATE_CRITICAL}[self.sm.mode]
+            self.link.send(codec.heartbeat(mavlink2.MAV_TYPE_ONBOARD_CONTROLLER, status))
+        if not self.vehicle_seen or self.sm.mode is Mode.ACTIVE:
+            return
+        if self._next_req_ns is not None and now_ns < self._next_req_ns:
+            return
+        self._next_req_ns = now_ns + round(self.cfg.request_retry_s * NS_PER_S)
+        vs, vc = self.cfg.vehicle_system, self.cfg.vehicle_component
+        interval_us = 1e6 / self.cfg.rate_hz
+        for name in STREAMS:
+            self.link.send(codec.set_message_interval(vs, vc, MSG_ID[name], interval_us))
+        self.counters["interval_requests"] += 1
+        refused = any(r != mavlink2.MAV_RESULT_ACCEPTED for r in self._interval_ack)
+        if self._req_attempts >= 1 and (refused or len(self._interval_ack) < len(STREAMS)):
+            for sid in DATA_STREAMS:
+                self.link.send(codec.request_data_stream(vs, vc, sid, round(self.cfg.rate_hz), True))
+            self.counters["data_stream_requests"] += 1
+        self._req_attempts += 1
+
+    # ---------------------------------------------------------------- announcements
+
+    def _transition(self, tr: Transition | None) -> None:
+        if tr is None:
+            return
+        if tr.new is Mode.ACTIVE and hasattr(self.pipeline, "set_thrust_state"):
+            # The pipeline's thrust model starts from what the thrusters produce now:
+            # the configured initial thrust the first time, zero after a FAILSAFE (neutral sent).
+            self.pipeline.set_thrust_state(self._thrust_on_activate)
+            self._thrust_on_activate = np.zeros_like(self._thrust_on_activate)
+        sev = {Mode.ACTIVE: mavlink2.MAV_SEVERITY_INFO, Mode.FAILSAFE: mavlink2.MAV_SEVERITY_CRITICAL,
+               Mode.WAIT_SENSORS: mavlink2.MAV_SEVERITY_NOTICE}[tr.new]
+        self._announce(tr.text(), sev)
+
+    def _announce(self, text: str, severity: int) -> None:
+        t = self.clock.now_ns() / NS_PER_S
+        self.events.append((t, text))
+        self.link.send(codec.statustext(severity, text))
+        self._console(f"t={t:.3f} s {text}")
+
+    def _console(self, text: str) -> None:
+        if self.console is not None:
+            self.console(text)

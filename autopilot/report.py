@@ -1,0 +1,169 @@
+"""Run summaries and the metrics table, from the autopilot's and the plant's logs.
+
+The autopilot's per-cycle log (:class:`CycleLog`) is written and read here. The
+summary has the keys of ``tools/sim.py --json`` (same definitions, from
+:mod:`autopilot.metrics`): UB and RMSE of ‖e1‖, ‖e2‖, ‖e3‖ from the autopilot's
+per-cycle log (the cycles in which the law ran), position errors
+``‖η1_true − η_d‖`` and the time to converge from the plant's truth log, plus
+the HIL keys ``messages_in``, ``messages_out``, ``loop`` and ``run_dir``.
+"""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from autopilot.metrics import rmse, time_to_converge, ultimate_bound
+
+__all__ = ["CycleLog", "summarize", "format_table", "load_cycles", "DIVERGE_POS_ERR_M"]
+
+DIVERGE_POS_ERR_M = 1e3
+"""A position error at or above this counts as divergence (as in :func:`autopilot.offline.simulate`)."""
+
+
+class CycleLog:
+    """The autopilot's per-cycle log (schema ``autopilot_cycles/1``), written as ``autopilot.npz``.
+
+    One row per loop cycle. Columns: ``t_clock`` (loop clock, s), ``t_ref`` (reference
+    time, s), ``mode`` (0 WAIT_SENSORS, 1 ACTIVE, 2 FAILSAFE), ``stepped`` (1 if the law
+    ran), ``e_norms`` (‖e1‖, ‖e2‖, ‖e3‖), ``wrench`` (5, N and N·m, body), ``thrust_N``
+    and ``controls`` (per thruster: N, normalised as sent), ``saturated_any``, the law's
+    inputs ``eta1`` (NED m), ``R`` (row-major body→NED), ``v1`` (m/s), ``v2`` (rad/s),
+    ``jitter_us``, ``overrun``, ``compute_us`` (wall time of the cycle's work) and
+    ``input_age_us`` (age of the oldest input the law used).
+    """
+
+    SCHEMA = "autopilot_cycles/1"
+
+    def __init__(self, n_thrusters: int):
+        self.widths = {"t_clock": 1, "t_ref": 1, "mode": 1, "stepped": 1, "e_norms": 3, "wrench": 5,
+                       "thrust_N": n_thrusters, "controls": n_thrusters, "saturated_any": 1, "eta1": 3, "R": 9,
+                       "v1": 3, "v2": 3, "jitter_us": 1, "overrun": 1, "compute_us": 1, "input_age_us": 1}
+        self._cap = 1024
+        self._a = {k: np.zeros((self._cap, w)) for k, w in self.widths.items()}
+        self.n = 0
+
+    def row(self) -> dict[str, np.ndarray]:
+        """Views on a fresh zeroed row to fill in."""
+        if self.n == self._cap:
+            self._cap *= 2
+            for k, a in self._a.items():
+                b = np.zeros((self._cap, a.shape[1]))
+                b[: self.n] = a
+                self._a[k] = b
+        i = self.n
+        self.n += 1
+        return {k: a[i] for k, a in self._a.items()}
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        return {k: (a[: self.n, 0] if a.shape[1] == 1 else a[: self.n]).copy() for k, a in self._a.items()}
+
+    def last(self, key: str) -> float | None:
+        """Latest value of a one-wide column (None before the first row)."""
+        return float(self._a[key][self.n - 1, 0]) if self.n else None
+
+    def save(self, path, meta: dict) -> None:
+        np.savez(path, schema=self.SCHEMA, meta=json.dumps(meta), **self.arrays())
+
+
+def load_cycles(path: str | Path) -> tuple[dict[str, np.ndarray], dict]:
+    """``(arrays, meta)`` of an autopilot per-cycle log (``autopilot_cycles/1``)."""
+    with np.load(path, allow_pickle=False) as z:
+        schema = str(z["schema"])
+        if schema != CycleLog.SCHEMA:
+            raise ValueError(f"{path}: schema {schema!r}, expected {CycleLog.SCHEMA!r}")
+        return {k: z[k] for k in z.files if k not in ("schema", "meta")}, json.loads(str(z["meta"]))
+
+
+def _floats(a) -> list[float]:
+    return [float(v) for v in a]
+
+
+def summarize(cycles: dict[str, np.ndarray], truth: dict[str, np.ndarray] | None, *, scenario: str,
+              controller: str, rate_hz: float, duration_s: float, wall_s: float, weights_within_bounds: bool,
+              loop: dict, messages_in: int, messages_out: int, diverged_at_s: float | None = None,
+              run_dir: str | None = None) -> dict:
+    """The run's summary dict (see the module docstring).
+
+    Parameters
+    ----------
+    cycles : autopilot per-cycle arrays (:class:`autopilot.loop.runner.CycleLog`).
+    truth : plant truth arrays (:mod:`hil_plant.truth_log`), or None when there is no plant log.
+    loop : the runner's loop statistics (``rate_hz``, ``overruns``, ``jitter_p50_us``, ``jitter_p99_us``…).
+    """
+    stepped = cycles["stepped"] > 0.5
+    en = cycles["e_norms"][stepped]
+    wrench = cycles["wrench"][stepped]
+    n = en.shape[0]
+    pe = np.zeros(0)
+    t_truth = np.zeros(0)
+    if truth is not None and n:
+        t_last = float(cycles["t_ref"][stepped][-1])
+        keep = truth["t"] <= t_last + 0.5 / rate_hz
+        t_truth = truth["t"][keep]
+        pe = np.linalg.norm(truth["x"][keep, 0:3] - truth["eta_d"][keep], axis=1)
+        bad = np.nonzero(~(pe < DIVERGE_POS_ERR_M))[0]
+        if bad.size and diverged_at_s is None:
+            diverged_at_s = float(t_truth[bad[0]])
+    ttc = time_to_converge(t_truth, pe) if pe.size else None
+    out = {
+        "scenario": scenario,
+        "controller": controller,
+        "duration_s": float(duration_s),
+        "rate_hz": float(rate_hz),
+        "ub": _floats(ultimate_bound(en)) if n else [None] * 3,
+        "rmse": _floats(rmse(en)) if n else [None] * 3,
+        "max_pos_err_last_half_m": float(ultimate_bound(pe)) if pe.size else None,
+        "max_abs_T_N": _floats(np.abs(wrench[:, :2]).max(axis=0)) if n else [None, None],
+        "max_abs_tau_Nm": _floats(np.abs(wrench[:, 2:]).max(axis=0)) if n else [None] * 3,
+        "weights_within_bounds": bool(weights_within_bounds),
+        "diverged_at_s": diverged_at_s,
+        "converged": bool(diverged_at_s is None and ttc is not None),
+        "time_to_converge_s": ttc,
+        "wall_s": float(wall_s),
+        "rtf": (duration_s / wall_s) if wall_s > 0 else None,
+        "actuators": "thrusters",
+    }
+    if n:
+        out["thruster_saturation_fraction"] = float(np.mean(cycles["saturated_any"][stepped] > 0.5))
+    if truth is not None and truth["thrust_N"].shape[0]:
+        out["max_abs_thrust_N"] = _floats(np.abs(truth["thrust_N"]).max(axis=0))
+    out["messages_in"] = int(messages_in)
+    out["messages_out"] = int(messages_out)
+    out["loop"] = {k: loop[k] for k in ("rate_hz", "overruns", "jitter_p50_us", "jitter_p99_us")}
+    out["run_dir"] = run_dir
+    return out
+
+
+def _fmt(values, spec: str) -> str:
+    return ", ".join("-" if v is None else format(v, spec) for v in values)
+
+
+def format_table(s: dict) -> str:
+    """The metrics table of ``tools/sim.py``, plus the HIL lines when present."""
+    lines = [
+        f"scenario {s['scenario']}  controller {s['controller']}  {s['duration_s']:.0f} s at {s['rate_hz']:.0f} Hz",
+        "",
+        "| metric | ‖e1‖ (m) | ‖e2‖ (m/s) | ‖e3‖ (rad/s) |",
+        "|---|---|---|---|",
+        "| UB (max, last half) | " + " | ".join("-" if v is None else f"{v:.4g}" for v in s["ub"]) + " |",
+        "| RMSE (whole run) | " + " | ".join("-" if v is None else f"{v:.4g}" for v in s["rmse"]) + " |",
+        "",
+        "max position error, last half: "
+        + ("-" if s["max_pos_err_last_half_m"] is None else f"{s['max_pos_err_last_half_m']:.4g} m"),
+        f"max |T| (N): {_fmt(s['max_abs_T_N'], '.1f')}   max |tau| (N·m): {_fmt(s['max_abs_tau_Nm'], '.1f')}",
+        f"weights within bounds: {s['weights_within_bounds']}   "
+        f"wall {s['wall_s']:.1f} s ({(s['rtf'] or 0):.0f}x real time)",
+    ]
+    if s.get("diverged_at_s") is not None:
+        lines.append(f"DIVERGED at t = {s['diverged_at_s']:.2f} s")
+    if "messages_in" in s:
+        lp = s["loop"]
+        loop = (f"loop {lp['rate_hz']:.0f} Hz lockstep (simulated clock: no jitter)" if s.get("mode") == "lockstep"
+                else f"loop {lp['rate_hz']:.0f} Hz, overruns {lp['overruns']}, jitter p50 {lp['jitter_p50_us']:.0f} µs, "
+                     f"p99 {lp['jitter_p99_us']:.0f} µs")
+        lines.append(f"messages in {s['messages_in']}, out {s['messages_out']}   {loop}")
+    if s.get("run_dir"):
+        lines.append(f"run directory: {s['run_dir']}")
+    return "\n".join(lines)

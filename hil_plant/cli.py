@@ -1,0 +1,89 @@
+"""``hil-plant``: the HIL plant as a MAVLink vehicle (see :mod:`hil_plant.server`).
+
+Examples
+--------
+    hil-plant --scenario paper-helix --url udpout:127.0.0.1:14550 --mode lockstep --run-dir runs/x
+    hil-plant --mode realtime --stream ATTITUDE=50 --latency-ms 20 --dropout 0.05
+
+Exit status: 0 done or stopped, 2 bad arguments or configuration, 3 the plant
+state diverged, 4 the autopilot went silent (``--on-peer-loss exit``).
+"""
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+
+from autopilot.config import ConfigError, builtin_scenarios
+from hil_plant.server import PlantConfig, PlantServer
+from hil_plant.vehicle_link import DEFAULT_STREAM_HZ, LinkSetupError
+
+
+def _stream(text: str) -> tuple[str, float]:
+    name, sep, hz = text.partition("=")
+    if not sep:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected NAME=HZ")
+    name = name.strip().upper()
+    if name not in DEFAULT_STREAM_HZ:
+        raise argparse.ArgumentTypeError(f"{name!r}: unknown stream (known: {', '.join(DEFAULT_STREAM_HZ)})")
+    try:
+        return name, float(hz)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: rate {hz!r} is not a number") from None
+
+
+def parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="hil-plant", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--scenario", default="paper-helix", help=f"built-in ({', '.join(builtin_scenarios())}) or TOML path")
+    ap.add_argument("--vehicle", default=None, help="vehicle name or TOML path (default: the scenario's)")
+    ap.add_argument("--url", default="udpout:127.0.0.1:14550", help="udpout:HOST:PORT (default) or udpin:HOST:PORT")
+    ap.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep")
+    ap.add_argument("--duration", type=float, default=None, metavar="S", help="plant time to run (default: scenario's)")
+    ap.add_argument("--rate", type=float, default=None, metavar="HZ", help="frame (control) rate (default: scenario's)")
+    ap.add_argument("--run-dir", default=None, help="write truth.npz here")
+    ap.add_argument("--system-id", type=int, default=1)
+    ap.add_argument("--component-id", type=int, default=1)
+    ap.add_argument("--substep-hz", type=float, default=1000.0, help="realtime integration rate")
+    ap.add_argument("--stream", type=_stream, action="append", default=[], metavar="NAME=HZ",
+                    help="stream rate (0 = off); repeatable")
+    ap.add_argument("--latency-ms", type=float, default=0.0, help="sensor latency (default 0)")
+    ap.add_argument("--dropout", type=float, default=0.0, help="probability of dropping each sensor message")
+    ap.add_argument("--esc-timeout", type=float, default=0.2, metavar="S", help="thrusters stop without commands")
+    ap.add_argument("--resend", type=float, default=0.1, metavar="S", help="lockstep: resend an unanswered frame")
+    ap.add_argument("--peer-timeout", type=float, default=5.0, metavar="S", help="lockstep: autopilot silent")
+    ap.add_argument("--on-peer-loss", choices=("wait", "exit"), default="wait")
+    ap.add_argument("--depth-at-origin", type=float, default=50.0, metavar="M",
+                    help="depth of the NED origin below the surface (for SCALED_PRESSURE)")
+    ap.add_argument("--exit-with-parent", action="store_true", help="stop when the parent process exits")
+    ap.add_argument("--no-wait-arm", action="store_true",
+                    help="realtime: start the clock at once (default: hold at t = 0 until armed and commanded)")
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parser().parse_args(argv)
+    try:
+        cfg = PlantConfig(
+            scenario=args.scenario, vehicle=args.vehicle, url=args.url, mode=args.mode, duration_s=args.duration,
+            rate_hz=args.rate, run_dir=args.run_dir, system_id=args.system_id, component_id=args.component_id,
+            substep_hz=args.substep_hz, stream_hz=dict(args.stream), latency_s=args.latency_ms / 1e3,
+            dropout=args.dropout, esc_timeout_s=args.esc_timeout, resend_s=args.resend,
+            peer_timeout_s=args.peer_timeout, on_peer_loss=args.on_peer_loss,
+            depth_at_origin_m=args.depth_at_origin, exit_with_parent=args.exit_with_parent,
+            wait_for_arm=not args.no_wait_arm)
+        server = PlantServer(cfg)
+    except (ConfigError, LinkSetupError) as exc:
+        print(f"hil-plant: error: {exc}", file=sys.stderr)
+        return 2
+
+    def _stop(signum, frame):
+        server.request_stop()
+
+    signal.signal(signal.SIGTERM, _stop)
+    signal.signal(signal.SIGINT, _stop)
+    return server.run()
+
+
+if __name__ == "__main__":
+    sys.exit(main())

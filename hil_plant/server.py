@@ -1,0 +1,422 @@
+"""The HIL plant process: integrate the vehicle, speak MAVLink as a vehicle.
+
+The plant mirrors :func:`autopilot.offline.simulate` step for step, so that a
+lockstep HIL run reproduces the offline simulator up to float32 on the wire:
+the same initial state, one ``measure`` per control period from
+``np.random.default_rng(scenario.seed)``, ``scenario.plant_substeps`` RK4
+sub-steps per period (lockstep), thrusters driven by ``set_normalised`` with the
+command the autopilot computed through the same thrust curve.
+
+Time modes
+----------
+``lockstep`` (deterministic, as fast as both processes go). With ``dt`` the
+control period and frame ``k`` at plant time ``t_k = k·dt``:
+
+1. The plant samples the sensors at ``t_k`` (one ``measure`` call) and sends
+   the frame as one UDP datagram of back-to-back MAVLink packets: the streams
+   due at ``k`` (ATTITUDE_QUATERNION and LOCAL_POSITION_NED every frame by
+   default; ATTITUDE, SCALED_PRESSURE, RAW_IMU, SYS_STATUS at their rates), each
+   stamped ``t_k`` (``time_boot_ms`` / ``time_usec``), then HIGHRES_IMU with
+   ``time_usec = round(t_k·1e6)``: the frame marker (always sent in lockstep,
+   never dropped).
+2. The autopilot, on a simulated clock set to ``t_k`` by the marker, runs one
+   cycle and answers with HIL_ACTUATOR_CONTROLS with ``time_usec`` equal to the
+   marker's and ``flags`` bit 0 (HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP = 1) set.
+3. The plant applies that command (if armed and the command's mode has
+   MAV_MODE_FLAG_SAFETY_ARMED; else the thrusters stop), advances ``dt`` and
+   goes to 1 with ``k + 1``. Commands for another time are ignored (counted).
+
+Timeouts: the plant resends the current frame (identical bytes) every
+``resend_s`` of wall time until it is answered; the autopilot answers a repeated
+marker by repeating its command without stepping again. After ``peer_timeout_s``
+without an answer the plant stops the thrusters and, per ``on_peer_loss``,
+keeps waiting (``wait``) or ends the run (``exit``, exit status 4). The
+autopilot's side: FAILSAFE after ``frame_timeout_s`` of wall time without a new
+frame (:mod:`autopilot.loop.runner`). Sensor latency in lockstep is a transport
+delay of ``d = round(latency_s / dt)`` frames (the frame at ``t_k`` carries the
+sample of ``t_{k−d}``, stamped ``t_k``); dropouts never drop the marker.
+
+``realtime``: paced by the wall clock. Until it is armed and commanded (unless
+``wait_for_arm`` is off) the plant holds its initial state: time stays at 0 and
+frame 0 is repeated at the frame rate, as a vehicle waiting at the start point
+(with a flying start, the thrusters would otherwise stop and the vehicle sink
+before the autopilot is up); then its clock starts on the same frame phase.
+The plant sub-steps at ``substep_hz`` (1 kHz default) on absolute deadlines,
+applies the newest command at each sub-step, stops the thrusters when none
+arrived for ``esc_timeout_s`` (0.2 s) of plant time, and sends each frame at
+``t_k`` with its due streams (one datagram per message). If it falls more than
+0.1 s behind it re-anchors (counted as an overrun) instead of bursting.
+
+In both modes HEARTBEAT (and SYS_STATUS by default) go out at 1 Hz, the truth
+log (:mod:`hil_plant.truth_log`) gets one row per frame, and the run ends after
+``duration_s`` of plant time, on SIGINT/SIGTERM, or when the state diverges
+(non-finite or beyond the codec's ±1e5 m: exit status 3).
+"""
+from __future__ import annotations
+
+import math
+import os
+import sys
+import time
+from collections import deque
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from autopilot.codec import mavlink as codec
+from autopilot.config import ConfigError, Scenario, Vehicle, load_scenario, load_vehicle
+from autopilot.frames import rot_zyx
+from autopilot.reference import Helix
+from hil_plant.disturbances import Table2Disturbance
+from hil_plant.dynamics import PlantParams, make_state, rk4_step
+from hil_plant.sensors import NoiseModel, measure
+from hil_plant.thrusters import ThrusterBank
+from hil_plant.truth_log import TruthLog
+from hil_plant.vehicle_link import EscInput, VehicleLink
+
+__all__ = ["PlantConfig", "PlantServer", "build_plant", "Plant", "EXIT_DIVERGED", "EXIT_PEER_LOST"]
+
+EXIT_OK = 0
+EXIT_DIVERGED = 3
+EXIT_PEER_LOST = 4
+
+
+@dataclass
+class PlantConfig:
+    """Settings of one plant run (SI; rates in Hz, times in s)."""
+
+    scenario: str = "paper-helix"
+    vehicle: str | None = None
+    url: str = "udpout:127.0.0.1:14550"
+    mode: str = "lockstep"
+    duration_s: float | None = None
+    rate_hz: float | None = None
+    run_dir: str | None = None
+    system_id: int = 1
+    component_id: int = 1
+    substep_hz: float = 1000.0
+    stream_hz: dict = field(default_factory=dict)
+    latency_s: float = 0.0
+    dropout: float = 0.0
+    esc_timeout_s: float = 0.2
+    resend_s: float = 0.1
+    peer_timeout_s: float = 5.0
+    on_peer_loss: str = "wait"
+    depth_at_origin_m: float = 50.0
+    exit_with_parent: bool = False
+    wait_for_arm: bool = True
+
+    def __post_init__(self) -> None:
+        if self.mode not in ("lockstep", "realtime"):
+            raise ConfigError(f"mode must be 'lockstep' or 'realtime' (got {self.mode!r})")
+        if self.on_peer_loss not in ("wait", "exit"):
+            raise ConfigError(f"on_peer_loss must be 'wait' or 'exit' (got {self.on_peer_loss!r})")
+        for name in ("latency_s", "esc_timeout_s", "resend_s", "peer_timeout_s"):
+            if not getattr(self, name) >= 0.0:
+                raise ConfigError(f"{name} must be >= 0 (got {getattr(self, name)})")
+
+
+# ------------------------------------------------------------------ plant model (mirrors autopilot.offline)
+
+
+def reference_of(sc: Scenario) -> Helix:
+    r = sc.reference
+    return Helix(radius_m=r.radius_m, omega_radps=r.omega_radps, direction=r.direction,
+                 climb_mps=r.climb_mps, centre_ned_m=r.centre_ned_m)
+
+
+def initial_state(sc: Scenario, ref: Helix) -> np.ndarray:
+    """Plant state at t = 0 (as ``autopilot.offline.initial_state``)."""
+    eta_d, deta_d, _ = ref(0.0)
+    pos = eta_d if sc.initial.position_ned_m is None else np.array(sc.initial.position_ned_m)
+    yaw = math.atan2(deta_d[1], deta_d[0]) if sc.initial.yaw_rad is None else sc.initial.yaw_rad
+    R = rot_zyx(0.0, 0.0, yaw)
+    v1 = R.T @ deta_d if sc.initial.velocity == "reference" else np.zeros(3)
+    return make_state(pos, R, v1, np.zeros(3))
+
+
+def plant_params_of(veh: Vehicle, profile: str, mass_scale: float = 1.0) -> PlantParams:
+    k = mass_scale
+    return PlantParams(M=tuple(k * m for m in veh.M), I=tuple(k * i for i in veh.I), weight_N=k * veh.weight_N,
+                       buoyancy_N=veh.buoyancy_N, profile=profile, linear_damping=veh.linear_damping,
+                       quadratic_damping=veh.quadratic_damping, cob_m=veh.cob_m)
+
+
+def thruster_gains_of(sc: Scenario, veh: Vehicle) -> list[float]:
+    names = [t.name for t in veh.thrusters]
+    for name in sc.plant_thruster_gains:
+        if name not in names:
+            raise ConfigError(f"{sc.source}: plant.thruster_gains.{name}: no such thruster in {veh.source} "
+                              f"(known: {', '.join(names)})")
+    return [sc.plant_thruster_gains.get(n, 1.0) for n in names]
+
+
+@dataclass
+class Plant:
+    """Everything the plant integrates (explicit state ``x``)."""
+
+    sc: Scenario
+    veh: Vehicle
+    params: PlantParams
+    bank: ThrusterBank
+    dist: Table2Disturbance | None
+    noise: NoiseModel
+    rng: np.random.Generator
+    ref: Helix
+    x: np.ndarray
+    dt: float
+
+
+def build_plant(sc: Scenario, vehicle: Vehicle | None = None, rate_hz: float | None = None) -> Plant:
+    """The plant of ``sc`` as :func:`autopilot.offline.simulate` builds it (with thrusters)."""
+    veh = vehicle or load_vehicle(sc.vehicle)
+    pveh = load_vehicle(sc.plant_vehicle) if sc.plant_vehicle else veh
+    if not pveh.thrusters:
+        raise ConfigError(f"{pveh.source}: the HIL plant needs [[thrusters]]")
+    ref = reference_of(sc)
+    params = plant_params_of(pveh, sc.plant_profile, sc.plant_mass_scale)
+    bank = ThrusterBank(pveh.thrusters, thruster_gains_of(sc, pveh))
+    if getattr(sc.initial, "thrusters", "off") == "trim":
+        # Already flying: the heave thrusters hold the net weight (level attitude at t = 0).
+        bank.trim(np.array([0.0, 0.0, -params.net_weight_N, 0.0, 0.0, 0.0]))
+    return Plant(sc=sc, veh=pveh, params=params, bank=bank,
+                 dist=Table2Disturbance(sc.disturbance_scale) if sc.disturbance == "table2" else None,
+                 noise=NoiseModel(**vars(sc.noise)), rng=np.random.default_rng(sc.seed), ref=ref,
+                 x=initial_state(sc, ref), dt=1.0 / float(rate_hz or sc.rate_hz))
+
+
+# ------------------------------------------------------------------ server
+
+
+class PlantServer:
+    """Runs one plant (see the module docstring). ``run()`` returns the exit status."""
+
+    def __init__(self, cfg: PlantConfig, log=None):
+        self.cfg = cfg
+        self.log = log or (lambda s: print(f"hil-plant: {s}", flush=True, file=sys.stderr))
+        sc = load_scenario(cfg.scenario)
+        veh = load_vehicle(cfg.vehicle) if cfg.vehicle else None
+        self.plant = build_plant(sc, veh, cfg.rate_hz)
+        p = self.plant
+        self.n_frames = int(round(float(cfg.duration_s or sc.duration_s) / p.dt))
+        self.channels = tuple(t.channel for t in p.veh.thrusters)
+        self.link = VehicleLink(cfg.url, p.dt, cfg.system_id, cfg.component_id, cfg.stream_hz, cfg.dropout,
+                                cfg.latency_s, sc.seed, self.log)
+        self.esc = EscInput(len(self.channels), self.channels, cfg.esc_timeout_s)
+        self.truth = TruthLog(len(self.channels), {
+            "scenario": sc.name, "scenario_source": sc.source, "vehicle": p.veh.name, "mode": cfg.mode,
+            "rate_hz": 1.0 / p.dt, "seed": sc.seed, "thrusters": [t.name for t in p.veh.thrusters],
+            "channels": list(self.channels), "plant_substeps": sc.plant_substeps, "substep_hz": cfg.substep_hz})
+        self.counters = {"frames": 0, "resends": 0, "stale_commands": 0, "overruns": 0, "thrust_stops": 0}
+        self._stop = False
+        self._ppid = os.getppid()
+        self._next_hb = 0
+        self._delay: deque = deque()
+        self._row: tuple | None = None
+
+    def request_stop(self) -> None:
+        self._stop = True
+
+    def run(self) -> int:
+        c = self.cfg
+        self.log(f"{c.mode} {self.plant.sc.name} at {1 / self.plant.dt:g} Hz, {self.n_frames} frames, {c.url}")
+        try:
+            return self._lockstep() if c.mode == "lockstep" else self._realtime()
+        finally:
+            if c.run_dir:
+                self.truth.meta["counters"] = {**self.counters, **self.link.counters}
+                path = self.truth.save(Path(c.run_dir) / "truth.npz")
+                self.log(f"truth log: {path} ({self.truth.n} rows)")
+            self.link.close()
+
+    # ---------------------------------------------------------------- shared
+
+    def _housekeeping(self) -> None:
+        now = time.monotonic_ns()
+        self.link.flush_delayed(now)
+        if now >= self._next_hb:
+            self._next_hb = now + 1_000_000_000
+            self.link.heartbeat()
+            if self.cfg.exit_with_parent and os.getppid() != self._ppid:
+                self.log("parent process gone: stopping")
+                self._stop = True
+
+    def _frame(self, k: int, lockstep: bool) -> list[bytes] | None:
+        """Sample, log and encode frame ``k``; None if the state diverged."""
+        p = self.plant
+        t = k * p.dt
+        x = p.x
+        if not (np.isfinite(x).all() and np.abs(x[0:3]).max() < codec.MAX_POSITION_M):
+            self.log(f"plant state diverged at t = {t:.3f} s: stopping")
+            return None
+        m = measure(x, p.noise, p.rng)
+        d = round(self.cfg.latency_s / p.dt) if lockstep else 0
+        if d:
+            self._delay.append(m)
+            m = self._delay[0] if len(self._delay) <= d else self._delay.popleft()
+        eta_d = p.ref(t)[0]
+        frame = codec.SensorFrame(t, m.eta1, m.R, m.v1, m.v2, float(m.eta1[2]) + self.cfg.depth_at_origin_m)
+        try:
+            bufs = self.link.frame_datagrams(frame, k, lockstep)
+        except codec.CodecError as exc:
+            self.log(f"cannot encode frame at t = {t:.3f} s ({exc}): stopping")
+            return None
+        self.counters["frames"] += 1
+        self._row = (t, x, eta_d, p.bank.thrust_N.copy())
+        return bufs
+
+    def _log_row(self, sent_ns: int) -> None:
+        """The truth row of the frame just sent (off the lockstep critical path)."""
+        self.truth.append(*self._row, sent_ns)
+
+    def _take(self, cmds) -> None:
+        for _, _, rx in cmds:
+            self.truth.cmd_rx_ns.append(rx)
+
+    # ---------------------------------------------------------------- lockstep
+
+    def _lockstep(self) -> int:
+        p, c = self.plant, self.cfg
+        sub = p.sc.plant_substeps
+        hdt = p.dt / sub
+        for k in range(self.n_frames):
+            if self._stop:
+                return EXIT_OK
+            t = k * p.dt
+            bufs = self._frame(k, lockstep=True)
+            if bufs is None:
+                return EXIT_DIVERGED
+            sent_ns = time.monotonic_ns()
+            self.link.send_bufs(bufs)
+            self._log_row(sent_ns)
+            got = self._await_command(round(t * 1e6), bufs)
+            if got is None:
+                return EXIT_OK if self._stop else EXIT_PEER_LOST
+            cmd, armed = got
+            u = codec.normalised_by_channel(cmd.controls, self.channels) if (armed and cmd.armed) else None
+            if u is None:
+                p.bank.stop()
+            else:
+                p.bank.set_normalised(u)
+            self.truth.set_command(u, armed)
+            x = p.x
+            for j in range(sub):
+                p.bank.step(hdt)
+                x = rk4_step(x, p.bank.wrench(), t + j * hdt, hdt, p.params, p.dist)
+            p.x = x
+        self.log(f"done: {self.n_frames} frames")
+        return EXIT_OK
+
+    def _await_command(self, t_us: int, bufs: list[bytes]):
+        """Wait for the lockstep answer to the frame at ``t_us``; ``(cmd, armed)`` or None (stop / peer lost)."""
+        c = self.cfg
+        start = last = time.monotonic()
+        lost = False
+        while not self._stop:
+            if self.link.poll(min(c.resend_s, 0.05)):
+                cmds = self.link.service()
+                self._take(cmds)
+                for cmd, armed, _ in cmds:
+                    if cmd.lockstep and cmd.time_us == t_us:
+                        if lost:
+                            self.log("peer back")
+                        return cmd, armed
+                    self.counters["stale_commands"] += 1
+            self._housekeeping()
+            now = time.monotonic()
+            if now - last >= c.resend_s:
+                last = now
+                self.counters["resends"] += 1
+                self.link.send_bufs(bufs)
+            if not lost and now - start >= c.peer_timeout_s:
+                lost = True
+                self.plant.bank.stop()
+                self.log(f"no command for {c.peer_timeout_s:g} s: thrusters stopped")
+                if c.on_peer_loss == "exit":
+                    return None
+        return None
+
+    # ---------------------------------------------------------------- realtime
+
+    def _realtime(self) -> int:
+        p, c = self.plant, self.cfg
+        sub = max(1, int(round(c.substep_hz * p.dt)))
+        h = p.dt / sub
+        h_ns = h * 1e9
+        first = self._frame(0, lockstep=False)
+        if first is None:
+            return EXIT_DIVERGED
+        t0 = time.monotonic_ns()
+        if c.wait_for_arm:
+            t0 = self._hold_until_armed(first)
+            if t0 is None:
+                return EXIT_OK
+        i = 0  # sub-step index since t = 0
+        u_now = None
+        while not self._stop:
+            k, j = divmod(i, sub)
+            if k >= self.n_frames:
+                self.log(f"done: {self.n_frames} frames")
+                return EXIT_OK
+            t = i * h
+            deadline = t0 + round(i * h_ns)
+            now = time.monotonic_ns()
+            if now < deadline:
+                time.sleep((deadline - now) / 1e9)
+            elif now - deadline > 100_000_000:
+                self.counters["overruns"] += 1
+                t0 += now - deadline
+            if j == 0:
+                if k > 0:
+                    self.truth.set_command(u_now, self.link.armed)
+                bufs = first if k == 0 else self._frame(k, lockstep=False)
+                if bufs is None:
+                    return EXIT_DIVERGED
+                sent_ns = time.monotonic_ns()
+                self.link.send_bufs(bufs)
+                self._log_row(sent_ns)
+            self._housekeeping()
+            cmds = self.link.service()
+            self._take(cmds)
+            for cmd, armed, _ in cmds:
+                self.esc.put(cmd, armed, t)
+            u = self.esc.target(t, self.link.armed)
+            if u is None:
+                if u_now is not None:
+                    self.counters["thrust_stops"] += 1
+                p.bank.stop()
+            else:
+                p.bank.set_normalised(u)
+            u_now = u
+            p.bank.step(h)
+            p.x = rk4_step(p.x, p.bank.wrench(), t, h, p.params, p.dist)
+            i += 1
+        return EXIT_OK
+
+    def _hold_until_armed(self, first: list[bytes]) -> int | None:
+        """Realtime start: repeat frame 0 at the frame rate, time frozen at 0, until an armed command
+        arrives while armed (so that the vehicle does not sink before the autopilot flies it).
+
+        Returns the monotonic time (ns) for t = 0: the next slot of the same frame grid, so that
+        the frames keep their phase (the autopilot aligns its deadlines to it); None if stopped.
+        """
+        p = self.plant
+        period_ns = round(p.dt * 1e9)
+        nxt = time.monotonic_ns()
+        self.log("holding at t = 0 until armed")
+        while not self._stop:
+            now = time.monotonic_ns()
+            if now >= nxt:
+                nxt += period_ns
+                self.link.send_bufs(first)
+            self._housekeeping()
+            if self.link.poll(max(0.0, (nxt - time.monotonic_ns()) / 1e9)):
+                cmds = self.link.service()
+                self._take(cmds)
+                for cmd, armed, _ in cmds:
+                    self.esc.put(cmd, armed, 0.0)
+                if self.esc.target(0.0, self.link.armed) is not None:
+                    self.log("armed and commanded: starting the clock")
+                    return nxt - period_ns  # frame 0 was just sent in this slot: t = 0 is its time
+        return None
