@@ -13,47 +13,14 @@ from typing import Callable
 
 import numpy as np
 
-from autopilot.config import ConfigError, Scenario, Vehicle, load_scenario, load_vehicle
-from autopilot.frames import rot_zyx
+from autopilot.config import Scenario, Vehicle, load_scenario, load_vehicle
 from autopilot.metrics import rmse, time_to_converge, ultimate_bound
 from autopilot.pipeline import ControlPipeline, model_of, reference_of
-from autopilot.reference import Helix
-from hil_plant.disturbances import Table2Disturbance
-from hil_plant.dynamics import PlantParams, make_state, rk4_step
-from hil_plant.sensors import NoiseModel, measure
-from hil_plant.thrusters import ThrusterBank
+from hil_plant.build import build_plant, initial_state, plant_params_of
+from hil_plant.dynamics import rk4_step
+from hil_plant.sensors import measure
 
-__all__ = ["simulate", "SimResult", "initial_state", "model_of", "reference_of", "plant_params_of"]
-
-
-def plant_params_of(veh: Vehicle, profile: str, mass_scale: float = 1.0) -> PlantParams:
-    k = mass_scale
-    return PlantParams(M=tuple(k * m for m in veh.M), I=tuple(k * i for i in veh.I), weight_N=k * veh.weight_N,
-                       buoyancy_N=veh.buoyancy_N, profile=profile, linear_damping=veh.linear_damping,
-                       quadratic_damping=veh.quadratic_damping, cob_m=veh.cob_m)
-
-
-def plant_vehicle_of(sc: Scenario, veh: Vehicle) -> Vehicle:
-    return load_vehicle(sc.plant_vehicle) if sc.plant_vehicle else veh
-
-
-def thruster_gains_of(sc: Scenario, veh: Vehicle) -> list[float]:
-    names = [t.name for t in veh.thrusters]
-    for name in sc.plant_thruster_gains:
-        if name not in names:
-            raise ConfigError(f"{sc.source}: plant.thruster_gains.{name}: no such thruster in {veh.source} "
-                              f"(known: {', '.join(names)})")
-    return [sc.plant_thruster_gains.get(n, 1.0) for n in names]
-
-
-def initial_state(sc: Scenario, ref: Helix) -> np.ndarray:
-    """Plant state at t = 0 from the scenario's ``[initial]`` table."""
-    eta_d, deta_d, _ = ref(0.0)
-    pos = eta_d if sc.initial.position_ned_m is None else np.array(sc.initial.position_ned_m)
-    yaw = math.atan2(deta_d[1], deta_d[0]) if sc.initial.yaw_rad is None else sc.initial.yaw_rad
-    R = rot_zyx(0.0, 0.0, yaw)
-    v1 = R.T @ deta_d if sc.initial.velocity == "reference" else np.zeros(3)
-    return make_state(pos, R, v1, np.zeros(3))
+__all__ = ["simulate", "SimResult", "initial_state", "model_of", "reference_of", "plant_params_of"]  # re-exported
 
 
 @dataclass
@@ -139,18 +106,10 @@ def simulate(
     n_steps = int(round(dur * rate))
     pipe = ControlPipeline(veh, sc, controller, dt, actuators=actuators, lag_compensation=lag_compensation,
                            anti_windup=anti_windup, thrust_scale=thrust_scale)
-    ref = pipe.ref
-    pveh = plant_vehicle_of(sc, veh)
-    pp = plant_params_of(pveh, sc.plant_profile, sc.plant_mass_scale)
-    bank = ThrusterBank(pveh.thrusters, thruster_gains_of(sc, pveh)) if actuators == "thrusters" else None
-    dist = Table2Disturbance(sc.disturbance_scale) if sc.disturbance == "table2" else None
-    noise = NoiseModel(**vars(sc.noise))
-    rng = np.random.default_rng(sc.seed)
-    x = initial_state(sc, ref)
+    plant = build_plant(sc, veh, rate, thrusters=actuators == "thrusters")
+    pp, bank, dist, noise, rng, x = plant.params, plant.bank, plant.dist, plant.noise, plant.rng, plant.x
     if bank is not None and sc.initial.thrusters == "trim":
-        # Already flying: the heave thrusters hold the net weight (level attitude at t = 0).
-        f0 = bank.trim(np.array([0.0, 0.0, -pp.net_weight_N, 0.0, 0.0, 0.0]))
-        pipe.set_thrust_state(f0)
+        pipe.set_thrust_state(bank.thrust_N)  # the plant starts trimmed: tell the lag model
     sub = sc.plant_substeps
     hdt = dt / sub
 
@@ -160,7 +119,7 @@ def simulate(
     wrench_log = np.zeros((n_steps, 5))
     rec: dict[str, np.ndarray] = {}
     if bank is not None:
-        rec["thrust"] = np.zeros((n_steps, len(pveh.thrusters)))
+        rec["thrust"] = np.zeros((n_steps, len(bank.thrusters)))
         rec["saturated_any"] = np.zeros(n_steps, bool)
     if record:
         for key, width in (("eta1", 3), ("eta_d", 3), ("eta1_meas", 3), ("eta1_filt", 3), ("v1", 3), ("v1_meas", 3),

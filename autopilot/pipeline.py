@@ -31,17 +31,11 @@ from autopilot.core.controllers import make_controller
 from autopilot.core.estimator import FilterConfig, StateFilter
 from autopilot.core.law import VehicleModel
 from autopilot.core.types import RefSample, StateEstimate
-from autopilot.reference import ApproachBlend, Helix
+from autopilot.reference import ApproachBlend, reference_of  # noqa: F401 (re-exported)
 from mixers import Allocator
 
 SATURATION_TOL = 1e-6
 """Unallocated wrench (N or N·m, any component) above which a period counts as saturated."""
-
-
-def reference_of(sc: Scenario) -> Helix:
-    r = sc.reference
-    return Helix(radius_m=r.radius_m, omega_radps=r.omega_radps, direction=r.direction,
-                 climb_mps=r.climb_mps, centre_ned_m=r.centre_ned_m)
 
 
 def model_of(veh: Vehicle) -> VehicleModel:

@@ -54,6 +54,13 @@ class Helix:
         return math.hypot(self.radius_m * self.omega_radps, self.climb_mps)
 
 
+def reference_of(sc) -> Helix:
+    """The path of a scenario (``autopilot.config.Scenario``; only its ``reference`` table is read)."""
+    r = sc.reference
+    return Helix(radius_m=r.radius_m, omega_radps=r.omega_radps, direction=r.direction,
+                 climb_mps=r.climb_mps, centre_ned_m=r.centre_ned_m)
+
+
 def _quintic_down(tau: float) -> tuple[float, float, float]:
     """``s(τ) = 1 − (10τ³ − 15τ⁴ + 6τ⁵)`` on [0, 1] and its first two derivatives in τ (1 → 0, C² ends)."""
     if tau <= 0.0:

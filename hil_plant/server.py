@@ -54,7 +54,6 @@ log (:mod:`hil_plant.truth_log`) gets one row per frame, and the run ends after
 """
 from __future__ import annotations
 
-import math
 import os
 import sys
 import time
@@ -65,13 +64,10 @@ from pathlib import Path
 import numpy as np
 
 from autopilot.codec import mavlink as codec
-from autopilot.config import ConfigError, Scenario, Vehicle, load_scenario, load_vehicle
-from autopilot.frames import rot_zyx
-from autopilot.reference import Helix
-from hil_plant.disturbances import Table2Disturbance
-from hil_plant.dynamics import PlantParams, make_state, rk4_step
-from hil_plant.sensors import NoiseModel, measure
-from hil_plant.thrusters import ThrusterBank
+from autopilot.config import ConfigError, load_scenario, load_vehicle
+from hil_plant.build import Plant, build_plant
+from hil_plant.dynamics import rk4_step
+from hil_plant.sensors import measure
 from hil_plant.truth_log import TruthLog
 from hil_plant.vehicle_link import EscInput, VehicleLink
 
@@ -115,75 +111,6 @@ class PlantConfig:
         for name in ("latency_s", "esc_timeout_s", "resend_s", "peer_timeout_s"):
             if not getattr(self, name) >= 0.0:
                 raise ConfigError(f"{name} must be >= 0 (got {getattr(self, name)})")
-
-
-# ------------------------------------------------------------------ plant model (mirrors autopilot.offline)
-
-
-def reference_of(sc: Scenario) -> Helix:
-    r = sc.reference
-    return Helix(radius_m=r.radius_m, omega_radps=r.omega_radps, direction=r.direction,
-                 climb_mps=r.climb_mps, centre_ned_m=r.centre_ned_m)
-
-
-def initial_state(sc: Scenario, ref: Helix) -> np.ndarray:
-    """Plant state at t = 0 (as ``autopilot.offline.initial_state``)."""
-    eta_d, deta_d, _ = ref(0.0)
-    pos = eta_d if sc.initial.position_ned_m is None else np.array(sc.initial.position_ned_m)
-    yaw = math.atan2(deta_d[1], deta_d[0]) if sc.initial.yaw_rad is None else sc.initial.yaw_rad
-    R = rot_zyx(0.0, 0.0, yaw)
-    v1 = R.T @ deta_d if sc.initial.velocity == "reference" else np.zeros(3)
-    return make_state(pos, R, v1, np.zeros(3))
-
-
-def plant_params_of(veh: Vehicle, profile: str, mass_scale: float = 1.0) -> PlantParams:
-    k = mass_scale
-    return PlantParams(M=tuple(k * m for m in veh.M), I=tuple(k * i for i in veh.I), weight_N=k * veh.weight_N,
-                       buoyancy_N=veh.buoyancy_N, profile=profile, linear_damping=veh.linear_damping,
-                       quadratic_damping=veh.quadratic_damping, cob_m=veh.cob_m)
-
-
-def thruster_gains_of(sc: Scenario, veh: Vehicle) -> list[float]:
-    names = [t.name for t in veh.thrusters]
-    for name in sc.plant_thruster_gains:
-        if name not in names:
-            raise ConfigError(f"{sc.source}: plant.thruster_gains.{name}: no such thruster in {veh.source} "
-                              f"(known: {', '.join(names)})")
-    return [sc.plant_thruster_gains.get(n, 1.0) for n in names]
-
-
-@dataclass
-class Plant:
-    """Everything the plant integrates (explicit state ``x``)."""
-
-    sc: Scenario
-    veh: Vehicle
-    params: PlantParams
-    bank: ThrusterBank
-    dist: Table2Disturbance | None
-    noise: NoiseModel
-    rng: np.random.Generator
-    ref: Helix
-    x: np.ndarray
-    dt: float
-
-
-def build_plant(sc: Scenario, vehicle: Vehicle | None = None, rate_hz: float | None = None) -> Plant:
-    """The plant of ``sc`` as :func:`autopilot.offline.simulate` builds it (with thrusters)."""
-    veh = vehicle or load_vehicle(sc.vehicle)
-    pveh = load_vehicle(sc.plant_vehicle) if sc.plant_vehicle else veh
-    if not pveh.thrusters:
-        raise ConfigError(f"{pveh.source}: the HIL plant needs [[thrusters]]")
-    ref = reference_of(sc)
-    params = plant_params_of(pveh, sc.plant_profile, sc.plant_mass_scale)
-    bank = ThrusterBank(pveh.thrusters, thruster_gains_of(sc, pveh))
-    if getattr(sc.initial, "thrusters", "off") == "trim":
-        # Already flying: the heave thrusters hold the net weight (level attitude at t = 0).
-        bank.trim(np.array([0.0, 0.0, -params.net_weight_N, 0.0, 0.0, 0.0]))
-    return Plant(sc=sc, veh=pveh, params=params, bank=bank,
-                 dist=Table2Disturbance(sc.disturbance_scale) if sc.disturbance == "table2" else None,
-                 noise=NoiseModel(**vars(sc.noise)), rng=np.random.default_rng(sc.seed), ref=ref,
-                 x=initial_state(sc, ref), dt=1.0 / float(rate_hz or sc.rate_hz))
 
 
 # ------------------------------------------------------------------ server
@@ -277,7 +204,7 @@ class PlantServer:
     # ---------------------------------------------------------------- lockstep
 
     def _lockstep(self) -> int:
-        p, c = self.plant, self.cfg
+        p = self.plant
         sub = p.sc.plant_substeps
         hdt = p.dt / sub
         for k in range(self.n_frames):

@@ -7,7 +7,6 @@ import pytest
 
 from autopilot.config import load_scenario
 from autopilot.core.controllers import make_controller
-from autopilot.core.law import VehicleModel
 from autopilot.core.types import RefSample, StateEstimate
 from autopilot.frames import F_ZUP, rot_from_quat, rot_zyx
 from autopilot.offline import model_of, simulate

@@ -9,8 +9,7 @@ import pytest
 from autopilot.config import builtin_scenarios, load_scenario, load_vehicle
 from autopilot.demo import Demo, DemoOptions
 from autopilot.loop.runner import hover_trim_N, initial_thrust_of
-from autopilot.offline import initial_state, plant_params_of, plant_vehicle_of, simulate, thruster_gains_of
-from autopilot.pipeline import reference_of
+from autopilot.offline import simulate
 from autopilot.report import load_cycles
 from hil_plant import server
 from hil_plant.truth_log import load_truth
@@ -19,14 +18,13 @@ REL_TOL = 0.05
 
 
 @pytest.mark.parametrize("name", builtin_scenarios())
-def test_plant_is_built_as_the_offline_simulator_builds_it(name):
+def test_autopilot_flying_start_matches_the_plant_trim(name):
+    """The HIL plant and the offline simulator share hil_plant.build.build_plant; the autopilot's own
+    belief about the thrust at a flying start (from its vehicle model) must equal the plant's trim."""
     sc = load_scenario(name)
     veh = load_vehicle(sc.vehicle)
-    pveh = plant_vehicle_of(sc, veh)
+    pveh = load_vehicle(sc.plant_vehicle) if sc.plant_vehicle else veh
     p = server.build_plant(sc, veh)
-    assert np.array_equal(p.x, initial_state(sc, reference_of(sc)))
-    assert p.params == plant_params_of(pveh, sc.plant_profile, sc.plant_mass_scale)
-    assert np.array_equal(p.bank.gains, thruster_gains_of(sc, pveh))
     assert p.dt == 1.0 / sc.rate_hz
     f0 = initial_thrust_of(sc, veh)
     if f0 is None:

@@ -46,8 +46,6 @@ def bench_controller_step(n: int) -> dict:
     veh = load_vehicle(sc.vehicle)
     run = simulate(sc, "mlnn", duration_s=n / sc.rate_hz, record=True)
     a = run.arrays
-    from autopilot.frames import rot_from_quat  # noqa: F401 (attitude from the recorded state below)
-
     pipe = ControlPipeline(veh, sc, "mlnn", 1.0 / sc.rate_hz, actuators="ideal")
     x0 = initial_state(sc, pipe.ref)
     from hil_plant.dynamics import unpack
