@@ -27,6 +27,11 @@ class ThrusterBank:
         self.E = effectiveness_matrix(self.thrusters)  # (6, n) wrench per newton, body FRD
         self.curves = [get_curve(t.curve, max_forward_N=t.max_forward_N, max_reverse_N=t.max_reverse_N)
                        for t in self.thrusters]
+        # Thrusters sharing a curve and limits are converted in one array call.
+        groups: dict[tuple, list[int]] = {}
+        for i, t in enumerate(self.thrusters):
+            groups.setdefault((t.curve, t.max_forward_N, t.max_reverse_N), []).append(i)
+        self._groups = [(np.array(ix), self.curves[ix[0]]) for ix in groups.values()]
         self.upper = np.array([t.max_forward_N for t in self.thrusters])
         self.lower = -np.array([t.max_reverse_N for t in self.thrusters])
         self.tau = np.array([t.time_constant_s for t in self.thrusters])
@@ -36,13 +41,20 @@ class ThrusterBank:
 
     def set_normalised(self, u: np.ndarray) -> None:
         """Command in normalised units (non-finite entries stop that thruster)."""
-        self.target_N = np.array([c.normalised_to_thrust(float(x)) for c, x in zip(self.curves, u)])
+        u = np.asarray(u, float)
+        target = np.empty(len(self.thrusters))
+        for ix, curve in self._groups:
+            target[ix] = curve.normalised_to_thrust(u[ix])
+        self.target_N = target
 
     def set_thrust(self, thrust_N: np.ndarray) -> None:
         """Command in newtons, passed through the curve's wire quantisation and dead band
         (newtons → normalised → newtons), as a real ESC would see it."""
-        u = [c.thrust_to_normalised(float(f)) for c, f in zip(self.curves, thrust_N)]
-        self.set_normalised(np.array(u))
+        f = np.asarray(thrust_N, float)
+        u = np.empty(len(self.thrusters))
+        for ix, curve in self._groups:
+            u[ix] = curve.thrust_to_normalised(f[ix])
+        self.set_normalised(u)
 
     def trim(self, body_wrench: np.ndarray) -> np.ndarray:
         """Least-squares thrust (N) giving ``body_wrench`` (6,); sets it as the current thrust and target."""
