@@ -112,6 +112,9 @@ def simulate(
         pipe.set_thrust_state(bank.thrust_N)  # the plant starts trimmed: tell the lag model
     sub = sc.plant_substeps
     hdt = dt / sub
+    # Transport delay of thruster commands: the plant applies the command sent `lag` periods ago.
+    lag = int(round(sc.plant_command_delay_s / dt))
+    pending: list[np.ndarray] = []
 
     t_arr = np.arange(n_steps) * dt
     e_norms = np.zeros((n_steps, 3))
@@ -170,7 +173,9 @@ def simulate(
             for j in range(sub):
                 x = rk4_step(x, w6, t + j * hdt, hdt, pp, dist)
         else:
-            bank.set_thrust(out.thrust_N)
+            pending.append(out.thrust_N)
+            if len(pending) > lag:
+                bank.set_thrust(pending.pop(0))
             for j in range(sub):
                 bank.step(hdt)
                 x = rk4_step(x, bank.wrench(), t + j * hdt, hdt, pp, dist)

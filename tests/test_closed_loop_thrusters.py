@@ -75,3 +75,26 @@ def test_lag_compensation_is_what_makes_it_fly():
 
     assert run(True) < 0.2
     assert run(False) > 10.0
+
+
+def test_bluerov_helix_tracks_with_t200_limits_and_noise():
+    """A BlueROV-sized vehicle with T200s at 16 V, sensor noise and a damped plant: within 0.25 m."""
+    s = simulate("bluerov-helix", "mlnn", duration_s=60.0, record=False, actuators="thrusters").summary()
+    assert s["diverged_at_s"] is None
+    assert s["max_pos_err_last_half_m"] < 0.25
+    assert max(s["max_abs_thrust_N"]) <= 51.44 + 1e-9  # the T200's forward limit at 16 V
+
+
+def test_command_delay_is_applied():
+    """The offline plant applies thruster commands `command_delay_s` late (whole periods)."""
+    import dataclasses
+
+    from autopilot.config import load_scenario
+
+    sc = load_scenario("paper-helix")
+    a = simulate(sc, "mlnn", duration_s=2.0, record=False, actuators="thrusters")
+    b = simulate(dataclasses.replace(sc, plant_command_delay_s=0.03), "mlnn", duration_s=2.0, record=False,
+                 actuators="thrusters")
+    # The first three periods of the delayed run hold the trim thrust; afterwards the runs differ.
+    np.testing.assert_array_equal(b.arrays["thrust"][1:4], np.repeat(b.arrays["thrust"][:1], 3, axis=0))
+    assert not np.allclose(a.arrays["pos_err"], b.arrays["pos_err"])

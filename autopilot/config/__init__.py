@@ -187,6 +187,7 @@ class Scenario:
     plant_vehicle: str | None = None  # the plant's own vehicle file (None: the scenario's vehicle)
     plant_mass_scale: float = 1.0  # plant mass and inertia = scale × the file's (model mismatch)
     plant_thruster_gains: dict[str, float] = field(default_factory=dict)  # name → thrust gain (0.7 = 30 % weak)
+    plant_command_delay_s: float = 0.0  # transport delay of thruster commands (whole control periods; offline sim)
     filter: dict[str, Any] = field(default_factory=dict)
     controller: dict[str, dict[str, Any]] = field(default_factory=dict)
     approach: bool = True  # guidance: blend onto the reference when engaging off it (autopilot.reference.ApproachBlend)
@@ -283,6 +284,7 @@ def load_scenario(name_or_path: str) -> Scenario:
         plant_vehicle=p.str("vehicle", None) if p.has("vehicle") else None,
         plant_mass_scale=p.float("mass_scale", 1.0, lo=0.1, hi=10.0),
         plant_thruster_gains=_gains(p.sub("thruster_gains")),
+        plant_command_delay_s=p.float("command_delay_s", 0.0, lo=0.0, hi=2.0),
         filter=filt,
         controller=ctrl,
         approach=g.bool("approach", True),
