@@ -35,7 +35,9 @@ def test_core_is_pure():
 
 
 def test_hil_plant_never_imports_the_controller():
-    allowed = ("autopilot.frames", "autopilot.config", "autopilot.codec", "autopilot.reference")
+    # The CAN channel parser is an I/O adapter (python-can), not controller code: the plant opens its bus with it.
+    allowed = ("autopilot.frames", "autopilot.config", "autopilot.codec", "autopilot.reference",
+               "autopilot.io.can_transport")
     for path, mod in _imports("hil_plant"):
         if mod.startswith("autopilot"):
             assert mod.startswith(allowed), f"{path}: imports {mod} (hil_plant may use only {allowed})"

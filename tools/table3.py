@@ -51,7 +51,7 @@ def markdown(measured: dict) -> str:
             if m.get("diverged_at_s") is not None:
                 rows.append(f"| {LABEL[c]} | measured | diverged at {m['diverged_at_s']:.1f} s |||||| ")
             else:
-                rows.append(f"| {LABEL[c]} | measured | " + " | ".join(f"{v:.3g}" for v in m["ub"] + m["rmse"]) + " |")
+                rows.append(f"| {LABEL[c]} | measured | " + " | ".join(f"{v:.4g}" for v in m["ub"] + m["rmse"]) + " |")
     cmp = comparisons(measured)
     names = ["UB e1", "UB e2", "UB e3", "RMSE e1", "RMSE e2", "RMSE e3"]
     rows.append("")

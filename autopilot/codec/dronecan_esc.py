@@ -402,7 +402,9 @@ class Reassembler:
         self.timeout_s = float(timeout_s)
         self.max_pending = int(max_pending)
         self._pending: dict[tuple[int, int], _Pending] = {}
-        self.evicted: list[str] = []  # reasons of transfers dropped without a frame to blame (stale): read and clear
+        #: Unfinished transfers dropped without a frame to blame ("stale", "restarted"), oldest first;
+        #: the caller counts and clears it.
+        self.evicted: list[str] = []
 
     def reset(self) -> None:
         """Forget unfinished transfers (after a reconnect)."""
@@ -452,13 +454,12 @@ class Reassembler:
         if sot and eot:
             if toggle:
                 raise FrameRejected("toggle", "single-frame transfer with toggle set")
-            restarted = self._pending.pop(key, None) is not None
-            transfer = self._decode(cid, tid, [msg])
-            if restarted:
+            if self._pending.pop(key, None) is not None:
                 self.evicted.append("restarted")
-            return transfer
+            return self._decode(cid, tid, [msg])
         if sot:
-            restarted = self._pending.pop(key, None) is not None
+            if self._pending.pop(key, None) is not None:
+                self.evicted.append("restarted")
             if toggle or len(data) != 8:
                 raise FrameRejected("toggle", "first frame of a multi-frame transfer must be full, toggle 0")
             if len(self._pending) >= self.max_pending:
@@ -466,8 +467,6 @@ class Reassembler:
                 del self._pending[oldest]
                 self.evicted.append("stale")
             self._pending[key] = _Pending([msg], now_s, cid.data_type_id)
-            if restarted:
-                self.evicted.append("restarted")
             return None
         pending = self._pending.get(key)
         if pending is None:
