@@ -54,7 +54,7 @@ class PipelineOutput:
     ref: RefSample
     est: StateEstimate
     diag: object
-    fault: str | None = None  # "nonfinite_input" / "nonfinite_output": neutral output
+    fault: str | None = None  # "nonfinite_input" / "nonfinite_output" / "law_exception": neutral output
 
 
 class ControlPipeline:
@@ -113,13 +113,18 @@ class ControlPipeline:
         ref = RefSample(eta_d, deta_d, ddeta_d)
         if not (np.isfinite(eta1).all() and np.isfinite(R).all() and np.isfinite(v1).all() and np.isfinite(v2).all()):
             return self._neutral_output(ref, "nonfinite_input")
-        est = self.filter.step(eta1, R, v1, v2)
-        if self.anti_windup == "compensate":
-            adapt = True
-            wrench, diag = self.law.step(est, ref, adapt=True, wrench_error=self.wrench_error_prev)
-        else:
-            adapt = self.anti_windup == "none" or not self.saturated_prev
-            wrench, diag = self.law.step(est, ref, adapt=adapt)
+        try:
+            est = self.filter.step(eta1, R, v1, v2)
+            if self.anti_windup == "compensate":
+                adapt = True
+                wrench, diag = self.law.step(est, ref, adapt=True, wrench_error=self.wrench_error_prev)
+            else:
+                adapt = self.anti_windup == "none" or not self.saturated_prev
+                wrench, diag = self.law.step(est, ref, adapt=adapt)
+        except (ArithmeticError, ValueError, np.linalg.LinAlgError):
+            # A numerical failure inside the filter or the law (e.g. a singular Θ D² Θᵀ, or a value
+            # that overflowed): neutral output and a fault flag, never an exception in the loop.
+            return self._neutral_output(ref, "law_exception")
         if not np.isfinite(wrench).all():
             return self._neutral_output(ref, "nonfinite_output", est, diag)
         if self.allocator is None:

@@ -76,3 +76,19 @@ def test_sway_error_is_answered_with_yaw_rate_not_pitch_rate():
     _, d = _one_step(law, [30.05, 0.0, 0.0], -math.pi / 2, [0.314, 0.0, 0.0], [0, 0, 0], t=0.0)
     assert abs(d.e1[1]) > 0.04 and abs(d.e1[0]) < 1e-9
     assert abs(d.v2d[2]) > 10 * abs(d.v2d[1])
+
+
+def test_pipeline_turns_a_numerical_failure_into_a_neutral_fault(monkeypatch):
+    """A failure inside the law gives neutral thrust and a fault flag, not an exception in the loop."""
+    from autopilot.config import load_scenario, load_vehicle
+    from autopilot.pipeline import ControlPipeline
+
+    pipe = ControlPipeline(load_vehicle("paper"), load_scenario("paper-helix"), "mlnn", 0.01)
+
+    def boom(*a, **k):
+        raise ZeroDivisionError("float division by zero")
+
+    monkeypatch.setattr(pipe.law, "step", boom)
+    out = pipe.step(0.0, np.array([30.0, 0, 0]), np.eye(3), np.zeros(3), np.zeros(3))
+    assert out.fault == "law_exception"
+    assert np.all(out.thrust_N == 0.0) and np.all(out.wrench == 0.0)

@@ -82,3 +82,8 @@ def test_update_reduces_the_estimation_error_on_a_constant_target():
         out = nn.evaluate(x, np.zeros(3))
         nn.update(out, target - out.f_hat, 0.01)
     assert np.linalg.norm(target - nn.evaluate(x, np.zeros(3)).f_hat) < 0.01 * err0
+
+
+def test_switch_of_a_non_finite_radius_hands_over_to_the_robust_term():
+    assert smooth_switch(float("nan"), 20.0, 30.0) == 0.0
+    assert smooth_switch(float("inf"), 20.0, 30.0) == 0.0

@@ -64,6 +64,8 @@ def smooth_switch(r: float, a1: float, a2: float) -> float:
 
     ``s = (r² − a1²)/(a2² − a1²)``, ``ϑ = φ(1−s)/(φ(1−s)+φ(s))``, ``φ(t) = e^{−1/t}``.
     """
+    if not r <= a2:  # also NaN: outside the NN's set, the robust term takes over
+        return 0.0
     if r <= a1:
         return 1.0
     if r >= a2:
