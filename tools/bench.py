@@ -10,7 +10,8 @@
 * allocation: ``Allocator.allocate`` median µs, unsaturated and saturated wrenches;
 * offline simulator: real-time factor on paper-helix at 100 Hz (ideal actuators
   and through the thrusters);
-* the MAVLink loop (jitter, latency, lockstep speed), when tools/bench_loop.py is present.
+* the MAVLink loop (jitter, latency, lockstep speed), CAN (latency, encode cost) and replay speed,
+  from tools/bench_loop.py, bench_can.py and bench_replay.py.
 
 The machine is shared and noisy: figures are medians of repeated runs.
 """
@@ -95,28 +96,39 @@ def bench_sim(duration_s: float) -> dict:
     return out
 
 
-def bench_loop(quick: bool) -> dict:
-    try:
-        import bench_loop  # tools/bench_loop.py (the MAVLink loop), if present
-    except ImportError:
-        return {}
-    return {"loop": bench_loop.run(json_out=True, quick=quick) if "quick" in bench_loop.run.__code__.co_varnames
-            else bench_loop.run(json_out=True)}
+def bench_sections(names: list[str]) -> dict:
+    """The other benchmark scripts in tools/ (MAVLink loop, CAN, replay), each a section of the result."""
+    import contextlib
+    import importlib
+    import io
+
+    out = {}
+    for section, module in (("loop", "bench_loop"), ("can", "bench_can"), ("replay", "bench_replay")):
+        if section not in names:
+            continue
+        try:
+            mod = importlib.import_module(module)
+        except ImportError:
+            continue
+        with contextlib.redirect_stdout(io.StringIO()):  # they print their own report
+            out[section] = mod.run(json_out=True)
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--quick", action="store_true", help="fewer samples (a smoke run, not a measurement)")
-    ap.add_argument("--no-loop", action="store_true", help="skip the MAVLink loop benchmarks")
+    ap.add_argument("--only-core", action="store_true",
+                    help="skip the MAVLink loop, CAN and replay benchmarks (tools/bench_loop.py, bench_can.py, bench_replay.py)")
     args = ap.parse_args(argv)
     n = 2000 if args.quick else 20000
     res: dict = {"machine": f"{platform.machine()} {platform.processor() or ''} {platform.python_version()}".strip()}
     res.update(bench_controller_step(n))
     res.update(bench_allocation(n))
     res.update(bench_sim(20.0 if args.quick else 120.0))
-    if not args.no_loop:
-        res.update(bench_loop(args.quick))
+    if not args.only_core:
+        res.update(bench_sections(["loop", "can", "replay"]))
     res["targets"] = TARGETS
     if args.json:
         print(json.dumps(res))
@@ -133,8 +145,10 @@ def main(argv: list[str] | None = None) -> int:
     print("| benchmark | measured | target |\n|---|---|---|")
     for name, v, tgt in rows:
         print(f"| {name} | {v:.1f} | {tgt} |")
-    for k, v in res.get("loop", {}).items():
-        print(f"| loop {k} | {v} | |")
+    for section in ("loop", "can", "replay"):
+        if section in res:
+            print(f"\n{section} (tools/bench_{section}.py):")
+            print(json.dumps(res[section], indent=1))
     return 0
 
 
