@@ -1,4 +1,7 @@
-"""``autopilot``: command-line entry (subcommands ``run`` and ``demo``; ``replay`` and ``check`` to come).
+"""``autopilot``: command-line entry (subcommands ``run``, ``demo``, ``check`` and ``replay``).
+
+Every ``run`` and ``demo`` writes a run directory (tlog, per-cycle log, configuration;
+layout in :mod:`autopilot.logs`) that ``replay`` re-runs bit for bit.
 
 Examples
 --------
@@ -7,9 +10,13 @@ Examples
     autopilot demo --realtime --duration 10 --controller pid
     autopilot run --connect udpin:127.0.0.1:14550 --scenario paper-helix --controller mlnn
     autopilot run --connect udpin:127.0.0.1:14550 --lockstep --duration 30 --log-dir runs/hil
+    autopilot check --connect udpin:0.0.0.0:14550 --output ardusub-lua     # preflight (docs/first-dive.md)
+    autopilot run --connect udpin:0.0.0.0:14550 --output ardusub-lua --thrust-scale 0.3 --dry-run
+    autopilot replay runs/<run directory> --json     # same commands, bit for bit? (autopilot.replay)
+    autopilot replay someone-elses.tlog              # open loop on a foreign log: what would it command?
 
-Exit status: 0 done, 1 the run diverged, 2 bad arguments/configuration, 3 the
-link or the plant failed.
+Exit status: 0 done, 1 the run diverged (replay: the outputs differ), 2 bad
+arguments/configuration, 3 the link or the plant failed.
 """
 from __future__ import annotations
 
@@ -59,13 +66,27 @@ def parser() -> argparse.ArgumentParser:
     run.add_argument("--exit-on-peer-loss", action="store_true", help="lockstep: stop after a frame timeout")
     run.add_argument("--ref-origin", choices=("vehicle", "start"), default="vehicle",
                      help="reference time: the vehicle's clock (HIL) or since the first ACTIVE cycle")
-    run.add_argument("--log-dir", default=None, help="write autopilot.npz and summary.json here")
+    run.add_argument("--log-dir", "--run-dir", dest="log_dir", default=None,
+                     help="run directory (default runs/<UTC timestamp>-<scenario>-<controller>-run/; "
+                          "layout in autopilot.logs)")
     run.add_argument("--quiet", action="store_true", help="no console messages")
+    from autopilot.routes.options import add_output_argument, add_run_arguments
+    add_run_arguments(run)
 
     demo = sub.add_parser("demo", help="HIL plant child process + autopilot over UDP loopback")
     _common(demo)
     demo.add_argument("--realtime", action="store_true", help="wall-clock pacing (default: lockstep)")
     demo.add_argument("--run-dir", default=None, help="default runs/<UTC timestamp>-<scenario>-<controller>/")
+    add_output_argument(demo)  # a non-hil route runs realtime against the plant's matching personality
+
+    from autopilot.check import add_check_arguments
+    check = sub.add_parser("check", help="preflight report on a vehicle for an output route")
+    _common(check)
+    add_check_arguments(check)
+
+    from autopilot.replay import add_arguments as add_replay_arguments
+    replay = sub.add_parser("replay", help="re-run a recorded run (or a foreign tlog) through the loop and compare")
+    add_replay_arguments(replay)
     return ap
 
 
@@ -134,7 +155,7 @@ def _demo(ap, args) -> int:
 
     opts = DemoOptions(scenario=args.scenario, controller=args.controller, vehicle=args.vehicle,
                        duration_s=args.duration or 120.0, realtime=args.realtime, rate_hz=args.rate,
-                       run_dir=args.run_dir)
+                       run_dir=args.run_dir, output=args.output)
     prog = _Progress(f"{Path(args.scenario).stem}/{args.controller}", True)
     demo = Demo(opts, console=_stderr, progress=prog)
     _install_signals(demo.request_stop)
@@ -170,31 +191,49 @@ def _run(ap, args) -> int:
                            ref_origin=args.ref_origin)
     except ValueError as exc:
         ap.error(str(exc))
-    pipe = ControlPipeline(veh, sc, args.controller, 1.0 / rate, actuators="thrusters")
+    pipe = ControlPipeline(veh, sc, args.controller, 1.0 / rate, actuators="thrusters", thrust_scale=args.thrust_scale)
     try:
         link = MavlinkLink(args.connect, args.system_id, args.component_id, peer_system=args.vehicle_system_id)
     except LinkError as exc:
         _stderr(f"error: {exc}")
         return 2
-    runner = Runner(link, pipe, veh, cfg, console=None if args.quiet else _stderr,
-                    initial_thrust_N=initial_thrust_of(sc, veh) if args.lockstep else None)
+    from autopilot.logs.run_dir import record_cli_run, write_cli_config
+    recorder = record_cli_run(args)  # the run directory (tlog, cycle log, config.json): autopilot.logs
+    link = recorder.wrap(link)
+    from autopilot.routes.options import build_live
+    from autopilot.signing import SigningError
+    try:
+        live = build_live(args, veh, link)
+    except (ValueError, SigningError) as exc:
+        link.close()
+        ap.error(str(exc))
+    cfg.arm = cfg.arm and live.route.arms and not args.dry_run
+    init = initial_thrust_of(sc, veh) if args.lockstep else None
+    write_cli_config(recorder, args, sc, veh, cfg, init)
+    runner = Runner(live.link, pipe, veh, cfg, console=None if args.quiet else _stderr, initial_thrust_N=init,
+                    route=live.route, safety=live.safety, operator=live.operator, **recorder.runner_clocks())
+    recorder.attach(runner)
     _install_signals(runner.request_stop)
     if not args.quiet:
         _stderr(f"{'lockstep' if args.lockstep else 'realtime'} {rate:g} Hz on {args.connect}, "
-                f"scenario {sc.name}, controller {args.controller}")
+                f"scenario {sc.name}, controller {args.controller}, output {live.route.name}, "
+                f"thrust scale {args.thrust_scale:g}")
+    live.start_watchdog(runner, None if args.quiet else _stderr)
     try:
         runner.run()
     except LinkError as exc:
         _stderr(f"error: {exc}")
         return 3
     finally:
+        live.stop_watchdog()
         link.close()
+        recorder.close_streams()
     s = runner.summary()
-    if args.log_dir:
-        d = Path(args.log_dir)
-        d.mkdir(parents=True, exist_ok=True)
-        runner.log.save(d / "autopilot.npz", {"scenario": sc.name, "controller": args.controller, "runner": s})
-        (d / "summary.json").write_text(json.dumps(s, indent=2, default=str))
+    s["output"] = {"route": live.route.name, "dry_run": args.dry_run, "thrust_scale": args.thrust_scale,
+                   "suppressed_messages": getattr(live.route, "suppressed", 0),
+                   "watchdog_fired": live.watchdog.fired if live.watchdog else 0}
+    s["run_dir"] = str(recorder.dir)
+    recorder.finish({"scenario": sc.name, "controller": args.controller, "runner": s}, s)
     if args.json:
         print(json.dumps(s, default=str))
     elif not args.quiet:
@@ -207,10 +246,20 @@ def _run(ap, args) -> int:
 def main(argv: list[str] | None = None) -> int:
     ap = parser()
     args = ap.parse_args(argv)
+    if args.command == "replay":  # its own options (autopilot.replay)
+        from autopilot.replay import main as replay_main
+        try:
+            return replay_main(args)
+        except ConfigError as exc:
+            _stderr(f"error: {exc}")
+            return 2
     _check(ap, args)
     if args.rt_priority is not None:
         set_rt_priority(args.rt_priority)
     try:
+        if args.command == "check":
+            from autopilot.check import main as check_main
+            return check_main(args, _stderr)
         return _demo(ap, args) if args.command == "demo" else _run(ap, args)
     except ConfigError as exc:
         _stderr(f"error: {exc}")

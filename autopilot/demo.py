@@ -8,16 +8,18 @@ is reached, the run diverges, the plant exits, or :meth:`Demo.request_stop`
 (SIGINT/SIGTERM). The plant is always ended in ``finally``: SIGTERM to its
 group, SIGKILL after a timeout.
 
-Run directory (default ``runs/<UTC timestamp>-<scenario>-<controller>/``):
-``autopilot.npz`` (per-cycle log, :class:`autopilot.loop.runner.CycleLog`),
-``truth.npz`` (the plant's, :mod:`hil_plant.truth_log`), ``summary.json`` (the
-summary printed by ``--json``), ``config.json`` (the effective settings and the
-plant's command line), ``plant.log`` (the plant's stderr).
+Run directory (default ``runs/<UTC timestamp>-<scenario>-<controller>/``), written
+by :class:`autopilot.logs.recorder.RunRecorder` (layout in :mod:`autopilot.logs`):
+``mavlink.tlog`` (every message in and out), ``autopilot.npz`` (per-cycle log,
+:mod:`autopilot.logs.cycle_log`), ``config.json`` (the effective settings, seeds and
+the plant's command line) with ``scenario.toml`` and ``vehicle.toml``,
+``summary.json`` (the summary printed by ``--json``), and the plant's
+``truth.npz`` (:mod:`hil_plant.truth_log`) and ``plant.log`` (its stderr).
+``autopilot replay RUN_DIR`` re-runs it.
 """
 from __future__ import annotations
 
 import datetime as _dt
-import json
 import os
 import signal
 import subprocess
@@ -29,9 +31,11 @@ from typing import Callable
 
 from autopilot.config import load_scenario, load_vehicle
 from autopilot.io.mavlink_link import MavlinkLink
+from autopilot.logs.recorder import RunRecorder, run_config
 from autopilot.loop.runner import Runner, RunnerConfig, initial_thrust_of
 from autopilot.pipeline import ControlPipeline
 from autopilot.report import DIVERGE_POS_ERR_M, summarize
+from autopilot.routes import demo_plan
 
 __all__ = ["DemoOptions", "Demo", "DemoError", "default_run_dir"]
 
@@ -52,6 +56,7 @@ class DemoOptions:
     rate_hz: float | None = None
     run_dir: str | None = None
     plant_args: tuple = ()
+    output: str = "hil"  # output route (autopilot.routes); the plant runs its personality
     frame_timeout_s: float = 2.0
     terminate_timeout_s: float = 3.0
 
@@ -70,6 +75,7 @@ class Demo:
         self.console = console or (lambda s: None)
         self.progress = progress
         self.runner: Runner | None = None
+        self.recorder: RunRecorder | None = None
         self.plant: subprocess.Popen | None = None
         self._stop = False
 
@@ -82,25 +88,35 @@ class Demo:
         o = self.opts
         sc = load_scenario(o.scenario)
         veh = load_vehicle(o.vehicle or sc.vehicle)
+        plan = demo_plan(o.output, veh)  # routes other than hil have no lockstep: realtime
+        o.realtime = o.realtime or plan.realtime
         rate = float(o.rate_hz or sc.rate_hz)
         run_dir = Path(o.run_dir) if o.run_dir else default_run_dir(o.scenario, o.controller)
-        run_dir.mkdir(parents=True, exist_ok=True)
-        pipe = ControlPipeline(veh, sc, o.controller, 1.0 / rate, actuators="thrusters")
+        recorder = RunRecorder(run_dir, lockstep=not o.realtime)
+        self.recorder = recorder
+        pipe_args = {"controller": o.controller, "dt": 1.0 / rate, "actuators": "thrusters", "thrust_scale": 1.0,
+                     "lag_compensation": True, "anti_windup": "compensate"}
+        pipe = ControlPipeline(veh, sc, pipe_args["controller"], pipe_args["dt"], actuators=pipe_args["actuators"])
         link = MavlinkLink("udpin:127.0.0.1:0", peer_system=1)
         port = link.local_address[1]
         cfg = RunnerConfig(rate_hz=rate, lockstep=not o.realtime, duration_s=o.duration_s,
                            diverge_limit_m=DIVERGE_POS_ERR_M, stop_on_fault=True, exit_on_peer_loss=True,
-                           frame_timeout_s=o.frame_timeout_s)
+                           frame_timeout_s=o.frame_timeout_s, arm=plan.route.arms)
         plant_duration = o.duration_s if not o.realtime else o.duration_s + 2.0
         cmd = [sys.executable, "-m", "hil_plant", "--scenario", sc.source, "--vehicle", veh.source,
                "--url", f"udpout:127.0.0.1:{port}", "--mode", "realtime" if o.realtime else "lockstep",
                "--duration", repr(plant_duration), "--rate", repr(rate), "--run-dir", str(run_dir),
-               "--on-peer-loss", "exit", "--peer-timeout", "5", "--exit-with-parent", *o.plant_args]
-        (run_dir / "config.json").write_text(json.dumps({
-            "demo": asdict(o), "runner": asdict(cfg), "plant_command": cmd, "scenario_source": sc.source,
-            "vehicle_source": veh.source, "scenario_toml": Path(sc.source).read_text(),
-            "vehicle_toml": Path(veh.source).read_text()}, indent=2, default=str))
-        self.runner = Runner(link, pipe, veh, cfg, console=self.console, initial_thrust_N=initial_thrust_of(sc, veh))
+               "--on-peer-loss", "exit", "--peer-timeout", "5", "--exit-with-parent", *plan.plant_args, *o.plant_args]
+        init = initial_thrust_of(sc, veh)
+        recorder.write_config(run_config(
+            "demo", options=asdict(o), scenario=sc, vehicle=veh, pipeline=pipe_args, runner_config=cfg,
+            initial_thrust_N=init, route={"output": o.output}, link={"url": "udpin:127.0.0.1:0", "system_id": 255,
+                                                                     "component_id": 191},
+            extra={"demo": asdict(o), "plant_command": cmd, "scenario_source": sc.source,
+                   "vehicle_source": veh.source}), sc.source, veh.source)
+        self.runner = Runner(recorder.wrap(link), pipe, veh, cfg, console=self.console, initial_thrust_N=init,
+                             route=plan.route, **recorder.runner_clocks())
+        recorder.attach(self.runner)
         if self._stop:
             self.runner.request_stop()
         env = dict(os.environ)
@@ -120,6 +136,7 @@ class Demo:
         finally:
             self._end_plant(wait_first=False)
             link.close()
+            recorder.close_streams()
         return self._finish(run_dir, sc, rate, wall, plant_rc)
 
     def _end_plant(self, wait_first: bool) -> int | None:
@@ -147,9 +164,9 @@ class Demo:
         r = self.runner
         meta = {"scenario": sc.name, "controller": self.opts.controller, "rate_hz": rate,
                 "runner": r.summary(), "plant_returncode": plant_rc}
-        r.log.save(run_dir / "autopilot.npz", meta)
         truth_path = run_dir / "truth.npz"
         if not truth_path.exists():
+            self.recorder.finish(meta, None)
             raise DemoError(f"the plant wrote no truth log (exit status {plant_rc}; see {run_dir / 'plant.log'})")
         truth, _ = load_truth(truth_path)
         rs = r.summary()
@@ -161,7 +178,7 @@ class Demo:
         s["mode"] = "realtime" if self.opts.realtime else "lockstep"
         s["plant_returncode"] = plant_rc
         s["counters"] = rs["counters"]
-        (run_dir / "summary.json").write_text(json.dumps(s, indent=2))
+        self.recorder.finish(meta, s)
         return s
 
 

@@ -1,6 +1,7 @@
 """Run summaries and the metrics table, from the autopilot's and the plant's logs.
 
-The autopilot's per-cycle log (:class:`CycleLog`) is written and read here. The
+The autopilot's per-cycle log (:class:`CycleLog`, schema ``autopilot_cycles/1``) lives in
+:mod:`autopilot.logs.cycle_log` and is re-exported here. The
 summary has the keys of ``tools/sim.py --json`` (same definitions, from
 :mod:`autopilot.metrics`): UB and RMSE of ‖e1‖, ‖e2‖, ‖e3‖ from the autopilot's
 per-cycle log (the cycles in which the law ran), position errors
@@ -9,71 +10,15 @@ the HIL keys ``messages_in``, ``messages_out``, ``loop`` and ``run_dir``.
 """
 from __future__ import annotations
 
-import json
-from pathlib import Path
-
 import numpy as np
 
+from autopilot.logs.cycle_log import CycleLog, load_cycles
 from autopilot.metrics import rmse, time_to_converge, ultimate_bound
 
 __all__ = ["CycleLog", "summarize", "format_table", "load_cycles", "DIVERGE_POS_ERR_M"]
 
 DIVERGE_POS_ERR_M = 1e3
 """A position error at or above this counts as divergence (as in :func:`autopilot.offline.simulate`)."""
-
-
-class CycleLog:
-    """The autopilot's per-cycle log (schema ``autopilot_cycles/1``), written as ``autopilot.npz``.
-
-    One row per loop cycle. Columns: ``t_clock`` (loop clock, s), ``t_ref`` (reference
-    time, s), ``mode`` (0 WAIT_SENSORS, 1 ACTIVE, 2 FAILSAFE), ``stepped`` (1 if the law
-    ran), ``e_norms`` (‖e1‖, ‖e2‖, ‖e3‖), ``wrench`` (5, N and N·m, body), ``thrust_N``
-    and ``controls`` (per thruster: N, normalised as sent), ``saturated_any``, the law's
-    inputs ``eta1`` (NED m), ``R`` (row-major body→NED), ``v1`` (m/s), ``v2`` (rad/s),
-    ``jitter_us``, ``overrun``, ``compute_us`` (wall time of the cycle's work) and
-    ``input_age_us`` (age of the oldest input the law used).
-    """
-
-    SCHEMA = "autopilot_cycles/1"
-
-    def __init__(self, n_thrusters: int):
-        self.widths = {"t_clock": 1, "t_ref": 1, "mode": 1, "stepped": 1, "e_norms": 3, "wrench": 5,
-                       "thrust_N": n_thrusters, "controls": n_thrusters, "saturated_any": 1, "eta1": 3, "R": 9,
-                       "v1": 3, "v2": 3, "jitter_us": 1, "overrun": 1, "compute_us": 1, "input_age_us": 1}
-        self._cap = 1024
-        self._a = {k: np.zeros((self._cap, w)) for k, w in self.widths.items()}
-        self.n = 0
-
-    def row(self) -> dict[str, np.ndarray]:
-        """Views on a fresh zeroed row to fill in."""
-        if self.n == self._cap:
-            self._cap *= 2
-            for k, a in self._a.items():
-                b = np.zeros((self._cap, a.shape[1]))
-                b[: self.n] = a
-                self._a[k] = b
-        i = self.n
-        self.n += 1
-        return {k: a[i] for k, a in self._a.items()}
-
-    def arrays(self) -> dict[str, np.ndarray]:
-        return {k: (a[: self.n, 0] if a.shape[1] == 1 else a[: self.n]).copy() for k, a in self._a.items()}
-
-    def last(self, key: str) -> float | None:
-        """Latest value of a one-wide column (None before the first row)."""
-        return float(self._a[key][self.n - 1, 0]) if self.n else None
-
-    def save(self, path, meta: dict) -> None:
-        np.savez(path, schema=self.SCHEMA, meta=json.dumps(meta), **self.arrays())
-
-
-def load_cycles(path: str | Path) -> tuple[dict[str, np.ndarray], dict]:
-    """``(arrays, meta)`` of an autopilot per-cycle log (``autopilot_cycles/1``)."""
-    with np.load(path, allow_pickle=False) as z:
-        schema = str(z["schema"])
-        if schema != CycleLog.SCHEMA:
-            raise ValueError(f"{path}: schema {schema!r}, expected {CycleLog.SCHEMA!r}")
-        return {k: z[k] for k in z.files if k not in ("schema", "meta")}, json.loads(str(z["meta"]))
 
 
 def _floats(a) -> list[float]:
@@ -88,7 +33,7 @@ def summarize(cycles: dict[str, np.ndarray], truth: dict[str, np.ndarray] | None
 
     Parameters
     ----------
-    cycles : autopilot per-cycle arrays (:class:`autopilot.loop.runner.CycleLog`).
+    cycles : autopilot per-cycle arrays (:class:`autopilot.logs.cycle_log.CycleLog`).
     truth : plant truth arrays (:mod:`hil_plant.truth_log`), or None when there is no plant log.
     loop : the runner's loop statistics (``rate_hz``, ``overruns``, ``jitter_p50_us``, ``jitter_p99_us``…).
     """

@@ -15,6 +15,7 @@ import signal
 import sys
 
 from autopilot.config import ConfigError, builtin_scenarios
+from hil_plant import personalities
 from hil_plant.server import PlantConfig, PlantServer
 from hil_plant.vehicle_link import DEFAULT_STREAM_HZ, LinkSetupError
 
@@ -30,6 +31,13 @@ def _stream(text: str) -> tuple[str, float]:
         return name, float(hz)
     except ValueError:
         raise argparse.ArgumentTypeError(f"{text!r}: rate {hz!r} is not a number") from None
+
+
+def _param(text: str) -> tuple[str, float | None]:
+    try:
+        return personalities.parse_param(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
 
 
 def parser() -> argparse.ArgumentParser:
@@ -56,6 +64,12 @@ def parser() -> argparse.ArgumentParser:
     ap.add_argument("--depth-at-origin", type=float, default=50.0, metavar="M",
                     help="depth of the NED origin below the surface (for SCALED_PRESSURE)")
     ap.add_argument("--exit-with-parent", action="store_true", help="stop when the parent process exits")
+    ap.add_argument("--personality", choices=personalities.PERSONALITIES, default="px4-hil",
+                    help="firmware to emulate: px4-hil (HIL_ACTUATOR_CONTROLS), ardusub, px4 (hil_plant.personalities)")
+    ap.add_argument("--param", type=_param, action="append", default=[], metavar="NAME=VALUE",
+                    help="set a personality parameter (VALUE 'none' removes it); repeatable")
+    ap.add_argument("--signing-key", default=None, metavar="FILE", help="MAVLink 2 signing key (32 bytes or 64 hex)")
+    ap.add_argument("--signing-allow-unsigned", action="store_true", help="with --signing-key: accept unsigned too")
     ap.add_argument("--no-wait-arm", action="store_true",
                     help="realtime: start the clock at once (default: hold at t = 0 until armed and commanded)")
     return ap
@@ -71,7 +85,8 @@ def main(argv: list[str] | None = None) -> int:
             dropout=args.dropout, esc_timeout_s=args.esc_timeout, resend_s=args.resend,
             peer_timeout_s=args.peer_timeout, on_peer_loss=args.on_peer_loss,
             depth_at_origin_m=args.depth_at_origin, exit_with_parent=args.exit_with_parent,
-            wait_for_arm=not args.no_wait_arm)
+            wait_for_arm=not args.no_wait_arm, personality=args.personality, params=dict(args.param),
+            signing_key=args.signing_key, signing_allow_unsigned=args.signing_allow_unsigned)
         server = PlantServer(cfg)
     except (ConfigError, LinkSetupError) as exc:
         print(f"hil-plant: error: {exc}", file=sys.stderr)

@@ -69,6 +69,7 @@ from hil_plant.build import Plant, build_plant
 from hil_plant.dynamics import rk4_step
 from hil_plant.sensors import measure
 from hil_plant.truth_log import TruthLog
+from hil_plant import personalities
 from hil_plant.vehicle_link import EscInput, VehicleLink
 
 __all__ = ["PlantConfig", "PlantServer", "build_plant", "Plant", "EXIT_DIVERGED", "EXIT_PEER_LOST"]
@@ -102,6 +103,10 @@ class PlantConfig:
     depth_at_origin_m: float = 50.0
     exit_with_parent: bool = False
     wait_for_arm: bool = True
+    personality: str = "px4-hil"  # hil_plant.personalities: px4-hil, ardusub, px4
+    params: dict = field(default_factory=dict)  # personality parameter overrides (None removes one)
+    signing_key: str | None = None
+    signing_allow_unsigned: bool = False
 
     def __post_init__(self) -> None:
         if self.mode not in ("lockstep", "realtime"):
@@ -131,6 +136,7 @@ class PlantServer:
         self.link = VehicleLink(cfg.url, p.dt, cfg.system_id, cfg.component_id, cfg.stream_hz, cfg.dropout,
                                 cfg.latency_s, sc.seed, self.log)
         self.esc = EscInput(len(self.channels), self.channels, cfg.esc_timeout_s)
+        self.link, self.esc = personalities.attach(cfg, self.link, self.esc, self.channels, self.log)
         self.truth = TruthLog(len(self.channels), {
             "scenario": sc.name, "scenario_source": sc.source, "vehicle": p.veh.name, "mode": cfg.mode,
             "rate_hz": 1.0 / p.dt, "seed": sc.seed, "thrusters": [t.name for t in p.veh.thrusters],
@@ -332,10 +338,14 @@ class PlantServer:
         period_ns = round(p.dt * 1e9)
         nxt = time.monotonic_ns()
         self.log("holding at t = 0 until armed")
+        streams = dict(self.link.intervals)
         while not self._stop:
             now = time.monotonic_ns()
             if now >= nxt:
                 nxt += period_ns
+                if self.link.intervals != streams:  # stream rates changed while holding: frame 0 with the new set
+                    streams = dict(self.link.intervals)
+                    first = self._frame(0, lockstep=False) or first
                 self.link.send_bufs(first)
             self._housekeeping()
             if self.link.poll(max(0.0, (nxt - time.monotonic_ns()) / 1e9)):

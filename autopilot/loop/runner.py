@@ -53,6 +53,7 @@ from autopilot.loop.hold import SampleHold
 from autopilot.loop.scheduler import LoopStats, Scheduler, phase_shift_ns
 from autopilot.loop.state import Mode, StateMachine, Transition
 from autopilot.report import CycleLog
+from autopilot.routes.hil import HilRoute
 from mixers import effectiveness_matrix, get_curve
 
 __all__ = ["RunnerConfig", "Runner", "GROUPS", "REQUIRED", "hover_trim_N", "initial_thrust_of"]
@@ -172,11 +173,15 @@ class Runner:
     console : called with each announcement (e.g. print to stderr).
     initial_thrust_N : what the thrusters produce when the loop first goes ACTIVE (N, per thruster;
         e.g. :func:`hover_trim_N` for a simulated flying start); None = zero. After FAILSAFE it is zero.
+    route : output route (:mod:`autopilot.routes`): the messages that carry the commands and neutral
+        (default: :class:`~autopilot.routes.hil.HilRoute`, HIL_ACTUATOR_CONTROLS).
+    safety : :class:`autopilot.safety.SafetyMonitor` (vehicle heartbeat, tracking-error bound), or None.
+    operator : :class:`autopilot.safety.OperatorGate` for commands addressed to us, or None (ignored).
     """
 
     def __init__(self, link, pipeline, vehicle, config: RunnerConfig, clock: Clock | None = None,
                  watchdog: Clock | None = None, console: Callable[[str], None] | None = None,
-                 initial_thrust_N: np.ndarray | None = None):
+                 initial_thrust_N: np.ndarray | None = None, route=None, safety=None, operator=None):
         self.link = link
         self.pipeline = pipeline
         self.cfg = config
@@ -188,11 +193,14 @@ class Runner:
         thr = vehicle.thrusters
         self.curves = _curve_groups(thr)
         self.channels = [t.channel for t in thr]
+        self.route = route if route is not None else HilRoute(thr)
+        self.safety, self.operator = safety, operator
         self.hold = SampleHold(GROUPS, config.staleness(), required=REQUIRED)
         self.sm = StateMachine(config.recover, config.recover_cycles)
         self.counters: Counter = Counter()
         self.log = CycleLog(len(thr))
         self.loop_stats = LoopStats()
+        self.make_scheduler = Scheduler  # replay substitutes one that wakes at the recorded times (autopilot.replay)
         self.events: list[tuple[float, str]] = []
         self.vehicle_seen = False
         self.vehicle_armed = False
@@ -257,10 +265,11 @@ class Runner:
             return
         self._shut = True
         t = self._command_time(self.clock.now_ns() / NS_PER_S)
-        neutral = codec.encode_actuator_controls(t, [0.0] * codec.N_CONTROLS, False, self.cfg.lockstep)
+        neutral = self.route.neutral(t, self.cfg.lockstep)
         try:
             for _ in range(3):
-                self.link.send(neutral)
+                for m in neutral:
+                    self.link.send(m)
             if self.cfg.arm and self.vehicle_seen:
                 self.link.send(codec.arm_disarm(self.cfg.vehicle_system, self.cfg.vehicle_component, False))
             self._announce("autopilot stopped: neutral thrust, disarm sent", mavlink2.MAV_SEVERITY_NOTICE)
@@ -277,7 +286,7 @@ class Runner:
     # ---------------------------------------------------------------- loops
 
     def _run_realtime(self, progress) -> None:
-        sched = Scheduler(self.clock, self.period_ns, self.loop_stats)
+        sched = self.make_scheduler(self.clock, self.period_ns, self.loop_stats)
         self._gate_on_phase = self.cfg.align_to_frames
         wake = sched.start()
         while not self._stop:
@@ -301,8 +310,8 @@ class Runner:
             if remaining <= 0:
                 return
             if self.link.poll(remaining / NS_PER_S):
+                now = self.clock.now_ns()  # read just before link.read, as in cycle(): the tlog records this stamp
                 msgs = self.link.read(self.cfg.max_datagrams_per_cycle)
-                now = self.clock.now_ns()
                 for m in msgs:
                     self._ingest(m, now / NS_PER_S, now)
 
@@ -394,6 +403,9 @@ class Runner:
 
     def _ingest(self, m, now_s: float, now_ns: int | None = None) -> None:
         c = self.counters
+        if self.operator is not None and self.operator.addressed_to_us(m):
+            self._on_operator(m)
+            return
         if m.get_srcSystem() != self.cfg.vehicle_system:
             c["foreign_system"] += 1
             return
@@ -402,6 +414,8 @@ class Runner:
         if kind == "HEARTBEAT":
             if m.get_srcComponent() == self.cfg.vehicle_component:  # not a camera's or gimbal's heartbeat
                 self.vehicle_armed = bool(m.base_mode & mavlink2.MAV_MODE_FLAG_SAFETY_ARMED)
+                if self.safety is not None:
+                    self.safety.on_heartbeat(self.watchdog.now_ns() / NS_PER_S)
             return
         if kind == "COMMAND_ACK":
             self._on_ack(m)
@@ -434,6 +448,23 @@ class Runner:
             if m.result != mavlink2.MAV_RESULT_ACCEPTED:
                 self.counters["interval_refused"] += 1
 
+    def _on_operator(self, m) -> None:
+        """A command addressed to us (see :class:`autopilot.safety.OperatorGate`): ack it, act, announce."""
+        ack, action = self.operator.handle(m)
+        self.link.send(ack)
+        self.counters["operator_" + action.kind] += 1
+        if action.kind == "refused":
+            self._announce(action.text, mavlink2.MAV_SEVERITY_WARNING)
+        elif action.kind in ("hold", "terminate") and self.safety is not None:
+            self.safety.hold(action.text)
+            self._transition(self.sm.fail(action.text))
+            if action.kind == "terminate":
+                self._announce(f"{action.text}: ending the run", mavlink2.MAV_SEVERITY_CRITICAL)
+                self._stop = True
+        elif action.kind == "release" and self.safety is not None and self.safety.latched:
+            self.safety.release()
+            self._announce(action.text, mavlink2.MAV_SEVERITY_NOTICE)
+
     def _vehicle_time(self, now_s: float) -> float | None:
         """Vehicle time (s): the frame time in lockstep; live, the newest fresh rate sample's
         time plus its age (so it follows the vehicle's clock, also when that clock starts late)."""
@@ -460,7 +491,11 @@ class Runner:
             self._unaligned_cycles += 1
             if self._unaligned_cycles < self.cfg.rate_hz:  # at most 1 s (a vehicle without the marker)
                 missing = ["frame phase"]
-        self._transition(self.sm.update(missing))
+        fault = None
+        if self.safety is not None:  # heartbeat on the wall clock (lockstep time runs faster); latched faults
+            missing = missing + self.safety.missing(wall0 / NS_PER_S)
+            fault = self.safety.latched
+        self._transition(self.sm.update(missing, fault))
         row = self.log.row()
         n = len(self.channels)
         u = np.zeros(n)
@@ -489,6 +524,7 @@ class Runner:
                 row["v1"][:] = v1
                 row["v2"][:] = v2
                 row["stepped"][0] = 1.0
+                self.log.record_step(row, out)  # filtered state, e1–e3, f̂1, f̂2, weight norms (autopilot.logs)
                 for curve, idx in self.curves:  # newtons → normalised (wire units) through each thruster's curve
                     u[idx] = curve.thrust_to_normalised(out.thrust_N[idx])
                 limit = self.cfg.diverge_limit_m
@@ -498,19 +534,27 @@ class Runner:
                     if not math.sqrt(float(dp @ dp)) < limit:
                         self.diverged_at_s = t_ref
                         self._announce(f"diverged at t = {t_ref:.2f} s: stopping", mavlink2.MAV_SEVERITY_CRITICAL)
+        if active and self.safety is not None:  # tracking-error bound against the commanded reference (latched)
+            tr = self.safety.tracking(float(np.linalg.norm(eta1 - out.ref.eta_d)))
+            if tr is not None:
+                self._transition(self.sm.fail(tr))
+                active = False
+                u[:] = 0.0
         if active and self.cfg.arm and not self.vehicle_armed and self.vehicle_seen:
             if self._last_arm_ns is None or now_ns - self._last_arm_ns >= NS_PER_S // 2:
                 self._last_arm_ns = now_ns
                 self.link.send(codec.arm_disarm(self.cfg.vehicle_system, self.cfg.vehicle_component, True))
                 self.counters["arm_requests"] += 1
-        self._send_controls(u, active, t_vehicle)
+        self._send_controls(u, active, t_vehicle, now_s)
         row["controls"][:] = u
         row["t_clock"][0] = now_s
+        row["t_clock_ns"][0] = now_ns
         row["t_ref"][0] = t_ref
         row["mode"][0] = int(self.sm.mode)
         if wake is not None:
             row["jitter_us"][0] = wake.jitter_ns / 1e3
             row["overrun"][0] = float(wake.overrun)
+            row["deadline_ns"][0] = wake.deadline_ns
         row["compute_us"][0] = (self.watchdog.now_ns() - wall0) / 1e3  # wall time, also in lockstep
 
     def _ref_time(self, t_vehicle: float | None) -> float:
@@ -527,12 +571,14 @@ class Runner:
         t = t_vehicle if t_vehicle is not None else self._vehicle_time(now_s)
         return max(0.0, t if t is not None else now_s)
 
-    def _send_controls(self, u: np.ndarray, armed: bool, t_vehicle: float | None = None) -> None:
-        controls = codec.controls_by_channel(u, self.channels)
-        t = self._command_time(self.clock.now_ns() / NS_PER_S, t_vehicle)
-        msg = codec.encode_actuator_controls(t, controls, armed, self.cfg.lockstep)
-        self._last_cmd = msg
-        self.link.send(msg)
+    def _send_controls(self, u: np.ndarray, armed: bool, t_vehicle: float | None = None,
+                       now_s: float | None = None) -> None:
+        # now_s: the cycle's time (not a fresh clock read), so that replay reproduces the command's time
+        t = self._command_time(self.clock.now_ns() / NS_PER_S if now_s is None else now_s, t_vehicle)
+        msgs = self.route.command(u, armed, t, self.cfg.lockstep) if armed else self.route.neutral(t, self.cfg.lockstep)
+        for msg in msgs:
+            self.link.send(msg)
+        self._last_cmd = msgs[-1] if msgs else None
 
     def _housekeeping(self, now_ns: int) -> None:
         """HEARTBEAT at 1 Hz; stream requests while an input is missing (on the given clock)."""

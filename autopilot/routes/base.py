@@ -1,0 +1,161 @@
+"""The output-route interface: normalised thruster commands → the messages one firmware accepts.
+
+A route owns the last step of the loop's output path, the wire format of the
+thruster commands. The loop (:mod:`autopilot.loop.runner`) has already turned the
+per-thruster thrust (N) into a normalised command ``u`` in [-1, 1] through each
+thruster's curve (:mod:`mixers.curves`; ``pwm_us = 1500 + 400 u``). A route:
+
+* clamps ``u`` to the thrust-scale limits (``thrust_scale`` × each thruster's
+  limits, through its curve: a second fence behind the allocator's) and to
+  [-1, 1]; non-finite entries become 0 (stop);
+* encodes it for its firmware (:meth:`Route.encode`), every loop period;
+* encodes neutral (:meth:`Route.neutral`), sent on FAILSAFE, on exit and by the
+  stall watchdog;
+* says what the vehicle must be set to (:meth:`Route.vehicle_setup`,
+  :meth:`Route.check_params`) and what bounds the outputs once its messages stop
+  (:meth:`Route.vehicle_timeout_s`).
+
+Pure: no sockets, no clock (times are passed in).
+"""
+from __future__ import annotations
+
+import math
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+from typing import ClassVar, Sequence
+
+import numpy as np
+
+from mixers import get_curve
+from mixers.curves import PWM_HALF_RANGE_US, PWM_MAX_US, PWM_MIN_US, PWM_NEUTRAL_US
+
+__all__ = ["Route", "Finding", "CheckContext", "pwm_us_of", "ERROR", "UNSAFE", "WARN", "OK", "INFO"]
+
+ERROR = "error"  #: the route cannot work: ``autopilot check`` exits non-zero
+UNSAFE = "unsafe"  #: it works, but a fault (link loss, a second pilot) is not bounded
+WARN = "warn"  #: worth a look before the dive
+OK = "ok"
+INFO = "info"
+
+
+@dataclass(frozen=True)
+class Finding:
+    """One line of a preflight report: ``level`` (:data:`ERROR` … :data:`INFO`), ``what``, ``detail``."""
+
+    level: str
+    what: str
+    detail: str = ""
+
+    def as_dict(self) -> dict:
+        return {"level": self.level, "what": self.what, "detail": self.detail}
+
+
+@dataclass(frozen=True)
+class CheckContext:
+    """What a route's parameter check knows besides the parameters.
+
+    Attributes
+    ----------
+    system_id : our MAVLink system id (the header of everything we send).
+    autopilot : HEARTBEAT ``autopilot`` of the vehicle (MAV_AUTOPILOT_*), None if unknown.
+    """
+
+    system_id: int
+    autopilot: int | None = None
+
+
+def pwm_us_of(u: np.ndarray) -> np.ndarray:
+    """Normalised command → integer PWM (µs), ``1500 + 400 u`` rounded, clamped to 1100–1900."""
+    pwm = np.rint(PWM_NEUTRAL_US + PWM_HALF_RANGE_US * np.asarray(u, float))
+    return np.clip(pwm, PWM_MIN_US, PWM_MAX_US).astype(int)
+
+
+class Route(ABC):
+    """One output route (see the module docstring).
+
+    Parameters
+    ----------
+    thrusters : the vehicle's thrusters (``channel`` = 1-based output channel, curve, limits).
+    target_system, target_component : the vehicle's MAVLink ids.
+    system_id : ours (some firmware filters on it).
+    thrust_scale : fraction (0, 1] of each thruster's limits the route lets through.
+    """
+
+    name: ClassVar[str]
+    arms: ClassVar[bool] = False  #: the loop arms the vehicle while ACTIVE (and disarms on exit)
+    lockstep: ClassVar[bool] = False  #: speaks the HIL lockstep protocol
+    personality: ClassVar[str]  #: the hil-plant personality that emulates the firmware side
+    firmware: ClassVar[str]  #: "ardusub", "px4", or "hil"
+    max_thrusters: ClassVar[int] = 16
+
+    def __init__(self, thrusters: Sequence, target_system: int = 1, target_component: int = 1,
+                 system_id: int = 255, thrust_scale: float = 1.0):
+        if not 0.0 < thrust_scale <= 1.0:
+            raise ValueError(f"thrust_scale must be in (0, 1] (got {thrust_scale})")
+        if len(thrusters) > self.max_thrusters:
+            raise ValueError(f"route {self.name} drives at most {self.max_thrusters} thrusters "
+                             f"(the vehicle has {len(thrusters)})")
+        self.channels = [int(t.channel) for t in thrusters]
+        if len(set(self.channels)) != len(self.channels):
+            raise ValueError(f"thruster channels {self.channels} are not distinct")
+        self.n = len(self.channels)
+        self.target_system, self.target_component = target_system, target_component
+        self.system_id = system_id
+        self.thrust_scale = float(thrust_scale)
+        lo, hi = [], []
+        for t in thrusters:
+            c = get_curve(t.curve, max_forward_N=t.max_forward_N, max_reverse_N=t.max_reverse_N)
+            hi.append(float(c.thrust_to_normalised(thrust_scale * t.max_forward_N)) if thrust_scale < 1 else 1.0)
+            lo.append(float(c.thrust_to_normalised(-thrust_scale * t.max_reverse_N)) if thrust_scale < 1 else -1.0)
+        self.u_lo, self.u_hi = np.array(lo), np.array(hi)
+        self.messages_encoded = 0
+
+    # ------------------------------------------------------------ commands
+
+    def limit(self, u: Sequence[float]) -> np.ndarray:
+        """``u`` with non-finite entries → 0, clipped to the thrust-scale limits and [-1, 1]."""
+        a = np.asarray(u, float).copy()
+        a[~np.isfinite(a)] = 0.0
+        return np.clip(a, self.u_lo, self.u_hi)
+
+    def command(self, u: Sequence[float], armed: bool, t_s: float, lockstep: bool = False) -> list:
+        """Messages carrying ``u`` (per thruster, vehicle order); ``armed`` = the loop is ACTIVE."""
+        out = self.encode(self.limit(u), armed, t_s, lockstep)
+        self.messages_encoded += len(out)
+        return out
+
+    def neutral(self, t_s: float, lockstep: bool = False) -> list:
+        """Messages that put every thruster output at neutral (stop)."""
+        out = self.encode(np.zeros(self.n), False, t_s, lockstep)
+        self.messages_encoded += len(out)
+        return out
+
+    @abstractmethod
+    def encode(self, u: np.ndarray, armed: bool, t_s: float, lockstep: bool) -> list:
+        """Messages for the already limited command ``u`` (n,)."""
+
+    # ------------------------------------------------------------ vehicle side
+
+    def vehicle_setup(self) -> dict[str, float]:
+        """Parameters to set on the vehicle for this route (name → value); see docs/first-dive.md."""
+        return {}
+
+    def params_to_read(self) -> list[str]:
+        """Parameters ``autopilot check`` reads for this route."""
+        return list(self.vehicle_setup())
+
+    def check_params(self, params: dict[str, float], ctx: CheckContext) -> list[Finding]:
+        """Findings on the vehicle's parameters (``params``: what the vehicle answered)."""
+        return []
+
+    def vehicle_timeout_s(self, params: dict[str, float]) -> float | None:
+        """How long the outputs can stay non-neutral once our messages stop (s); None = unbounded."""
+        return None
+
+    def describe(self) -> str:
+        return (self.__doc__ or self.name).strip().splitlines()[0]
+
+
+def param_or_none(params: dict, name: str) -> float | None:
+    v = params.get(name)
+    return None if v is None or not math.isfinite(v) else float(v)
