@@ -212,11 +212,12 @@ def test_autopilot_started_before_the_plant(tmp_path):
         _end(ap, *([plant] if plant else []))
 
 
-def test_sigterm_sends_neutral_and_disarm_before_exit():
+def test_sigterm_sends_neutral_and_disarm_before_exit(tmp_path):
     vehicle = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     vehicle.bind(("127.0.0.1", 0))
     ap = subprocess.Popen([sys.executable, "-m", "autopilot", "run", "--connect",
-                           f"udpout:127.0.0.1:{vehicle.getsockname()[1]}", "--controller", "pid", "--quiet"],
+                           f"udpout:127.0.0.1:{vehicle.getsockname()[1]}", "--controller", "pid", "--quiet",
+                           "--log-dir", str(tmp_path)],
                           env=ENV, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     mav, parser = codec.new_codec(1, 1), codec.Parser()
     peer, got, t0 = None, [], time.monotonic()
