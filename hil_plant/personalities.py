@@ -51,7 +51,6 @@ that of :mod:`autopilot.signing` (32 raw bytes or 64 hex characters).
 """
 from __future__ import annotations
 
-import errno
 import math
 import struct
 import time
@@ -515,24 +514,8 @@ class PersonalityLink:
     def service(self, max_datagrams: int = 1000) -> list:
         inner = self.inner
         out = []
-        for _ in range(max_datagrams):
-            try:
-                data, addr = inner.sock.recvfrom(65535)
-            except (BlockingIOError, InterruptedError):
-                break
-            except OSError as exc:
-                if exc.errno == errno.ECONNREFUSED:
-                    break
-                raise
-            rx_ns = time.monotonic_ns()
-            msgs = inner.parser.feed(data)
-            if msgs and inner.kind == "udpin":
-                inner.peer = addr
-            for m in msgs:
-                inner.counters["messages_in"] += 1
-                out.extend(self.dispatch(m, rx_ns))
-        st = inner.parser.stats
-        inner.counters["bad_frames"] = st.bad_frames + st.truncated
+        for m, rx_ns in inner.receive(max_datagrams):
+            out.extend(self.dispatch(m, rx_ns))
         for reply in self.firmware.tick(self.now()):
             inner.send(reply)
         inner.counters.update(self.firmware.counters)

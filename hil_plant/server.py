@@ -213,10 +213,17 @@ class PlantServer:
         p = self.plant
         sub = p.sc.plant_substeps
         hdt = p.dt / sub
+        hb_every = max(1, round(1.0 / p.dt))
         for k in range(self.n_frames):
             if self._stop:
                 return EXIT_OK
             t = k * p.dt
+            if k % hb_every == 0:
+                # In lockstep the vehicle's time is plant time: a HEARTBEAT with the first frame and then
+                # every second of plant time (as well as every wall second, in _housekeeping). A run
+                # much faster than real time would otherwise carry a single heartbeat, sent before the
+                # first frame, and an autopilot that missed it would never see the vehicle.
+                self.link.heartbeat()
             bufs = self._frame(k, lockstep=True)
             if bufs is None:
                 return EXIT_DIVERGED

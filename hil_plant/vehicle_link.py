@@ -195,9 +195,9 @@ class VehicleLink:
         r, _, _ = select.select([self.sock], [], [], max(0.0, timeout_s))
         return bool(r)
 
-    def service(self, max_datagrams: int = 1000) -> list[tuple[codec.ActuatorCommand, bool, int]]:
-        """Read what is waiting, answer commands; returns ``(command, armed_then, rx_ns)`` per HIL_ACTUATOR_CONTROLS."""
-        out = []
+    def receive(self, max_datagrams: int = 1000) -> list[tuple[object, int]]:
+        """Read the datagrams waiting; ``(message, rx_ns)`` for each decoded message (counters updated)."""
+        got = []
         for _ in range(max_datagrams):
             try:
                 data, addr = self.sock.recvfrom(65535)
@@ -213,14 +213,21 @@ class VehicleLink:
                 self.peer = addr
             for m in msgs:
                 self.counters["messages_in"] += 1
-                kind = m.get_type()
-                if kind == "HIL_ACTUATOR_CONTROLS":
-                    out.append((codec.decode_actuator_controls(m), self.armed, rx_ns))
-                elif kind == "COMMAND_LONG" and m.target_system in (0, self.system_id):
-                    self._command(m)
-                elif kind == "REQUEST_DATA_STREAM" and m.target_system in (0, self.system_id):
-                    self._data_stream(m)
+                got.append((m, rx_ns))
         self.counters["bad_frames"] = self.parser.stats.bad_frames + self.parser.stats.truncated
+        return got
+
+    def service(self, max_datagrams: int = 1000) -> list[tuple[codec.ActuatorCommand, bool, int]]:
+        """Read what is waiting, answer commands; returns ``(command, armed_then, rx_ns)`` per HIL_ACTUATOR_CONTROLS."""
+        out = []
+        for m, rx_ns in self.receive(max_datagrams):
+            kind = m.get_type()
+            if kind == "HIL_ACTUATOR_CONTROLS":
+                out.append((codec.decode_actuator_controls(m), self.armed, rx_ns))
+            elif kind == "COMMAND_LONG" and m.target_system in (0, self.system_id):
+                self._command(m)
+            elif kind == "REQUEST_DATA_STREAM" and m.target_system in (0, self.system_id):
+                self._data_stream(m)
         return out
 
     # ---------------------------------------------------------------- commands
