@@ -44,6 +44,10 @@ SERVO_FLAKY = pytest.mark.xfail(strict=False, reason=(
     "diverge (measured: 1 of 8 runs; the others RMSE e1 0.064-0.127 m)"))
 
 
+# Deselected by default (slow): real-time tracking through a personality depends on how this shared
+# machine schedules two processes, and the law is delay-sensitive. Measured on the 2-core CI machine:
+# px4-actuator RMSE e1 0.064 m in one run and 0.368 m (5.8x hil) in another. Run with -m slow.
+@pytest.mark.slow
 @pytest.mark.realtime
 @pytest.mark.parametrize("output", ["ardusub-rc", pytest.param("ardusub-servo", marks=SERVO_FLAKY), "ardusub-lua",
                                     "px4-actuator"])
