@@ -43,7 +43,7 @@ def test_mismatch_plant_still_converges():
 def test_lag_compensation_is_what_makes_it_fly():
     """Without the lag inverse the paper's fast rate loop rings up through 50 ms thruster lag.
 
-    Measured: with it, 600 s at the ideal-actuator numbers; without it, divergence at 392 s.
+    Measured: with it, 600 s at the ideal-actuator numbers; without it, divergence at 385 s.
     """
     from autopilot.config import load_scenario, load_vehicle
     from autopilot.offline import initial_state, plant_params_of
