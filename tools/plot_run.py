@@ -31,22 +31,8 @@ if str(ROOT) not in sys.path:
 
 from autopilot.logs.cycle_log import load_cycles  # noqa: E402
 
-
-def _plt():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
-def _save(fig, path: Path) -> Path:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    _plt().close(fig)
-    return path
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from figures import _plt, _save  # noqa: E402 (tools/figures.py: the same matplotlib set-up as sim.py's figures)
 
 
 def _title(cfg: dict) -> str:
