@@ -86,7 +86,7 @@ def _fmt(values, spec: str) -> str:
 
 
 def format_table(s: dict) -> str:
-    """The metrics table of ``tools/sim.py``, plus the HIL lines when present."""
+    """The metrics table (``tools/sim.py``, ``autopilot demo``), plus the HIL lines when present."""
     lines = [
         f"scenario {s['scenario']}  controller {s['controller']}  {s['duration_s']:.0f} s at {s['rate_hz']:.0f} Hz",
         "",
@@ -101,6 +101,11 @@ def format_table(s: dict) -> str:
         f"weights within bounds: {s['weights_within_bounds']}   "
         f"wall {s['wall_s']:.1f} s ({(s['rtf'] or 0):.0f}x real time)",
     ]
+    if s.get("thruster_saturation_fraction") is not None:
+        lines.append(f"thrusters: saturated in {100 * s['thruster_saturation_fraction']:.2f} % of periods; "
+                     f"max |thrust| (N): {_fmt(s['max_abs_thrust_N'], '.0f')}")
+    if s.get("time_to_converge_s") is not None:
+        lines.append(f"converged (true position error < 0.2 m for good) at t = {s['time_to_converge_s']:.1f} s")
     if s.get("diverged_at_s") is not None:
         lines.append(f"DIVERGED at t = {s['diverged_at_s']:.2f} s")
     if "messages_in" in s:

@@ -22,6 +22,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from autopilot.config import ConfigError, builtin_scenarios  # noqa: E402
 from autopilot.core.controllers import CONTROLLERS, OverrideError  # noqa: E402
 from autopilot.offline import simulate  # noqa: E402
+from autopilot.report import format_table  # noqa: E402
 
 
 class Progress:
@@ -42,31 +43,6 @@ class Progress:
         if self.enabled:
             sys.stderr.write("\r" + " " * 80 + "\r")
             sys.stderr.flush()
-
-
-def format_table(s: dict) -> str:
-    lines = [
-        f"scenario {s['scenario']}  controller {s['controller']}  {s['duration_s']:.0f} s at {s['rate_hz']:.0f} Hz",
-        "",
-        "| metric | ‖e1‖ (m) | ‖e2‖ (m/s) | ‖e3‖ (rad/s) |",
-        "|---|---|---|---|",
-        "| UB (max, last half) | " + " | ".join(f"{v:.4g}" for v in s["ub"]) + " |",
-        "| RMSE (whole run) | " + " | ".join(f"{v:.4g}" for v in s["rmse"]) + " |",
-        "",
-        f"max position error, last half: {s['max_pos_err_last_half_m']:.4g} m",
-        f"max |T| (N): {', '.join(f'{v:.1f}' for v in s['max_abs_T_N'])}   "
-        f"max |tau| (N·m): {', '.join(f'{v:.1f}' for v in s['max_abs_tau_Nm'])}",
-        f"weights within bounds: {s['weights_within_bounds']}   "
-        f"wall {s['wall_s']:.1f} s ({s['rtf']:.0f}x real time)",
-    ]
-    if "thruster_saturation_fraction" in s:
-        lines.append(f"thrusters: saturated in {100 * s['thruster_saturation_fraction']:.2f} % of periods; "
-                     f"max |thrust| (N): {', '.join(f'{v:.0f}' for v in s['max_abs_thrust_N'])}")
-    if s.get("time_to_converge_s") is not None:
-        lines.append(f"converged (true position error < 0.2 m for good) at t = {s['time_to_converge_s']:.1f} s")
-    if s.get("diverged_at_s") is not None:
-        lines.append(f"DIVERGED at t = {s['diverged_at_s']:.2f} s")
-    return "\n".join(lines)
 
 
 def main(argv: list[str] | None = None) -> int:
