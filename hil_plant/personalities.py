@@ -61,6 +61,7 @@ import numpy as np
 
 from autopilot.codec import mavlink as codec
 from autopilot.codec.mavlink import mavlink2
+from autopilot.signing import SigningError, enable_on_link, load_key
 from autopilot.config import ConfigError
 
 __all__ = ["PERSONALITIES", "attach", "PersonalityLink", "ArduSubFirmware", "Px4Firmware", "ParamTable",
@@ -562,29 +563,12 @@ class PersonalityLink:
 
 
 def load_signing_key(path: str | Path) -> bytes:
-    """32 raw bytes or 64 hex characters (the format of :mod:`autopilot.signing`)."""
+    """The key file of :func:`autopilot.signing.load_key` (32 raw bytes or 64 hex characters); a bad file is a
+    :class:`ConfigError` for the plant's command line."""
     try:
-        data = Path(path).read_bytes()
-    except OSError as exc:
-        raise ConfigError(f"signing key {path}: {exc}") from None
-    if len(data) == 32:
-        return data
-    try:
-        key = bytes.fromhex("".join(data.decode("ascii", "replace").split()))
-    except ValueError:
-        key = b""
-    if len(key) != 32:
-        raise ConfigError(f"signing key {path}: expected 32 raw bytes or 64 hex characters")
-    return key
-
-
-def _configure_signing(mav, key: bytes, allow_unsigned: bool, sign_outgoing: bool) -> None:
-    s = mav.signing
-    s.secret_key = key
-    s.sign_outgoing = sign_outgoing
-    s.link_id = 0
-    s.allow_unsigned_callback = lambda mav, msg_id: allow_unsigned
-    s.timestamp = max(s.timestamp, int((max(time.time(), 1420070400) - 1420070400) * 100_000))
+        return load_key(path)
+    except SigningError as exc:
+        raise ConfigError(str(exc)) from None
 
 
 # ------------------------------------------------------------------ wiring
@@ -601,8 +585,7 @@ def attach(cfg, link, esc, channels, log=None):
     if key_path:
         key = load_signing_key(key_path)
         allow = bool(getattr(cfg, "signing_allow_unsigned", False))
-        _configure_signing(link.mav, key, allow, sign_outgoing=True)
-        _configure_signing(link.parser.mav, key, allow, sign_outgoing=False)
+        enable_on_link(link, key, allow_unsigned=allow)
     params = ParamTable(name, getattr(cfg, "params", None) or {})
     plink = PersonalityLink(link, name, params, log=log)
     if name == "px4-hil":

@@ -35,9 +35,10 @@ def test_core_is_pure():
 
 
 def test_hil_plant_never_imports_the_controller():
-    # The CAN channel parser is an I/O adapter (python-can), not controller code: the plant opens its bus with it.
+    # The CAN channel parser (python-can) and MAVLink signing (key file, pymavlink state) are I/O plumbing, not
+    # controller code: the plant opens its bus and signs its link with them.
     allowed = ("autopilot.frames", "autopilot.config", "autopilot.codec", "autopilot.reference",
-               "autopilot.io.can_transport")
+               "autopilot.io.can_transport", "autopilot.signing")
     for path, mod in _imports("hil_plant"):
         if mod.startswith("autopilot"):
             assert mod.startswith(allowed), f"{path}: imports {mod} (hil_plant may use only {allowed})"
