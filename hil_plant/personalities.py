@@ -41,9 +41,14 @@
     PARAM_VALUE of integer parameters encoded bytewise (as PX4 does).
 
 Every personality answers PARAM_REQUEST_READ (by name or index) and
-PARAM_REQUEST_LIST, and MAV_CMD_REQUEST_MESSAGE for AUTOPILOT_VERSION. ``ardusub``
-and ``px4`` run realtime only (the real firmware has no lockstep). The emulation
-runs on the plant's monotonic clock (the firmware's ``millis()``).
+PARAM_REQUEST_LIST, and MAV_CMD_REQUEST_MESSAGE for AUTOPILOT_VERSION. The
+emulation runs on the firmware's clock (its ``millis()``): the plant's monotonic
+clock realtime; in lockstep (``--mode lockstep``, the CI flights of every route)
+plant time, as ArduPilot's SITL runs in lockstep with its simulator. In lockstep the
+autopilot ends each frame's answer with a sync token (a HIL_ACTUATOR_CONTROLS that
+is not armed, :func:`autopilot.codec.mavlink.encode_lockstep_sync`); the plant
+steps on the firmware's outputs once it has arrived. Real firmware has no such
+lockstep: a real vehicle is flown realtime.
 
 Signing (``--signing-key FILE``): the plant signs what it sends and rejects
 unsigned messages (unless ``--signing-allow-unsigned``); the key file format is
@@ -182,6 +187,10 @@ class PwmOutputs:
 
     def put(self, cmd, vehicle_armed: bool, plant_t_s: float) -> None:  # HIL_ACTUATOR_CONTROLS: not for us
         return None
+
+    def answer(self, cmd, vehicle_armed: bool, plant_t_s: float) -> np.ndarray | None:
+        """Lockstep: the firmware's outputs once the frame's route messages (then its sync token) are in."""
+        return self.target(plant_t_s, vehicle_armed)
 
     def pwm(self) -> np.ndarray:
         t = self.now()
@@ -527,8 +536,9 @@ class PersonalityLink:
         inner = self.inner
         kind = m.get_type()
         if kind == "HIL_ACTUATOR_CONTROLS":
-            if self.personality == "px4-hil":
-                return [(codec.decode_actuator_controls(m), inner.armed, rx_ns)]
+            cmd = codec.decode_actuator_controls(m)
+            if self.personality == "px4-hil" or cmd.sync:  # a sync token ends a lockstep answer (any route)
+                return [(cmd, inner.armed, rx_ns)]
             self.firmware.count("hil_ignored")
             return []
         if kind in ("PARAM_REQUEST_READ", "PARAM_REQUEST_LIST"):
@@ -574,20 +584,21 @@ def load_signing_key(path: str | Path) -> bytes:
 # ------------------------------------------------------------------ wiring
 
 
-def attach(cfg, link, esc, channels, log=None):
-    """The server's ``(link, esc)`` for ``cfg.personality`` (see :class:`hil_plant.server.PlantConfig`)."""
+def attach(cfg, link, esc, channels, log=None, now: Callable[[], float] = time.monotonic):
+    """The server's ``(link, esc)`` for ``cfg.personality`` (see :class:`hil_plant.server.PlantConfig`).
+
+    ``now``: the firmware's clock (s): the monotonic clock realtime, plant time in lockstep.
+    """
     name = getattr(cfg, "personality", "px4-hil")
     if name not in PERSONALITIES:
         raise ConfigError(f"personality {name!r} unknown (known: {', '.join(PERSONALITIES)})")
-    if name != "px4-hil" and cfg.mode != "realtime":
-        raise ConfigError(f"personality {name} runs realtime only (the firmware has no lockstep): use --mode realtime")
     key_path = getattr(cfg, "signing_key", None)
     if key_path:
         key = load_signing_key(key_path)
         allow = bool(getattr(cfg, "signing_allow_unsigned", False))
         enable_on_link(link, key, allow_unsigned=allow)
     params = ParamTable(name, getattr(cfg, "params", None) or {})
-    plink = PersonalityLink(link, name, params, log=log)
+    plink = PersonalityLink(link, name, params, now=now, log=log)
     if name == "px4-hil":
         return plink, esc
     return plink, PwmOutputs(plink.firmware, channels, plink.now)

@@ -73,6 +73,12 @@ class EscInput:
             return None
         return self._u
 
+    def answer(self, cmd: codec.ActuatorCommand, vehicle_armed: bool, plant_t_s: float) -> np.ndarray | None:
+        """Lockstep: the command for this frame from its answer (None: stop; a sync token carries none)."""
+        if cmd.sync or not (vehicle_armed and cmd.armed):
+            return None
+        return codec.normalised_by_channel(cmd.controls, self.channels)
+
 
 class VehicleLink:
     """Parameters

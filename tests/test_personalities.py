@@ -6,7 +6,6 @@ import numpy as np
 import pytest
 
 from autopilot.codec.mavlink import Parser, mavlink2, new_codec, pack
-from autopilot.config import ConfigError
 from autopilot.routes import make_route
 from hil_plant.personalities import (ArduSubFirmware, ParamTable, PwmOutputs, Px4Firmware, attach, parse_param)
 from tests.test_autopilot_bad_input import VEH
@@ -204,8 +203,23 @@ def test_param_table_read_list_remove_and_px4_bytewise():
         parse_param("SERVO1_FUNCTION")
 
 
-def test_firmware_personalities_are_realtime_only():
+def test_firmware_personalities_run_lockstep_on_the_clock_they_are_given():
+    """Lockstep: the firmware's millis() is plant time (the server passes it), so the RC override
+    timeout and the pilot-input failsafe count frames, not wall seconds."""
     class Cfg:
         personality, mode, params, signing_key = "ardusub", "lockstep", {}, None
-    with pytest.raises(ConfigError, match="realtime only"):
-        attach(Cfg(), None, None, CH)
+    t = [0.0]
+
+    class Inner:
+        armed, intervals, system_id = True, {}, 1
+
+        def _set_hz(self, name, hz):
+            self.intervals[name] = hz
+
+    link, esc = attach(Cfg(), Inner(), None, CH, now=lambda: t[0])
+    fw = link.firmware
+    assert fw.boot_s == 0.0
+    t[0] = 2.9
+    assert not fw.tick(t[0])  # FS_PILOT_TIMEOUT 3 s of plant time: not yet
+    t[0] = 3.0
+    assert any(m.get_type() == "STATUSTEXT" for m in fw.tick(t[0])) and fw.pilot_failsafe

@@ -1,10 +1,17 @@
 """Each output route flies paper-helix against its plant personality (``autopilot demo --output ROUTE``).
 
-``hil`` runs lockstep (deterministic); the firmware routes have no lockstep and run
-realtime, where the loop sees up to a period of transport and scheduling delay that
-the lockstep run does not (the law is delay-sensitive: +5 ms ≈ 10× the position
-error). Their bounds are therefore generous (3× the hil RMSE of ‖e1‖); the measured
-numbers are printed (``pytest -s``) and reported in docs/first-dive.md.
+Lockstep (in CI): every route flies the plant in lockstep, its personality's firmware
+emulation on plant time and a sync token ending each answer (autopilot.routes.base).
+The route's own message semantics are all there (PWM rounding to 1 µs, the ArduSub
+override/servo/script handling, PX4's Actuator Set), the scheduling noise is not: the
+errors are compared with the hil route's within 5 %. Where a route quantises (the
+ArduSub routes: integer PWM, 1 µs = 0.25 % of the range) the peak velocity error (UB
+of e2) is larger than hil's; it is checked against a quantised bound instead.
+
+Realtime (``-m slow``): the loop sees up to a period of transport and scheduling
+delay that the lockstep run does not (the law is delay-sensitive: +5 ms ≈ 10× the
+position error). Their bounds are therefore generous (3× the hil RMSE of ‖e1‖); the
+measured numbers are printed (``pytest -s``) and reported in docs/first-dive.md.
 """
 import json
 import os
@@ -24,18 +31,45 @@ DURATION = "6"
 _HIL = {}
 
 
-def demo(tmp_path, output):
-    r = subprocess.run([sys.executable, "-m", "autopilot", "demo", "--duration", DURATION, "--json", "--output", output,
-                        "--run-dir", str(tmp_path / output)], cwd=ROOT, env=ENV, capture_output=True, text=True,
-                       timeout=120)
+def demo(tmp_path, output, *args, duration=DURATION):
+    r = subprocess.run([sys.executable, "-m", "autopilot", "demo", "--duration", duration, "--json", "--output", output,
+                        "--run-dir", str(tmp_path / f"{output}{''.join(args)}"), *args], cwd=ROOT, env=ENV,
+                       capture_output=True, text=True, timeout=180)
     assert r.returncode in (0, 1), r.stderr
     return json.loads(r.stdout), r.stderr
 
 
-def hil(tmp_path):
-    if not _HIL:
-        _HIL.update(demo(tmp_path, "hil")[0])
-    return _HIL
+def hil(tmp_path, duration=DURATION):
+    if duration not in _HIL:
+        _HIL[duration] = demo(tmp_path, "hil", duration=duration)[0]
+    return _HIL[duration]
+
+
+LOCKSTEP_DURATION = "20"
+PWM_ROUTES = ("ardusub-rc", "ardusub-servo", "ardusub-lua")
+
+
+@pytest.mark.parametrize("output", ["ardusub-rc", "ardusub-servo", "ardusub-lua", "px4-actuator"])
+def test_route_flies_the_helix_in_lockstep_within_5_percent_of_hil(tmp_path, output):
+    ref = hil(tmp_path, LOCKSTEP_DURATION)
+    s, err = demo(tmp_path, output, duration=LOCKSTEP_DURATION)
+    assert set(s) == set(ref)  # the same JSON keys as the hil demo
+    assert s["mode"] == ref["mode"] == "lockstep"
+    assert s["diverged_at_s"] is None, err[-2000:]
+    pairs = {"UB e1": (s["ub"][0], ref["ub"][0]), "RMSE e1": (s["rmse"][0], ref["rmse"][0]),
+             "RMSE e2": (s["rmse"][1], ref["rmse"][1]), "UB e3": (s["ub"][2], ref["ub"][2]),
+             "RMSE e3": (s["rmse"][2], ref["rmse"][2]),
+             "position": (s["max_pos_err_last_half_m"], ref["max_pos_err_last_half_m"])}
+    if output not in PWM_ROUTES:
+        pairs["UB e2"] = (s["ub"][1], ref["ub"][1])
+    print(f"\n{output} lockstep: " + ", ".join(f"{k} {a:.5g} (hil {b:.5g})" for k, (a, b) in pairs.items())
+          + (f", UB e2 {s['ub'][1]:.5g} (hil {ref['ub'][1]:.5g})" if output in PWM_ROUTES else ""))
+    for what, (a, b) in pairs.items():
+        assert a <= 1.05 * b, f"{output}: {what} {a:.6g} vs hil {b:.6g}"
+    if output in PWM_ROUTES:
+        # 1 µs steps of 400 µs half range are up to 0.125 % of full thrust per thruster: the velocity error's
+        # peak rises (measured 2.2x hil over 60 s, 0.0011 vs 0.0005 m/s) but stays a millimetre per second.
+        assert s["ub"][1] <= 0.002
 
 
 SERVO_FLAKY = pytest.mark.xfail(strict=False, reason=(
@@ -53,7 +87,7 @@ SERVO_FLAKY = pytest.mark.xfail(strict=False, reason=(
                                     "px4-actuator"])
 def test_route_flies_the_helix_against_its_personality(tmp_path, output):
     ref = hil(tmp_path)
-    s, err = demo(tmp_path, output)
+    s, err = demo(tmp_path, output, "--realtime")
     assert set(s) == set(ref)  # the same JSON keys as the hil demo
     assert s["mode"] == "realtime" and ref["mode"] == "lockstep"
     print(f"\n{output}: RMSE e1 {s['rmse'][0]:.4f} m UB {s['ub'][0]:.4f} m  (hil lockstep {ref['rmse'][0]:.4f} / "

@@ -46,7 +46,7 @@ __all__ = [
     "encode_actuator_controls", "decode_actuator_controls", "controls_by_channel", "normalised_by_channel",
     "set_message_interval", "request_data_stream", "arm_disarm", "command_ack", "statustext",
     "heartbeat", "vehicle_heartbeat", "sys_status", "frame_time_s", "MSG_ID", "MSG_NAME", "FRAME_MARKER",
-    "SENSOR_MESSAGES", "N_CONTROLS",
+    "SENSOR_MESSAGES", "N_CONTROLS", "encode_lockstep_sync", "LOCKSTEP_SYNC_FLAG", "SYNC_COUNT_MODULUS",
 ]
 
 RHO_WATER_KGPM3 = 1025.0  #: sea water density used for depth ↔ pressure, kg/m³
@@ -416,6 +416,11 @@ class ActuatorCommand:
         ``flags`` has HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP (1).
     n_invalid : int
         How many entries were non-finite or outside [-1, 1].
+    sync : bool
+        A lockstep sync token (:func:`encode_lockstep_sync`): the thruster commands went by another
+        route (MAVLink route messages or CAN); ``controls`` carry nothing.
+    sync_count : int
+        For a sync token: how many CAN RawCommand transfers the sender had issued, modulo 2**24.
     """
 
     time_us: int
@@ -423,6 +428,8 @@ class ActuatorCommand:
     armed: bool
     lockstep: bool
     n_invalid: int
+    sync: bool = False
+    sync_count: int = 0
 
 
 def _sanitise(values: Sequence[float]) -> tuple[np.ndarray, int]:
@@ -457,7 +464,34 @@ def encode_actuator_controls(time_s: float, controls: Sequence[float], armed: bo
     return mavlink2.MAVLink_hil_actuator_controls_message(_time_usec(time_s), [float(v) for v in c], mode, flags)
 
 
+LOCKSTEP_SYNC_FLAG = 1 << 32
+"""HIL_ACTUATOR_CONTROLS ``flags`` bit of this project (MAVLink defines only bit 0): a lockstep sync token."""
+SYNC_COUNT_MODULUS = 1 << 24  #: float32 holds every integer below 2**24 exactly
+
+
+def encode_lockstep_sync(time_s: float, can_commands: int = 0) -> mavlink2.MAVLink_hil_actuator_controls_message:
+    """The lockstep answer of a route whose commands travel by other messages (or on CAN).
+
+    A HIL_ACTUATOR_CONTROLS with ``time_usec`` = the frame answered, ``flags`` =
+    LOCKSTEP | :data:`LOCKSTEP_SYNC_FLAG`, ``mode`` *not* armed (a simulator that does
+    not know the flag stops its thrusters: safe), ``controls[0]`` = the number of CAN
+    RawCommand transfers issued so far modulo 2**24 (0 for MAVLink routes), the rest 0.
+    It tells the HIL plant "frame k is answered: everything for it has been sent", so
+    that the plant steps on the commands of frame k (see :mod:`hil_plant.server`).
+    """
+    controls = [float(int(can_commands) % SYNC_COUNT_MODULUS)] + [0.0] * (N_CONTROLS - 1)
+    flags = mavlink2.HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP | LOCKSTEP_SYNC_FLAG
+    return mavlink2.MAVLink_hil_actuator_controls_message(_time_usec(time_s), controls, 0, flags)
+
+
 def decode_actuator_controls(msg: mavlink2.MAVLink_hil_actuator_controls_message) -> ActuatorCommand:
+    sync = bool(msg.flags & LOCKSTEP_SYNC_FLAG)
+    if sync:
+        raw = float(msg.controls[0])
+        count = int(raw) % SYNC_COUNT_MODULUS if math.isfinite(raw) and raw >= 0 else 0
+        return ActuatorCommand(time_us=int(msg.time_usec), controls=np.zeros(N_CONTROLS), armed=False,
+                               lockstep=bool(msg.flags & mavlink2.HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP),
+                               n_invalid=0, sync=True, sync_count=count)
     c, n_bad = _sanitise(msg.controls)
     return ActuatorCommand(
         time_us=int(msg.time_usec), controls=c,

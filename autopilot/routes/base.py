@@ -15,7 +15,19 @@ thruster's curve (:mod:`mixers.curves`; ``pwm_us = 1500 + 400 u``). A route:
   :meth:`Route.check_params`) and what bounds the outputs once its messages stop
   (:meth:`Route.vehicle_timeout_s`).
 
-Pure: no sockets, no clock (times are passed in).
+Lockstep (the HIL plant only): every route can fly the HIL plant in lockstep. The
+``hil`` route's HIL_ACTUATOR_CONTROLS answers the frame itself; every other route
+sends its own messages and then a *sync token*
+(:func:`autopilot.codec.mavlink.encode_lockstep_sync`, a HIL_ACTUATOR_CONTROLS that
+is not armed and carries no command) that tells the plant the frame is answered.
+The plant's personality then runs its firmware emulation on plant time (as
+ArduPilot's SITL does in lockstep). A real vehicle is always realtime.
+
+The MAVLink routes are pure: no sockets, no clock (times are passed in). A route
+that owns another transport (``can``: :mod:`autopilot.routes.can`) does its I/O in
+:meth:`Route.encode` and reports its health through the loop hooks
+:meth:`Route.service`, :meth:`Route.missing`, :meth:`Route.fill_row`,
+:meth:`Route.summary` and :meth:`Route.close` (no-ops here).
 """
 from __future__ import annotations
 
@@ -26,6 +38,7 @@ from typing import ClassVar, Sequence
 
 import numpy as np
 
+from autopilot.codec.mavlink import encode_lockstep_sync
 from mixers import get_curve
 from mixers.curves import PWM_HALF_RANGE_US, PWM_MAX_US, PWM_MIN_US, PWM_NEUTRAL_US
 
@@ -83,7 +96,8 @@ class Route(ABC):
 
     name: ClassVar[str]
     arms: ClassVar[bool] = False  #: the loop arms the vehicle while ACTIVE (and disarms on exit)
-    lockstep: ClassVar[bool] = False  #: speaks the HIL lockstep protocol
+    lockstep: ClassVar[bool] = True  #: can fly the HIL plant in lockstep (see the module docstring)
+    lockstep_sync: ClassVar[bool] = True  #: in lockstep, end each answer with a sync token
     personality: ClassVar[str]  #: the hil-plant personality that emulates the firmware side
     firmware: ClassVar[str]  #: "ardusub", "px4", or "hil"
     max_thrusters: ClassVar[int] = 16
@@ -120,15 +134,21 @@ class Route(ABC):
 
     def command(self, u: Sequence[float], armed: bool, t_s: float, lockstep: bool = False) -> list:
         """Messages carrying ``u`` (per thruster, vehicle order); ``armed`` = the loop is ACTIVE."""
-        out = self.encode(self.limit(u), armed, t_s, lockstep)
-        self.messages_encoded += len(out)
-        return out
+        return self._finish(self.encode(self.limit(u), armed, t_s, lockstep), t_s, lockstep)
 
     def neutral(self, t_s: float, lockstep: bool = False) -> list:
         """Messages that put every thruster output at neutral (stop)."""
-        out = self.encode(np.zeros(self.n), False, t_s, lockstep)
+        return self._finish(self.encode(np.zeros(self.n), False, t_s, lockstep), t_s, lockstep)
+
+    def _finish(self, out: list, t_s: float, lockstep: bool) -> list:
+        if lockstep and self.lockstep_sync:
+            out = out + [encode_lockstep_sync(t_s, self.sync_count())]
         self.messages_encoded += len(out)
         return out
+
+    def sync_count(self) -> int:
+        """What the lockstep sync token carries (CAN: RawCommand transfers issued; else 0)."""
+        return 0
 
     @abstractmethod
     def encode(self, u: np.ndarray, armed: bool, t_s: float, lockstep: bool) -> list:
@@ -151,6 +171,25 @@ class Route(ABC):
     def vehicle_timeout_s(self, params: dict[str, float]) -> float | None:
         """How long the outputs can stay non-neutral once our messages stop (s); None = unbounded."""
         return None
+
+    # ------------------------------------------------------------ loop hooks (routes with their own transport)
+
+    def service(self, now_s: float) -> None:
+        """Once per cycle before the mode update, at the loop clock's ``now_s`` (s): read, reconnect."""
+
+    def missing(self) -> list[str]:
+        """What keeps the loop out of ACTIVE on the output side (e.g. ``"CAN link (…)"``); [] when fine."""
+        return []
+
+    def fill_row(self, row: dict, now_s: float) -> None:
+        """Fill the route's fields of the cycle-log row (CAN: ESC telemetry)."""
+
+    def summary(self) -> dict | None:
+        """Counters for the run summary (None: nothing beyond the link's)."""
+        return None
+
+    def close(self) -> None:
+        """After the final neutral commands: release the route's transport."""
 
     def describe(self) -> str:
         return (self.__doc__ or self.name).strip().splitlines()[0]

@@ -27,7 +27,7 @@ class HilRoute(Route):
 
     name = "hil"
     arms = True
-    lockstep = True
+    lockstep_sync = False  # HIL_ACTUATOR_CONTROLS answers the frame itself
     personality = "px4-hil"
     firmware = "hil"
 
