@@ -8,6 +8,7 @@ Examples
     autopilot demo                                   # paper-helix through the thrusters, lockstep, 120 s
     autopilot demo --duration 20 --json
     autopilot demo --realtime --duration 10 --controller pid
+    autopilot demo --output can --duration 20 --json      # thrusters over DroneCAN (loopback hub), sensors MAVLink
     autopilot run --connect udpin:127.0.0.1:14550 --scenario paper-helix --controller mlnn
     autopilot run --connect udpin:127.0.0.1:14550 --lockstep --duration 30 --log-dir runs/hil
     autopilot check --connect udpin:0.0.0.0:14550 --output ardusub-lua     # preflight (docs/first-dive.md)
@@ -77,7 +78,9 @@ def parser() -> argparse.ArgumentParser:
     _common(demo)
     demo.add_argument("--realtime", action="store_true", help="wall-clock pacing (default: lockstep)")
     demo.add_argument("--run-dir", default=None, help="default runs/<UTC timestamp>-<scenario>-<controller>/")
-    add_output_argument(demo)  # a non-hil route runs realtime against the plant's matching personality
+    add_output_argument(demo)  # the plant runs the route's personality (lockstep unless --realtime)
+    demo.add_argument("--can", default=None, metavar="CHANNEL",
+                      help="with --output can: the CAN bus to use (default: a loopback hub started for the demo)")
 
     from autopilot.check import add_check_arguments
     check = sub.add_parser("check", help="preflight report on a vehicle for an output route")
@@ -155,7 +158,7 @@ def _demo(ap, args) -> int:
 
     opts = DemoOptions(scenario=args.scenario, controller=args.controller, vehicle=args.vehicle,
                        duration_s=args.duration or 120.0, realtime=args.realtime, rate_hz=args.rate,
-                       run_dir=args.run_dir, output=args.output)
+                       run_dir=args.run_dir, output=args.output, can=args.can)
     prog = _Progress(f"{Path(args.scenario).stem}/{args.controller}", True)
     demo = Demo(opts, console=_stderr, progress=prog)
     _install_signals(demo.request_stop)
@@ -207,6 +210,8 @@ def _run(ap, args) -> int:
     except (ValueError, SigningError) as exc:
         link.close()
         ap.error(str(exc))
+    if hasattr(live.route, "log_frames"):  # --output can: every CAN frame into the run's can.blf
+        live.route.log_frames(recorder.can_log)
     cfg.arm = cfg.arm and live.route.arms and not args.dry_run
     init = initial_thrust_of(sc, veh) if args.lockstep else None
     write_cli_config(recorder, args, sc, veh, cfg, init)

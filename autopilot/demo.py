@@ -15,6 +15,9 @@ by :class:`autopilot.logs.recorder.RunRecorder` (layout in :mod:`autopilot.logs`
 the plant's command line) with ``scenario.toml`` and ``vehicle.toml``,
 ``summary.json`` (the summary printed by ``--json``), and the plant's
 ``truth.npz`` (:mod:`hil_plant.truth_log`) and ``plant.log`` (its stderr).
+With ``--output can`` also ``can.blf`` (every CAN frame in and out) and, when the
+demo starts its own loopback hub (no ``--can``), ``can_hub.log``; the JSON then has
+``can: {frames_tx, frames_rx, esc_status_rx, errors, …, plant: {…}}``.
 ``autopilot replay RUN_DIR`` re-runs it.
 """
 from __future__ import annotations
@@ -57,6 +60,7 @@ class DemoOptions:
     run_dir: str | None = None
     plant_args: tuple = ()
     output: str = "hil"  # output route (autopilot.routes); the plant runs its personality
+    can: str | None = None  # --output can: CAN channel (None: a loopback hub started for the demo)
     frame_timeout_s: float = 2.0
     terminate_timeout_s: float = 3.0
 
@@ -77,6 +81,7 @@ class Demo:
         self.runner: Runner | None = None
         self.recorder: RunRecorder | None = None
         self.plant: subprocess.Popen | None = None
+        self.hub = None  # autopilot.io.can_hub.HubProcess of --output can
         self._stop = False
 
     def request_stop(self) -> None:
@@ -88,7 +93,7 @@ class Demo:
         o = self.opts
         sc = load_scenario(o.scenario)
         veh = load_vehicle(o.vehicle or sc.vehicle)
-        plan = demo_plan(o.output, veh)  # routes other than hil have no lockstep: realtime
+        plan = demo_plan(o.output, veh)  # the plant's personality for the route (every route has lockstep)
         o.realtime = o.realtime or plan.realtime
         rate = float(o.rate_hz or sc.rate_hz)
         run_dir = Path(o.run_dir) if o.run_dir else default_run_dir(o.scenario, o.controller)
@@ -108,9 +113,13 @@ class Demo:
                "--duration", repr(plant_duration), "--rate", repr(rate), "--run-dir", str(run_dir),
                "--on-peer-loss", "exit", "--peer-timeout", "5", "--exit-with-parent", *plan.plant_args, *o.plant_args]
         init = initial_thrust_of(sc, veh)
+        can_channel = None
+        if plan.route.name == "can":
+            can_channel = self._open_can(plan.route, veh, run_dir, recorder)
+            cmd += ["--can", can_channel]
         recorder.write_config(run_config(
             "demo", options=asdict(o), scenario=sc, vehicle=veh, pipeline=pipe_args, runner_config=cfg,
-            initial_thrust_N=init, route={"output": o.output}, link={"url": "udpin:127.0.0.1:0", "system_id": 255,
+            initial_thrust_N=init, route={"output": o.output, "can": can_channel}, link={"url": "udpin:127.0.0.1:0", "system_id": 255,
                                                                      "component_id": 191},
             extra={"demo": asdict(o), "plant_command": cmd, "scenario_source": sc.source,
                    "vehicle_source": veh.source}), sc.source, veh.source)
@@ -135,9 +144,32 @@ class Demo:
             plant_rc = self._end_plant(wait_first=finished and not o.realtime)  # lockstep: it ends by itself
         finally:
             self._end_plant(wait_first=False)
+            self.runner.shutdown()  # idempotent: closes the route's transport also if the loop never ran
             link.close()
+            if self.hub is not None:
+                self.hub.stop()
             recorder.close_streams()
         return self._finish(run_dir, sc, rate, wall, plant_rc)
+
+    def _open_can(self, route, veh, run_dir: Path, recorder) -> str:
+        """``--output can``: the bus (a loopback hub unless ``--can`` names one), our adapter on it, its log."""
+        from autopilot.io.can_hub import HubProcess
+        from autopilot.routes.options import open_can_output
+
+        channel = self.opts.can
+        if channel is None:
+            with open(run_dir / "can_hub.log", "w") as hub_log:
+                self.hub = HubProcess(stderr=hub_log)
+            channel = self.hub.channel
+            self.console(f"CAN hub pid {self.hub.proc.pid} on {channel}")
+        try:
+            open_can_output(route, veh, channel)
+        except ValueError as exc:
+            if self.hub is not None:
+                self.hub.stop()
+            raise DemoError(str(exc)) from None
+        route.log_frames(recorder.can_log)
+        return channel
 
     def _end_plant(self, wait_first: bool) -> int | None:
         """End the plant (SIGTERM to its group, SIGKILL after the timeout); its exit status."""
@@ -168,7 +200,7 @@ class Demo:
         if not truth_path.exists():
             self.recorder.finish(meta, None)
             raise DemoError(f"the plant wrote no truth log (exit status {plant_rc}; see {run_dir / 'plant.log'})")
-        truth, _ = load_truth(truth_path)
+        truth, truth_meta = load_truth(truth_path)
         rs = r.summary()
         s = summarize(r.log.arrays(), truth, scenario=sc.name, controller=self.opts.controller, rate_hz=rate,
                       duration_s=self.opts.duration_s, wall_s=wall,
@@ -178,6 +210,10 @@ class Demo:
         s["mode"] = "realtime" if self.opts.realtime else "lockstep"
         s["plant_returncode"] = plant_rc
         s["counters"] = rs["counters"]
+        if "can" in rs:  # --output can: our adapter's counters, and the plant ESCs' (hil_plant.can_bus)
+            plant_counters = (truth_meta or {}).get("counters", {})
+            s["can"] = {**rs["can"], "plant": {k: v for k, v in plant_counters.items()
+                                              if k.startswith(("can_", "esc_"))}}
         self.recorder.finish(meta, s)
         return s
 

@@ -59,7 +59,7 @@ from autopilot.codec.mavlink import mavlink2
 from autopilot.config import load_scenario, load_vehicle
 from autopilot.io.replay_link import Pacer, ReplayClock, ReplayLink, SentMessage
 from autopilot.logs.audit import audit_inputs
-from autopilot.logs.cycle_log import load_cycles
+from autopilot.logs.cycle_log import ESC_FIELDS, load_cycles
 from autopilot.logs.recorder import CONFIG_NAME, SUMMARY_NAME, TLOG_NAME, write_json_atomic
 from autopilot.logs.tlog import MAX_TS_JUMP_US, TlogWriter, decode_record, read_tlog
 from autopilot.loop.clock import NS_PER_S
@@ -72,8 +72,9 @@ __all__ = ["ReplayScheduler", "ReplayResult", "replay", "replay_run", "replay_fo
 HOUSEKEEPING = {"HEARTBEAT", "STATUSTEXT", "REQUEST_DATA_STREAM", "TIMESYNC", "SYSTEM_TIME", "PARAM_REQUEST_READ",
                 "PARAM_REQUEST_LIST", "COMMAND_ACK"}
 _HOUSEKEEPING_COMMANDS = {mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL, getattr(mavlink2, "MAV_CMD_REQUEST_MESSAGE", 512)}
-ROW_FIELDS_SKIPPED = ("jitter_us", "compute_us")
-"""Per-cycle fields that measure the machine, not the loop: not compared."""
+ROW_FIELDS_SKIPPED = ("jitter_us", "compute_us") + ESC_FIELDS
+"""Per-cycle fields that measure the machine, not the loop, and the CAN ESCs' telemetry (an input replay
+does not have: a CAN run replays without a bus): not compared."""
 
 
 def is_command(msg) -> bool:
@@ -344,7 +345,7 @@ def _route_for(config: dict, vehicle, replay_link):
             ns = argparse.Namespace(**config.get("options", {}))
             ns.signing_key = None  # the recorded packets are replayed as they are; nothing is checked
             ns.watchdog_timeout = None  # no wall-clock thread in a replay
-            live = build_live(ns, vehicle, replay_link)
+            live = build_live(ns, vehicle, replay_link, open_can=False)  # a CAN run replays without a bus
             return {"route": live.route, "safety": live.safety, "operator": live.operator}
         from autopilot.routes import demo_plan
 

@@ -4,6 +4,7 @@ Examples
 --------
     hil-plant --scenario paper-helix --url udpout:127.0.0.1:14550 --mode lockstep --run-dir runs/x
     hil-plant --mode realtime --stream ATTITUDE=50 --latency-ms 20 --dropout 0.05
+    hil-plant --can remote:ws://127.0.0.1:54701/     # thrusters from DroneCAN ESC commands on that bus
 
 Exit status: 0 done or stopped, 2 bad arguments or configuration, 3 the plant
 state diverged, 4 the autopilot went silent (``--on-peer-loss exit``).
@@ -70,6 +71,9 @@ def parser() -> argparse.ArgumentParser:
                     help="set a personality parameter (VALUE 'none' removes it); repeatable")
     ap.add_argument("--signing-key", default=None, metavar="FILE", help="MAVLink 2 signing key (32 bytes or 64 hex)")
     ap.add_argument("--signing-allow-unsigned", action="store_true", help="with --signing-key: accept unsigned too")
+    ap.add_argument("--can", default=None, metavar="CHANNEL",
+                    help="drive the thrusters from DroneCAN RawCommands on this bus (six emulated ESC nodes; "
+                         "socketcan:vcan0, remote:ws://127.0.0.1:PORT/, …; hil_plant.can_bus)")
     ap.add_argument("--no-wait-arm", action="store_true",
                     help="realtime: start the clock at once (default: hold at t = 0 until armed and commanded)")
     return ap
@@ -86,7 +90,7 @@ def main(argv: list[str] | None = None) -> int:
             peer_timeout_s=args.peer_timeout, on_peer_loss=args.on_peer_loss,
             depth_at_origin_m=args.depth_at_origin, exit_with_parent=args.exit_with_parent,
             wait_for_arm=not args.no_wait_arm, personality=args.personality, params=dict(args.param),
-            signing_key=args.signing_key, signing_allow_unsigned=args.signing_allow_unsigned)
+            signing_key=args.signing_key, signing_allow_unsigned=args.signing_allow_unsigned, can=args.can)
         server = PlantServer(cfg)
     except (ConfigError, LinkSetupError) as exc:
         print(f"hil-plant: error: {exc}", file=sys.stderr)

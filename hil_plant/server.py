@@ -66,6 +66,7 @@ import numpy as np
 from autopilot.codec import mavlink as codec
 from autopilot.config import ConfigError, load_scenario, load_vehicle
 from hil_plant.build import Plant, build_plant
+from hil_plant.can_bus import CanEscInput, CanSetupError
 from hil_plant.dynamics import rk4_step
 from hil_plant.sensors import measure
 from hil_plant.truth_log import TruthLog
@@ -107,6 +108,7 @@ class PlantConfig:
     params: dict = field(default_factory=dict)  # personality parameter overrides (None removes one)
     signing_key: str | None = None
     signing_allow_unsigned: bool = False
+    can: str | None = None  # CAN channel: the thrusters follow RawCommands on it (hil_plant.can_bus)
 
     def __post_init__(self) -> None:
         if self.mode not in ("lockstep", "realtime"):
@@ -136,7 +138,19 @@ class PlantServer:
         self.link = VehicleLink(cfg.url, p.dt, cfg.system_id, cfg.component_id, cfg.stream_hz, cfg.dropout,
                                 cfg.latency_s, sc.seed, self.log)
         self.esc = EscInput(len(self.channels), self.channels, cfg.esc_timeout_s)
-        self.link, self.esc = personalities.attach(cfg, self.link, self.esc, self.channels, self.log)
+        self._plant_t = 0.0  # plant time of the current frame: the firmware's clock in lockstep
+        now = (lambda: self._plant_t) if cfg.mode == "lockstep" else time.monotonic
+        self.link, self.esc = personalities.attach(cfg, self.link, self.esc, self.channels, self.log, now=now)
+        if cfg.can:
+            if cfg.personality != "px4-hil":
+                self.link.close()
+                raise ConfigError(f"--can drives the thrusters from the bus: it needs personality px4-hil "
+                                  f"(got {cfg.personality})")
+            try:
+                self.esc = CanEscInput(p.veh.thrusters, cfg.can, cfg.esc_timeout_s, log=self.log)
+            except CanSetupError as exc:
+                self.link.close()
+                raise ConfigError(str(exc)) from None
         self.truth = TruthLog(len(self.channels), {
             "scenario": sc.name, "scenario_source": sc.source, "vehicle": p.veh.name, "mode": cfg.mode,
             "rate_hz": 1.0 / p.dt, "seed": sc.seed, "thrusters": [t.name for t in p.veh.thrusters],
@@ -157,6 +171,11 @@ class PlantServer:
         try:
             return self._lockstep() if c.mode == "lockstep" else self._realtime()
         finally:
+            esc_stats = getattr(self.esc, "stats", None)
+            if callable(esc_stats):
+                self.counters.update(esc_stats())
+            if hasattr(self.esc, "close"):
+                self.esc.close()
             if c.run_dir:
                 self.truth.meta["counters"] = {**self.counters, **self.link.counters}
                 path = self.truth.save(Path(c.run_dir) / "truth.npz")
@@ -218,6 +237,7 @@ class PlantServer:
             if self._stop:
                 return EXIT_OK
             t = k * p.dt
+            self._plant_t = t
             if k % hb_every == 0:
                 # In lockstep the vehicle's time is plant time: a HEARTBEAT with the first frame and then
                 # every second of plant time (as well as every wall second, in _housekeeping). A run
@@ -234,7 +254,7 @@ class PlantServer:
             if got is None:
                 return EXIT_OK if self._stop else EXIT_PEER_LOST
             cmd, armed = got
-            u = codec.normalised_by_channel(cmd.controls, self.channels) if (armed and cmd.armed) else None
+            u = self.esc.answer(cmd, armed, t)  # HIL command, the firmware's outputs, or the CAN ESCs'
             if u is None:
                 p.bank.stop()
             else:
@@ -355,12 +375,12 @@ class PlantServer:
                     first = self._frame(0, lockstep=False) or first
                 self.link.send_bufs(first)
             self._housekeeping()
-            if self.link.poll(max(0.0, (nxt - time.monotonic_ns()) / 1e9)):
+            if self.link.poll(max(0.0, min(0.005, (nxt - time.monotonic_ns()) / 1e9))):
                 cmds = self.link.service()
                 self._take(cmds)
                 for cmd, armed, _ in cmds:
                     self.esc.put(cmd, armed, 0.0)
-                if self.esc.target(0.0, self.link.armed) is not None:
-                    self.log("armed and commanded: starting the clock")
-                    return nxt - period_ns  # frame 0 was just sent in this slot: t = 0 is its time
+            if self.esc.target(0.0, self.link.armed) is not None:  # every pass: CAN commands come off the link
+                self.log("armed and commanded: starting the clock")
+                return nxt - period_ns  # frame 0 was just sent in this slot: t = 0 is its time
         return None

@@ -154,7 +154,10 @@ def _is_neutral(route, msgs):
     return all(x in (0.0, 1500) for x in vals)
 
 
-@pytest.mark.parametrize("name", ROUTE_NAMES)
+MAVLINK_ROUTES = tuple(n for n in ROUTE_NAMES if n != "can")  # can: its commands go on the bus (test_can_loop)
+
+
+@pytest.mark.parametrize("name", MAVLINK_ROUTES)
 def test_sensor_link_drop_sends_route_neutral_within_three_periods_and_on_exit(name):
     runner, link, clock, route = _runner(name, recover=False)
     _cycles(runner, link, clock, 20)

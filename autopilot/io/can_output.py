@@ -63,6 +63,7 @@ from autopilot.codec.dronecan_esc import (
 )
 from autopilot.io.can_transport import CanLinkError, open_bus
 from mixers import Thruster, get_curve
+from mixers.curves import DRONECAN_RAW_MAX
 
 __all__ = ["DEFAULT_ESC_NODES", "CanOutputStats", "CanThrusterOutput", "EscTelemetry", "NodeTelemetry"]
 
@@ -202,6 +203,8 @@ class CanThrusterOutput:
         self._drops_in_row = 0
         self._down: str | None = None
         self._closed = False
+        #: called as ``frame_log(msg, now_s)`` for every frame sent and received (the run's can.blf), or None
+        self.frame_log: Callable[[can.Message, float], None] | None = None
 
     @classmethod
     def from_channel(cls, channel: str, thrusters: Sequence[Thruster], **kwargs) -> CanThrusterOutput:
@@ -261,6 +264,24 @@ class CanThrusterOutput:
         self._command(raw, now_s)
         return raw
 
+    def send_normalised(self, u: ArrayLike, now_s: float) -> np.ndarray:
+        """Send one RawCommand for normalised commands ``u`` (thruster order, [-1, 1]; the loop's wire
+        units, already through each thruster's curve): ``raw = rint(8191 u)``, non-finite → 0.
+
+        Same result as :meth:`send` with the thrust that ``u`` stands for. Raises as :meth:`send`.
+        """
+        a = np.asarray(u, dtype=float)
+        if a.shape != (len(self.thrusters),):
+            raise ValueError(f"u must have shape ({len(self.thrusters)},), got {a.shape}")
+        finite = np.isfinite(a)
+        if not finite.all():
+            self.stats.nonfinite += 1
+        raw = np.zeros(self.n_esc, dtype=np.int32)
+        raw[self.esc_indices] = np.clip(np.rint(DRONECAN_RAW_MAX * np.where(finite, a, 0.0)),
+                                        -DRONECAN_RAW_MAX, DRONECAN_RAW_MAX).astype(np.int32)
+        self._command(raw, now_s)
+        return raw
+
     def neutral(self, now_s: float) -> bool:
         """Send an all-zero RawCommand (every ESC stops). Never raises; False if it could not go out."""
         try:
@@ -272,6 +293,7 @@ class CanThrusterOutput:
 
     def _command(self, raw: np.ndarray, now_s: float) -> bool:
         self._check_up()
+        self._last_now_s = now_s
         frames = encode_raw_command(raw.tolist(), source_node_id=self.node_id,
                                     transfer_id=self._tids.next(RAW_COMMAND_DTID), priority=self.priority)
         sent = self._transmit(frames)
@@ -311,6 +333,8 @@ class CanThrusterOutput:
                     return False
                 raise self._link_failed(f"send failed: {exc}", exc) from exc
             self.stats.frames_tx += 1
+            if self.frame_log is not None:
+                self.frame_log(msg, self._last_now_s)
         self._drops_in_row = 0
         return True
 
@@ -338,6 +362,8 @@ class CanThrusterOutput:
                 raise self._link_failed(f"receive failed: {exc}", exc) from exc
             if msg is None:
                 break
+            if self.frame_log is not None:
+                self.frame_log(msg, now_s)
             self._handle(msg, now_s, out)
         for reason in self._rx.evicted:
             self._drop(reason)

@@ -36,7 +36,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["SCHEMA", "SCHEMA_NAME", "SCHEMA_VERSION", "FIELDS", "CycleLog", "CycleJournal", "load_cycles",
+__all__ = ["SCHEMA", "SCHEMA_NAME", "SCHEMA_VERSION", "FIELDS", "ESC_FIELDS", "CycleLog", "CycleJournal", "load_cycles",
            "schema_json", "NPZ_NAME", "JOURNAL_NAME"]
 
 SCHEMA_NAME = "autopilot_cycles"
@@ -78,9 +78,17 @@ FIELDS: tuple[tuple[str, int | str, str, str, str], ...] = (
     ("jitter_us", 1, "f8", "µs", "realtime: wake-up − deadline (0 in lockstep)"),
     ("overrun", 1, "u1", "-", "realtime: the previous cycle overran its period"),
     ("compute_us", 1, "f8", "µs", "wall time of the cycle's control work"),
+    ("esc_rpm", "n", "f8", "rpm", "CAN output: newest esc.Status rpm of each thruster's ESC (NaN: none yet / no CAN)"),
+    ("esc_voltage_V", "n", "f8", "V", "CAN output: esc.Status supply voltage"),
+    ("esc_current_A", "n", "f8", "A", "CAN output: esc.Status current"),
+    ("esc_temperature_K", "n", "f8", "K", "CAN output: esc.Status temperature"),
+    ("esc_error_count", "n", "f8", "-", "CAN output: esc.Status error count"),
+    ("esc_age_s", "n", "f8", "s", "CAN output: age of that esc.Status at the cycle"),
 )
 
-_NAN_FIELDS = ("f1_hat", "f2_hat", "w_norms")
+ESC_FIELDS = ("esc_rpm", "esc_voltage_V", "esc_current_A", "esc_temperature_K", "esc_error_count", "esc_age_s")
+"""Telemetry of the CAN ESCs (:mod:`autopilot.routes.can`): inputs from the bus, not loop outputs."""
+_NAN_FIELDS = ("f1_hat", "f2_hat", "w_norms") + ESC_FIELDS
 
 
 def _width(w: int | str, n: int) -> int:

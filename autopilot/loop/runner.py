@@ -275,13 +275,15 @@ class Runner:
             self._announce("autopilot stopped: neutral thrust, disarm sent", mavlink2.MAV_SEVERITY_NOTICE)
         except Exception as exc:  # the link may be what failed; the console still says so
             self._console(f"shutdown: could not send neutral commands: {exc}")
+        finally:
+            self.route.close()
 
     def summary(self) -> dict:
         st = self.link.stats
         return {"mode": self.mode.name, "cycles": self.log.n, "messages_in": st.messages_in,
                 "messages_out": st.messages_out, "counters": dict(self.counters), "link": st.as_dict(),
                 "loop": self.loop_stats.summary(self.cfg.rate_hz), "events": self.events,
-                "diverged_at_s": self.diverged_at_s, "config": asdict(self.cfg)}
+                "diverged_at_s": self.diverged_at_s, "config": asdict(self.cfg), **(self.route.summary() or {})}
 
     # ---------------------------------------------------------------- loops
 
@@ -491,6 +493,8 @@ class Runner:
             self._unaligned_cycles += 1
             if self._unaligned_cycles < self.cfg.rate_hz:  # at most 1 s (a vehicle without the marker)
                 missing = ["frame phase"]
+        self.route.service(now_s)  # a route with its own transport (can): read it, reopen it if down
+        missing = missing + self.route.missing()
         fault = None
         if self.safety is not None:  # heartbeat on the wall clock (lockstep time runs faster); latched faults
             missing = missing + self.safety.missing(wall0 / NS_PER_S)
@@ -546,6 +550,7 @@ class Runner:
                 self.link.send(codec.arm_disarm(self.cfg.vehicle_system, self.cfg.vehicle_component, True))
                 self.counters["arm_requests"] += 1
         self._send_controls(u, active, t_vehicle, now_s)
+        self.route.fill_row(row, now_s)
         row["controls"][:] = u
         row["t_clock"][0] = now_s
         row["t_clock_ns"][0] = now_ns

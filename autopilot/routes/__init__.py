@@ -8,7 +8,11 @@ route              message                                        vehicle-side t
 ``ardusub-servo``  MAV_CMD_DO_SET_SERVO per output                none (values persist)       ``ardusub``
 ``ardusub-lua``    COMMAND_LONG USER_1 → thrusters.lua            NNT_TIMEOUT (300 ms)        ``ardusub``
 ``px4-actuator``   MAV_CMD_DO_SET_ACTUATOR (Actuator Set 1–6)     none (values persist)       ``px4``
+``can``            DroneCAN esc.RawCommand on a CAN bus           ESC timeout 0.2 s           ``px4-hil`` + ``--can``
 =================  =============================================  ==========================  =====================
+
+Every route also flies the HIL plant in lockstep (a sync token ends each answer,
+:mod:`autopilot.routes.base`), which is how CI tests them; real vehicles are realtime.
 
 Each module's docstring lists the vehicle-side parameters; ``docs/first-dive.md``
 says how to set them. :class:`DryRun` wraps any route and sends nothing.
@@ -19,6 +23,7 @@ from autopilot.routes.ardusub_lua import ArduSubLuaRoute
 from autopilot.routes.ardusub_rc import ArduSubRcRoute
 from autopilot.routes.ardusub_servo import ArduSubServoRoute
 from autopilot.routes.base import CheckContext, Finding, Route
+from autopilot.routes.can import CanRoute
 from autopilot.routes.hil import HilRoute
 from autopilot.routes.px4_actuator import Px4ActuatorRoute
 
@@ -26,7 +31,7 @@ __all__ = ["ROUTES", "ROUTE_NAMES", "make_route", "DryRun", "Route", "Finding", 
            "DemoPlan"]
 
 ROUTES: dict[str, type[Route]] = {r.name: r for r in (HilRoute, ArduSubRcRoute, ArduSubServoRoute, ArduSubLuaRoute,
-                                                       Px4ActuatorRoute)}
+                                                       Px4ActuatorRoute, CanRoute)}
 ROUTE_NAMES = tuple(ROUTES)
 
 
@@ -49,6 +54,8 @@ class DryRun:
 
     def __init__(self, route: Route):
         self.route = route
+        if hasattr(route, "suppress"):  # a route with its own transport (can): keep it off the bus
+            route.suppress()
         self.name = f"{route.name} (dry run)"
         self.arms = False
         self.lockstep = False

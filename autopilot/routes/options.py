@@ -2,7 +2,7 @@
 
 ``autopilot run`` gains: ``--output ROUTE``, ``--dry-run``, ``--thrust-scale``,
 ``--heartbeat-timeout``, ``--max-tracking-error``, ``--watchdog-timeout``,
-``--command-sysid``, ``--signing-key``, ``--allow-unsigned``. :func:`build_live`
+``--command-sysid``, ``--signing-key``, ``--allow-unsigned``, ``--can``, ``--can-node-id``. :func:`build_live`
 turns them into the objects the :class:`~autopilot.loop.runner.Runner` takes.
 """
 from __future__ import annotations
@@ -14,7 +14,8 @@ from autopilot.routes import ROUTE_NAMES, DryRun, make_route
 from autopilot.safety import LockedLink, OperatorGate, SafetyConfig, SafetyMonitor, StallWatchdog
 from autopilot.signing import enable_on_link, load_key
 
-__all__ = ["add_output_argument", "add_run_arguments", "add_signing_arguments", "build_live", "Live"]
+__all__ = ["add_output_argument", "add_run_arguments", "add_signing_arguments", "add_can_arguments", "build_live",
+           "open_can_output", "Live"]
 
 
 def add_output_argument(p: argparse.ArgumentParser) -> None:
@@ -59,6 +60,28 @@ def add_run_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--command-sysid", type=int, action="append", default=None, metavar="ID",
                    help="system id whose commands to the autopilot are obeyed (repeatable; default 255)")
     add_signing_arguments(p)
+    add_can_arguments(p)
+
+
+def add_can_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--can", default=None, metavar="CHANNEL",
+                   help="with --output can: the CAN bus (socketcan:can0, socketcan:vcan0, slcan:/dev/ttyACM0, "
+                        "remote:ws://127.0.0.1:PORT/; see README, 'CAN')")
+    p.add_argument("--can-node-id", type=int, default=10, metavar="N", help="our DroneCAN node id (default 10)")
+
+
+def open_can_output(route, vehicle, channel: str | None, node_id: int = 10) -> None:
+    """Open the CAN bus of a ``can`` route (ValueError naming the option and the cause)."""
+    from autopilot.io.can_output import CanThrusterOutput
+    from autopilot.io.can_transport import CanLinkError
+
+    if not channel:
+        raise ValueError("--output can needs --can CHANNEL (socketcan:can0, socketcan:vcan0, "
+                         "remote:ws://127.0.0.1:PORT/ …)")
+    try:
+        route.attach(CanThrusterOutput.from_channel(channel, vehicle.thrusters, node_id=node_id))
+    except (CanLinkError, ValueError) as exc:
+        raise ValueError(f"--can {channel}: {exc}") from None
 
 
 @dataclass
@@ -85,9 +108,10 @@ class Live:
             self.watchdog.stop()
 
 
-def build_live(args, vehicle, link) -> Live:
+def build_live(args, vehicle, link, open_can: bool = True) -> Live:
     """Route, safety monitor, operator gate, signing and watchdog from the parsed ``run`` arguments.
 
+    ``open_can``: open the CAN bus of ``--output can`` (replay does not).
     Raises ValueError on inconsistent options, :class:`autopilot.signing.SigningError` on a bad key.
     """
     if args.dry_run and args.lockstep:
@@ -95,7 +119,9 @@ def build_live(args, vehicle, link) -> Live:
     route = make_route(args.output, vehicle, args.vehicle_system_id, args.vehicle_component_id, args.system_id,
                        args.thrust_scale)
     if args.lockstep and not route.lockstep:
-        raise ValueError(f"--output {args.output} has no lockstep protocol (only hil does)")
+        raise ValueError(f"--output {args.output} has no lockstep protocol")
+    if route.name == "can" and open_can:
+        open_can_output(route, vehicle, getattr(args, "can", None), getattr(args, "can_node_id", 10))
     if args.dry_run:
         route = DryRun(route)
     if args.signing_key:
