@@ -78,6 +78,8 @@ __all__ = ["PlantConfig", "PlantServer", "build_plant", "Plant", "EXIT_DIVERGED"
 EXIT_OK = 0
 EXIT_DIVERGED = 3
 EXIT_PEER_LOST = 4
+ARITHMETIC_FAULTS = (ZeroDivisionError, OverflowError, FloatingPointError, ValueError)
+"""What a runaway state raises inside the integrator (a zero quaternion norm, math.sqrt of inf/NaN, …)."""
 
 
 @dataclass
@@ -218,6 +220,11 @@ class PlantServer:
         self._row = (t, x, eta_d, p.bank.thrust_N.copy())
         return bufs
 
+    def _diverged(self, t: float, exc: BaseException) -> int:
+        """The integration itself failed (the state has run away): say so and end with EXIT_DIVERGED."""
+        self.log(f"plant state diverged at t = {t:.3f} s ({type(exc).__name__}: {exc}): stopping")
+        return EXIT_DIVERGED
+
     def _log_row(self, sent_ns: int) -> None:
         """The truth row of the frame just sent (off the lockstep critical path)."""
         self.truth.append(*self._row, sent_ns)
@@ -261,9 +268,12 @@ class PlantServer:
                 p.bank.set_normalised(u)
             self.truth.set_command(u, armed)
             x = p.x
-            for j in range(sub):
-                p.bank.step(hdt)
-                x = rk4_step(x, p.bank.wrench(), t + j * hdt, hdt, p.params, p.dist)
+            try:
+                for j in range(sub):
+                    p.bank.step(hdt)
+                    x = rk4_step(x, p.bank.wrench(), t + j * hdt, hdt, p.params, p.dist)
+            except ARITHMETIC_FAULTS as exc:
+                return self._diverged(t, exc)
             p.x = x
         self.log(f"done: {self.n_frames} frames")
         return EXIT_OK
@@ -350,7 +360,10 @@ class PlantServer:
                 p.bank.set_normalised(u)
             u_now = u
             p.bank.step(h)
-            p.x = rk4_step(p.x, p.bank.wrench(), t, h, p.params, p.dist)
+            try:
+                p.x = rk4_step(p.x, p.bank.wrench(), t, h, p.params, p.dist)
+            except ARITHMETIC_FAULTS as exc:
+                return self._diverged(t, exc)
             i += 1
         return EXIT_OK
 

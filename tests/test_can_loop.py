@@ -286,3 +286,65 @@ def test_demo_output_can_hub_killed_failsafe_and_the_plant_stops_the_thrusters(t
     _, meta = load_truth(tmp_path / "can" / "truth.npz")
     c = meta["counters"]  # the plant's side: its bus is gone too, so it stepped without the frame's command
     assert c["can_sync_timeouts"] >= 1 or c["esc_bus_errors"] >= 1, c
+
+
+# ---------------------------------------------------------------- autopilot run --output can (command line)
+
+
+def _cli(*args, timeout=120):
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+    root = Path(__file__).resolve().parents[1]
+    return subprocess.run([sys.executable, "-m", "autopilot", *args], cwd=root, capture_output=True, text=True,
+                          timeout=timeout, env=dict(os.environ, PYTHONPATH=str(root)))
+
+
+@pytest.mark.parametrize("args, says", [
+    ((), "--output can needs --can CHANNEL"),
+    (("--can", "remote:ws://10.1.2.3:5000/"), "127.0.0.0/8"),
+    (("--can", "carrier-pigeon:1"), "--can carrier-pigeon:1"),
+])
+def test_run_output_can_bad_channel_exits_2_naming_the_option(tmp_path, args, says):
+    r = _cli("run", "--connect", "udpin:127.0.0.1:0", "--output", "can", "--log-dir", str(tmp_path / "r"), *args)
+    assert r.returncode == 2 and says in r.stderr, r.stderr
+
+
+@pytest.mark.can
+def test_run_output_can_lockstep_against_the_plant_and_its_escs(tmp_path):
+    import json
+    import os
+    import socket
+    import subprocess
+    import sys
+    from pathlib import Path
+    from autopilot.io.can_hub import HubProcess
+    root = Path(__file__).resolve().parents[1]
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()
+    with HubProcess() as hub:
+        plant = subprocess.Popen([sys.executable, "-m", "hil_plant", "--url", f"udpout:127.0.0.1:{port}",
+                                  "--mode", "lockstep", "--duration", "3", "--can", hub.channel,
+                                  "--exit-with-parent", "--run-dir", str(tmp_path / "plant")],
+                                 cwd=root, env=dict(os.environ, PYTHONPATH=str(root)), stdin=subprocess.DEVNULL,
+                                 stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        try:
+            r = _cli("run", "--connect", f"udpin:127.0.0.1:{port}", "--lockstep", "--output", "can", "--can",
+                     hub.channel, "--duration", "3", "--exit-on-peer-loss", "--json", "--log-dir",
+                     str(tmp_path / "run"), "--quiet")
+            plant_err = plant.communicate(timeout=30)[1]
+        finally:
+            if plant.poll() is None:
+                plant.kill()
+                plant.wait()
+    assert r.returncode == 0, r.stderr
+    out = json.loads(r.stdout)
+    assert out["output"]["route"] == "can" and out["can"]["errors"] == 0 and out["can"]["esc_status_rx"] > 0
+    assert out["can"]["commands_tx"] >= 299, out["can"]
+    assert plant.returncode == 0 and "can_sync" not in plant_err, plant_err
+    a = np.load(tmp_path / "run" / "autopilot.npz")
+    assert (a["mode"][5:] == int(Mode.ACTIVE)).all() and np.isfinite(a["esc_rpm"][-1]).all()
+    assert (tmp_path / "run" / "can.blf").stat().st_size > 0
