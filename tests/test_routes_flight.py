@@ -2,11 +2,11 @@
 
 Lockstep (in CI): every route flies the plant in lockstep, its personality's firmware
 emulation on plant time and a sync token ending each answer (autopilot.routes.base).
-The route's own message semantics are all there (PWM rounding to 1 µs, the ArduSub
-override/servo/script handling, PX4's Actuator Set), the scheduling noise is not: the
-errors are compared with the hil route's within 5 %. Where a route quantises (the
-ArduSub routes: integer PWM, 1 µs = 0.25 % of the range) the peak velocity error (UB
-of e2) is larger than hil's; it is checked against a quantised bound instead.
+The route's own message semantics are all there (integer PWM, the ArduSub
+override/servo/script handling, PX4's Actuator Set), the scheduling noise is not: every
+error is compared with the hil route's within 5 %. (The ArduSub routes' whole-µs PWM
+alone raised the peak velocity error 1.4-2.2x until the routes carried the rounding
+residual forward: Route.pwm_of.)
 
 Realtime (``-m slow``): the loop sees up to a period of transport and scheduling
 delay that the lockstep run does not (the law is delay-sensitive: +5 ms ≈ 10× the
@@ -46,7 +46,6 @@ def hil(tmp_path, duration=DURATION):
 
 
 LOCKSTEP_DURATION = "20"
-PWM_ROUTES = ("ardusub-rc", "ardusub-servo", "ardusub-lua")
 
 
 @pytest.mark.parametrize("output", ["ardusub-rc", "ardusub-servo", "ardusub-lua", "px4-actuator"])
@@ -57,19 +56,12 @@ def test_route_flies_the_helix_in_lockstep_within_5_percent_of_hil(tmp_path, out
     assert s["mode"] == ref["mode"] == "lockstep"
     assert s["diverged_at_s"] is None, err[-2000:]
     pairs = {"UB e1": (s["ub"][0], ref["ub"][0]), "RMSE e1": (s["rmse"][0], ref["rmse"][0]),
-             "RMSE e2": (s["rmse"][1], ref["rmse"][1]), "UB e3": (s["ub"][2], ref["ub"][2]),
-             "RMSE e3": (s["rmse"][2], ref["rmse"][2]),
+             "UB e2": (s["ub"][1], ref["ub"][1]), "RMSE e2": (s["rmse"][1], ref["rmse"][1]),
+             "UB e3": (s["ub"][2], ref["ub"][2]), "RMSE e3": (s["rmse"][2], ref["rmse"][2]),
              "position": (s["max_pos_err_last_half_m"], ref["max_pos_err_last_half_m"])}
-    if output not in PWM_ROUTES:
-        pairs["UB e2"] = (s["ub"][1], ref["ub"][1])
-    print(f"\n{output} lockstep: " + ", ".join(f"{k} {a:.5g} (hil {b:.5g})" for k, (a, b) in pairs.items())
-          + (f", UB e2 {s['ub'][1]:.5g} (hil {ref['ub'][1]:.5g})" if output in PWM_ROUTES else ""))
+    print(f"\n{output} lockstep: " + ", ".join(f"{k} {a:.5g} (hil {b:.5g})" for k, (a, b) in pairs.items()))
     for what, (a, b) in pairs.items():
-        assert a <= 1.05 * b, f"{output}: {what} {a:.6g} vs hil {b:.6g}"
-    if output in PWM_ROUTES:
-        # 1 µs steps of 400 µs half range are up to 0.125 % of full thrust per thruster: the velocity error's
-        # peak rises (measured 2.2x hil over 60 s, 0.0011 vs 0.0005 m/s) but stays a millimetre per second.
-        assert s["ub"][1] <= 0.002
+        assert abs(a - b) <= 0.05 * b, f"{output}: {what} {a:.6g} vs hil {b:.6g}"
 
 
 SERVO_FLAKY = pytest.mark.xfail(strict=False, reason=(

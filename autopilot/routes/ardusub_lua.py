@@ -28,7 +28,7 @@ from importlib import resources
 import numpy as np
 
 from autopilot.codec.mavlink import mavlink2
-from autopilot.routes.base import ERROR, INFO, OK, UNSAFE, WARN, CheckContext, Finding, Route, param_or_none, pwm_us_of
+from autopilot.routes.base import ERROR, INFO, OK, UNSAFE, WARN, CheckContext, Finding, Route, param_or_none
 
 __all__ = ["ArduSubLuaRoute", "LUA_COMMAND", "pack_channels", "unpack_channels", "script_text", "SCRIPT_PARAMS"]
 
@@ -75,7 +75,7 @@ class ArduSubLuaRoute(Route):
 
     def encode(self, u: np.ndarray, armed: bool, t_s: float, lockstep: bool) -> list:
         p = [math.nan] * 6
-        for i, pwm in enumerate(pwm_us_of(u)):
+        for i, pwm in enumerate(self.pwm_of(u, armed)):
             p[i] = float(pwm)
         return [mavlink2.MAVLink_command_long_message(self.target_system, self.target_component, LUA_COMMAND, 0,
                                                       *p, self._param7)]

@@ -25,7 +25,7 @@ from __future__ import annotations
 import numpy as np
 
 from autopilot.codec.mavlink import mavlink2
-from autopilot.routes.base import ERROR, INFO, OK, UNSAFE, WARN, CheckContext, Finding, Route, param_or_none, pwm_us_of
+from autopilot.routes.base import ERROR, INFO, OK, UNSAFE, WARN, CheckContext, Finding, Route, param_or_none
 
 __all__ = ["ArduSubRcRoute", "gcs_sysid_finding"]
 
@@ -61,7 +61,7 @@ class ArduSubRcRoute(Route):
 
     def encode(self, u: np.ndarray, armed: bool, t_s: float, lockstep: bool) -> list:
         ch = [UINT16_MAX] * 8 + [0] * 10
-        for i, pwm in enumerate(pwm_us_of(u)):
+        for i, pwm in enumerate(self.pwm_of(u, armed)):
             ch[i] = int(pwm)
         return [mavlink2.MAVLink_rc_channels_override_message(self.target_system, self.target_component, *ch)]
 

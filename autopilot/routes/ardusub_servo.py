@@ -20,7 +20,7 @@ from __future__ import annotations
 import numpy as np
 
 from autopilot.codec.mavlink import mavlink2
-from autopilot.routes.base import ERROR, OK, UNSAFE, WARN, CheckContext, Finding, Route, param_or_none, pwm_us_of
+from autopilot.routes.base import ERROR, OK, UNSAFE, WARN, CheckContext, Finding, Route, param_or_none
 
 __all__ = ["ArduSubServoRoute", "SERVO_ALLOWED_FUNCTIONS"]
 
@@ -40,7 +40,7 @@ class ArduSubServoRoute(Route):
         return [mavlink2.MAVLink_command_long_message(self.target_system, self.target_component,
                                                       mavlink2.MAV_CMD_DO_SET_SERVO, 0, float(ch), float(pwm),
                                                       0.0, 0.0, 0.0, 0.0, 0.0)
-                for ch, pwm in zip(self.channels, pwm_us_of(u))]
+                for ch, pwm in zip(self.channels, self.pwm_of(u, armed))]
 
     def vehicle_setup(self) -> dict[str, float]:
         return {f"SERVO{c}_FUNCTION": 0.0 for c in self.channels}
