@@ -298,6 +298,7 @@ class PlantServer:
             if now - last >= c.resend_s:
                 last = now
                 self.counters["resends"] += 1
+                self.link.heartbeat()  # an unanswered frame: the peer may have missed the last HEARTBEAT too
                 self.link.send_bufs(bufs)
             if not lost and now - start >= c.peer_timeout_s:
                 lost = True

@@ -346,5 +346,6 @@ def test_run_output_can_lockstep_against_the_plant_and_its_escs(tmp_path):
     assert out["can"]["commands_tx"] >= 299, out["can"]
     assert plant.returncode == 0 and "can_sync" not in plant_err, plant_err
     a = np.load(tmp_path / "run" / "autopilot.npz")
-    assert (a["mode"][5:] == int(Mode.ACTIVE)).all() and np.isfinite(a["esc_rpm"][-1]).all()
+    assert (a["mode"][5:] == int(Mode.ACTIVE)).all(), (np.flatnonzero(a["mode"] != int(Mode.ACTIVE)), out["events"])
+    assert np.isfinite(a["esc_rpm"][-1]).all(), a["esc_rpm"][-5:]
     assert (tmp_path / "run" / "can.blf").stat().st_size > 0
