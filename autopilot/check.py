@@ -55,7 +55,7 @@ def firmware_version(flight_sw_version: int) -> str:
 
 
 def add_check_arguments(p) -> None:
-    from autopilot.routes.options import add_output_argument, add_signing_arguments
+    from autopilot.routes.options import add_can_arguments, add_output_argument, add_signing_arguments
 
     p.add_argument("--connect", required=True, metavar="URL", help="as for run (e.g. udpin:0.0.0.0:14550)")
     add_output_argument(p)
@@ -66,6 +66,7 @@ def add_check_arguments(p) -> None:
     p.add_argument("--listen", type=float, default=2.0, metavar="S", help="length of each listening window")
     p.add_argument("--no-request", action="store_true", help="do not change the vehicle's stream rates")
     add_signing_arguments(p)
+    add_can_arguments(p)  # --output can: listen to the ESCs on the bus too (autopilot.check_can)
 
 
 @dataclass
@@ -81,6 +82,7 @@ class CheckReport:
     other_systems: list = field(default_factory=list)
     statustext: list = field(default_factory=list)
     signing: dict = field(default_factory=dict)
+    can: dict | None = None  # --output can --can CHANNEL: the ESCs heard on the bus (autopilot.check_can)
     findings: list[Finding] = field(default_factory=list)
 
     @property
@@ -110,6 +112,10 @@ class CheckReport:
         lines.append("inputs: " + ", ".join(f"{g} {i['message'] or 'none'} {i['hz']:.1f} Hz"
                                             for g, i in self.inputs.items()))
         lines.append("parameters: " + ", ".join(f"{k}={_fmt(val)}" for k, val in self.params.items()))
+        if self.can is not None:
+            lines.append(f"CAN ({self.can['listen_s']:g} s): " + ", ".join(
+                f"ESC {e['esc_index']} " + (f"node {e['node']} {e['status_hz']:.0f} Hz" if e["node"] else "silent")
+                for e in self.can["escs"]))
         t = self.vehicle_timeout_s
         lines.append(f"outputs neutral after link loss: {'never (no vehicle-side timeout)' if t is None else f'{t:g} s'}")
         for level in (ERROR, UNSAFE, WARN, OK, INFO):
@@ -317,6 +323,24 @@ def _vehicle_findings(route, v: dict, autopilot: int | None) -> list[Finding]:
     return out
 
 
+def _check_can(args, veh, rep: CheckReport) -> None:
+    """Listen on ``--can`` for the ESCs (nothing is sent); findings into ``rep``."""
+    from autopilot.check_can import check_can_bus
+    from autopilot.io.can_output import CanThrusterOutput
+    from autopilot.io.can_transport import CanLinkError
+
+    try:
+        out = CanThrusterOutput.from_channel(args.can, veh.thrusters, node_id=args.can_node_id)
+    except (CanLinkError, ValueError) as exc:
+        rep.findings.append(Finding(ERROR, "CAN bus", f"--can {args.can}: {exc}"))
+        return
+    try:
+        rep.can, found = check_can_bus(out, args.listen)
+        rep.findings.extend(found)
+    finally:
+        out._shutdown_bus()  # not close(): that would announce a NodeStatus, and check sends nothing
+
+
 def main(args, console: Callable[[str], None]) -> int:
     """``autopilot check`` (arguments from :func:`add_check_arguments` and the common ones)."""
     from autopilot.config import load_scenario, load_vehicle
@@ -343,6 +367,8 @@ def main(args, console: Callable[[str], None]) -> int:
         if args.signing_key:
             enable_on_link(link, load_key(args.signing_key), link_id=1, allow_unsigned=args.allow_unsigned)
         rep = run_check(link, route, rate, args.listen, not args.no_request, system_id=args.system_id)
+        if route.name == "can" and getattr(args, "can", None):
+            _check_can(args, veh, rep)
     except SigningError as exc:
         console(f"error: {exc}")
         return 2

@@ -8,9 +8,10 @@ thrusters follow the RawCommands on the bus only, whatever arrives over MAVLink.
 CAN ESCs know nothing of the flight controller's arming, so neither does this.
 
 Realtime: every plant sub-step drains the bus, applies the 200 ms command timeout
-on plant time and publishes esc.Status (20 Hz) and NodeStatus (1 Hz) when due
-(:meth:`CanEscInput.target`). Until the first non-zero command the plant holds its
-start (``None``), as it does for the MAVLink routes.
+and publishes esc.Status (20 Hz) and NodeStatus (1 Hz) when due
+(:meth:`CanEscInput.target`), on the ESCs' own clock (monotonic, from their
+"power-up"): they keep publishing while the plant holds its start at t = 0 (until
+the first non-zero command: ``None``, as for the MAVLink routes).
 
 Lockstep: the autopilot answers frame ``k`` with its RawCommand on the bus and then
 a sync token over MAVLink that carries how many RawCommands it has issued
@@ -53,8 +54,10 @@ class CanEscInput:
     """
 
     def __init__(self, thrusters: Sequence, channel, timeout_s: float = 0.2, sync_timeout_s: float = 0.5,
-                 log=None):
+                 log=None, clock=time.monotonic):
         self.log = log or (lambda s: None)
+        self.clock = clock  # realtime: the ESCs' clock
+        self._t0 = clock()
         if isinstance(channel, can.BusABC):
             self.bus = channel
         else:
@@ -75,7 +78,7 @@ class CanEscInput:
         """HIL_ACTUATOR_CONTROLS: not what drives CAN ESCs (ignored)."""
 
     def target(self, plant_t_s: float, vehicle_armed: bool) -> np.ndarray | None:
-        u = self.bank.step(plant_t_s)
+        u = self.bank.step(self.clock() - self._t0)  # the ESCs' clock, not plant time (frozen while holding)
         if not self.started:
             if not np.any(self.bank.raw != 0):
                 return None

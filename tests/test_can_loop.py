@@ -349,3 +349,68 @@ def test_run_output_can_lockstep_against_the_plant_and_its_escs(tmp_path):
     assert (a["mode"][5:] == int(Mode.ACTIVE)).all(), (np.flatnonzero(a["mode"] != int(Mode.ACTIVE)), out["events"])
     assert np.isfinite(a["esc_rpm"][-1]).all(), a["esc_rpm"][-5:]
     assert (tmp_path / "run" / "can.blf").stat().st_size > 0
+
+
+# ---------------------------------------------------------------- autopilot check --output can --can CHANNEL
+
+
+class _FakeClock:
+    def __init__(self):
+        self.t = 0.0
+
+    def __call__(self):
+        self.t += 0.01
+        return self.t
+
+
+def _check_on(ch, traffic, listen_s=0.2):
+    from autopilot.check_can import check_can_bus
+    out = CanThrusterOutput(open_bus(ch), VEH.thrusters)
+    traffic()  # what the bus carries while check listens (queued for it: the virtual bus delivers in order)
+    try:
+        return check_can_bus(out, listen_s, clock=_FakeClock(), sleep=lambda s: None)
+    finally:
+        out._shutdown_bus()
+
+
+def _levels(findings):
+    return {f.what: f.level for f in findings}
+
+
+def test_check_can_reports_every_esc_and_sends_nothing():
+    ch = channel()
+    watcher = open_bus(ch)
+    bank = EmulatedEscBank(VEH.thrusters, open_bus(ch))
+
+    def traffic():
+        for k in range(4):  # 4 statuses per ESC (20 Hz)
+            bank.step(k * 0.05)
+    rep, found = _check_on(ch, traffic)
+    lv = _levels(found)
+    assert all(lv[f"ESC {t.esc_index} ({t.name})"] == "ok" for t in VEH.thrusters), found
+    assert [e["node"] for e in rep["escs"]] == [20 + t.esc_index for t in VEH.thrusters]
+    assert all(e["status_hz"] >= 10 and e["voltage_V"] > 10 for e in rep["escs"])
+    ours = [m for m in iter(lambda: watcher.recv(0.0), None) if dc.parse_can_id(m.arbitration_id).source_node_id == 10]
+    assert not ours  # passive: not one frame from us
+    bank.bus.shutdown()
+    watcher.shutdown()
+
+
+def test_check_can_finds_a_silent_esc_and_a_second_commander():
+    ch = channel()
+    bank = EmulatedEscBank(VEH.thrusters[1:], open_bus(ch))  # the first thruster's ESC is not there
+    other = open_bus(ch)
+
+    def traffic():
+        for k in range(4):
+            bank.step(k * 0.05)
+            for f in dc.encode_raw_command([0] * 6, source_node_id=3, transfer_id=k):  # the flight controller
+                other.send(f)
+    rep, found = _check_on(ch, traffic)
+    lv = _levels(found)
+    t0 = VEH.thrusters[0]
+    assert lv[f"ESC {t0.esc_index} ({t0.name})"] == "error"
+    assert lv["esc.RawCommand"] == "unsafe" and rep["raw_command_sources"] == {3: 4}
+    assert rep["escs"][0]["node"] is None
+    bank.bus.shutdown()
+    other.shutdown()

@@ -159,8 +159,8 @@ class CanRoute(Route):
         return ["CAN_D1_UC_ESC_BM"]
 
     def check_params(self, params: dict, ctx: CheckContext) -> list[Finding]:
-        out = [Finding(INFO, "CAN bus", "autopilot check reads MAVLink only: it cannot see the ESCs; "
-                                        "watch esc.Status on the bus (candump, or a short --dry-run)")]
+        out = [Finding(INFO, "CAN bus", "the ESCs are checked with --can CHANNEL (listens to their esc.Status, "
+                                        "sends nothing); without it only the MAVLink side is checked")]
         bm = params.get("CAN_D1_UC_ESC_BM")
         if bm is not None and int(bm) & int(sum(1 << int(e) for e in self.esc_indices)):
             out.append(Finding(UNSAFE, "CAN_D1_UC_ESC_BM",
