@@ -1,6 +1,7 @@
 """``autopilot check``: preflight report on a vehicle for one output route.
 
-What it does (about ``2 × --listen`` seconds):
+What it does (about ``2 × --listen`` seconds, after the vehicle's first HEARTBEAT:
+it waits up to ``max(5, 2 × --listen)`` s for one):
 
 1. listens: the vehicle's HEARTBEAT (type, autopilot, armed, mode), every message
    it streams and at what rate by default, other systems on the link;
@@ -185,10 +186,11 @@ def run_check(link, route, rate_hz: float, listen_s: float = 2.0, request: bool 
     rep = CheckReport(route=route.name)
     next_hb = [0.0]
 
-    def pump(until: float, each: Callable[[float], None] | None = None) -> None:
+    def pump(until: float, each: Callable[[float], None] | None = None,
+             done: Callable[[], bool] | None = None) -> None:
         while True:
             now = clock()
-            if now >= until:
+            if now >= until or (done is not None and done()):
                 return
             if now >= next_hb[0]:
                 next_hb[0] = now + 1.0
@@ -199,6 +201,10 @@ def run_check(link, route, rate_hz: float, listen_s: float = 2.0, request: bool 
                 t = clock()
                 for m in link.read(2000):
                     L.take(m, t)
+
+    # 0. wait for the vehicle (a vehicle that is still booting, a link that is slow to come up): the windows
+    # below measure rates, and our requests can only reach a udpin peer once it has been heard from
+    pump(clock() + max(5.0, 2.0 * listen_s), done=lambda: L.hb is not None)
 
     # 1. listen
     t0 = clock()
@@ -214,6 +220,10 @@ def run_check(link, route, rate_hz: float, listen_s: float = 2.0, request: bool 
         if now - last_ask[0] < 0.5:
             return
         last_ask[0] = now
+        if request and L.hb is not None and not asked_streams[0]:  # the vehicle was not heard before step 2
+            asked_streams[0] = True
+            for name in STREAMS:
+                link.send(codec.set_message_interval(vs, vc, MSG_ID[name], 1e6 / rate_hz))
         if L.version is None:
             link.send(codec._command_long(vs, vc, mavlink2.MAV_CMD_REQUEST_MESSAGE,
                                           float(mavlink2.MAVLINK_MSG_ID_AUTOPILOT_VERSION)))
@@ -221,7 +231,9 @@ def run_check(link, route, rate_hz: float, listen_s: float = 2.0, request: bool 
             if n not in L.params:
                 link.send(mavlink2.MAVLink_param_request_read_message(vs, vc, n.encode(), -1))
 
-    if request:
+    asked_streams = [False]
+    if request and L.hb is not None:
+        asked_streams[0] = True
         for name in STREAMS:
             link.send(codec.set_message_interval(vs, vc, MSG_ID[name], 1e6 / rate_hz))
     t2 = clock()

@@ -22,8 +22,8 @@ def plant(port, personality, *params, duration=30):
     args = [a for p in params for a in ("--param", p)]
     return subprocess.Popen([sys.executable, "-m", "hil_plant", "--url", f"udpout:127.0.0.1:{port}", "--mode",
                              "realtime", "--personality", personality, "--duration", str(duration),
-                             "--exit-with-parent", "--no-wait-arm", *args],  # a real vehicle does not hold, env=ENV, stdin=subprocess.DEVNULL,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+                             "--exit-with-parent", "--no-wait-arm", *args],  # --no-wait-arm: a real vehicle does not hold
+                            env=ENV, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
 
 
 def end(p):
