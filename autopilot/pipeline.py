@@ -18,6 +18,16 @@ Anti-windup (``anti_windup``):
 Thruster lag: with ``lag_compensation`` (default on) the per-thruster thrust goes
 through :class:`~autopilot.core.actuator.LagCompensator` (deadbeat inverse of the
 first-order lag declared in the vehicle file) before it is sent.
+
+Command delay (``[controller] delay_compensation_s``, default 0 = off): with a
+delay of ``n = round(d / dt)`` periods between this step and the plant, the
+filtered state goes through :class:`~autopilot.core.predictor.StatePredictor`
+(the state ``n`` periods ahead, integrated over the wrenches already sent) and the
+reference is taken at ``t + n dt``, so the law computes the command for the moment
+it will act. The FIFO gets ``achieved``, the wrench the thrusters deliver at the end
+of the period (the lag model's thrust; the allocation's with ideal actuators or
+without lag compensation; zeros for a neutral output), held over the period.
+``est`` in the output is then the predicted state. Off, nothing changes.
 """
 from __future__ import annotations
 
@@ -30,6 +40,7 @@ from autopilot.core.actuator import LagCompensator
 from autopilot.core.controllers import make_controller
 from autopilot.core.estimator import FilterConfig, StateFilter
 from autopilot.core.law import VehicleModel
+from autopilot.core.predictor import StatePredictor, delay_steps
 from autopilot.core.types import RefSample, StateEstimate
 from autopilot.reference import ApproachBlend, reference_of  # noqa: F401 (re-exported)
 from mixers import Allocator
@@ -90,11 +101,19 @@ class ControlPipeline:
             self.lag = LagCompensator(np.array([t.time_constant_s for t in th]), dt,
                                       -thrust_scale * np.array([t.max_reverse_N for t in th]),
                                       thrust_scale * np.array([t.max_forward_N for t in th]))
+        self.predictor = None
+        self._lead = 0.0
+        n_delay = delay_steps(scenario.delay_compensation_s, dt)
+        if n_delay > 0:
+            self.predictor = StatePredictor(model_of(vehicle), dt, n_delay)
+            self._lead = n_delay * dt
 
     def set_thrust_state(self, thrust_N: np.ndarray) -> None:
         """Tell the lag model what the thrusters produce now (0 after disarm/failsafe, trim at a flying start)."""
         if self.lag is not None:
             self.lag.f_hat = np.asarray(thrust_N, float).copy()
+        if self.predictor is not None and self.allocator is not None:
+            self.predictor.reset(self.allocator.B @ np.asarray(thrust_N, float))
 
     def neutral(self) -> np.ndarray:
         return np.zeros(self.n_thrusters)
@@ -109,12 +128,14 @@ class ControlPipeline:
             self._engaged = True
             if self._approach is not None:
                 self.ref = ApproachBlend.engage(self.path, t, eta1, *self._approach)
-        eta_d, deta_d, ddeta_d = self.ref(t)
+        eta_d, deta_d, ddeta_d = self.ref(t) if self.predictor is None else self.ref(t + self._lead)
         ref = RefSample(eta_d, deta_d, ddeta_d)
         if not (np.isfinite(eta1).all() and np.isfinite(R).all() and np.isfinite(v1).all() and np.isfinite(v2).all()):
             return self._neutral_output(ref, "nonfinite_input")
         try:
             est = self.filter.step(eta1, R, v1, v2)
+            if self.predictor is not None:
+                est = self.predictor.predict(est)
             if self.anti_windup == "compensate":
                 adapt = True
                 wrench, diag = self.law.step(est, ref, adapt=True, wrench_error=self.wrench_error_prev)
@@ -128,6 +149,8 @@ class ControlPipeline:
         if not np.isfinite(wrench).all():
             return self._neutral_output(ref, "nonfinite_output", est, diag)
         if self.allocator is None:
+            if self.predictor is not None:
+                self.predictor.push(wrench)
             return PipelineOutput(wrench, wrench.copy(), None, None, adapt, ref, est, diag)
         res = self.allocator.allocate(wrench)
         thrust = np.array(res.thrust_N)
@@ -139,6 +162,8 @@ class ControlPipeline:
             saturated = saturated | limited
             sat = sat or bool(limited.any())
             achieved = self.allocator.B @ self.lag.f_hat  # what the modelled thrusters deliver
+        if self.predictor is not None:
+            self.predictor.push(achieved)
         self.saturated_prev = sat
         self.wrench_error_prev = achieved - wrench
         return PipelineOutput(wrench, achieved, thrust, saturated, adapt, ref, est, diag)
@@ -147,4 +172,6 @@ class ControlPipeline:
         z = np.zeros(5)
         thrust = None if self.allocator is None else self.neutral()
         sat = None if self.allocator is None else np.zeros(self.n_thrusters, bool)
+        if self.predictor is not None:
+            self.predictor.push(z)  # what is sent: nothing
         return PipelineOutput(z, z.copy(), thrust, sat, False, ref, est, diag, fault)

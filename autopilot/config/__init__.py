@@ -190,6 +190,9 @@ class Scenario:
     plant_command_delay_s: float = 0.0  # transport delay of thruster commands (whole control periods; offline sim)
     filter: dict[str, Any] = field(default_factory=dict)
     controller: dict[str, dict[str, Any]] = field(default_factory=dict)
+    # [controller] delay_compensation_s: the command delay (s, rounded to whole control periods) the
+    # pipeline predicts the state over (autopilot.core.predictor); 0 = off.
+    delay_compensation_s: float = 0.0
     approach: bool = True  # guidance: blend onto the reference when engaging off it (autopilot.reference.ApproachBlend)
     approach_speed_mps: float = 0.35
     approach_min_m: float = 1.0
@@ -200,6 +203,9 @@ def _gains(t: Table) -> dict[str, float]:
     t.check_unknown()
     return out
 
+
+_CONTROLLER_SCALARS = ("delay_compensation_s",)
+"""Plain settings of ``[controller]``; every other key is a ``[controller.NAME]`` table of gains."""
 
 _FILTER_KEYS = {
     "kind": str, "k_eta1": float, "k_v1": float, "k_v2": float, "r_eta1": float, "r_v1": float,
@@ -253,11 +259,13 @@ def load_scenario(name_or_path: str) -> Scenario:
             filt[key] = f.str(key, choices=("td", "kalman", "none")) if typ is str else f.float(key, lo=0.0, lo_open=True)
     f.check_unknown()
 
+    delay_comp = c.float("delay_compensation_s", 0.0, lo=0.0, hi=2.0)
     ctrl: dict[str, dict[str, Any]] = {}
-    for cname in list(c.data):
-        sub = c.sub(cname)
+    for cname in [k for k in c.data if k not in _CONTROLLER_SCALARS]:
         if cname not in ("mlnn", "slnn-s", "slnn-l", "pid", "all"):
-            raise c.error(cname, "unknown controller section (known: all, mlnn, slnn-s, slnn-l, pid)")
+            raise c.error(cname, "unknown controller section (known: all, mlnn, slnn-s, slnn-l, pid) "
+                                 f"or setting (known: {', '.join(_CONTROLLER_SCALARS)})")
+        sub = c.sub(cname)
         ctrl[cname] = dict(sub.data)
     c.check_unknown()
 
@@ -287,6 +295,7 @@ def load_scenario(name_or_path: str) -> Scenario:
         plant_command_delay_s=p.float("command_delay_s", 0.0, lo=0.0, hi=2.0),
         filter=filt,
         controller=ctrl,
+        delay_compensation_s=delay_comp,
         approach=g.bool("approach", True),
         approach_speed_mps=g.float("approach_speed_mps", 0.35, lo=0.01, hi=10.0),
         approach_min_m=g.float("approach_min_m", 1.0, lo=0.0, hi=1e4),

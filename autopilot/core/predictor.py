@@ -1,0 +1,159 @@
+"""Delay compensation: predict the state over a known command delay (Smith-predictor style).
+
+Why (measured with tools/delay_sweep.py; thrusters): the backstepping law's rate
+loop ``I ė3 = −λ3 e3`` is fast (λ3/I ≈ 147 rad/s on paper-helix, 36 rad/s on
+bluerov-helix) and the thrusters add about one period of their own (the lag
+compensator is deadbeat). A transport delay of ``n`` periods turns the discrete
+rate loop into ``z^{n+2} − z^{n+1} + g(z + 1)/2`` with ``g = λ3 dt / I``, stable only
+for g < 0.83 (n = 1), 0.54 (n = 2), 0.26 (n = 5), 0.14 (n = 10): paper-helix
+(g = 1.47) diverges from 10 ms, bluerov-helix (g = 0.36) saturates from 50 ms, as
+the simulator shows. On paper-helix the sway → yaw-rate loop (≈ λ2 u / (M² ρ1) ≈
+66 rad/s) is fast too, so lowering λ3 alone does not help there (nor on
+bluerov-helix: λ3 = 5 still saturates at 50 ms).
+
+Remedy: the command computed at period ``k`` reaches the plant at ``k + n``, so
+the law should act on the state the vehicle *will* have then. The commands that
+act before it, ``w_{k−n} … w_{k−1}``, are already known (sent, not applied): keep
+them in a FIFO and integrate the nominal rigid-body model (what the law knows:
+``M``, ``I``, net weight) from the filtered measurement over those ``n`` periods::
+
+    η̇1 = R v1
+    Ṙ  = R S(v2)                       (unit quaternion, renormalised)
+    M v̇1 = −S(v2) M v1 + [T_x, 0, T_z] + Rᵀ W u_z + f1
+    I v̇2 = τ + f2
+
+``f1, f2`` (N, N·m, body) are what the model does not know (damping, restoring
+moments, disturbances), held constant over the horizon; the pipeline passes zero.
+Measured alternatives that did worse (tools/delay_sweep.py, bluerov-helix, 50 ms):
+the law's NN estimates ``f̂_n1, f̂_n2`` as ``f1, f2`` (0.67 m instead of 0.07 m, the
+thrusters saturated 96 % of the time), and a low-passed n-step prediction error
+added back as a bias (1.9 m, saturated). Classical RK4, one step per period,
+with the wrench of that period held.
+
+Pure: explicit state (the FIFO), no clock, no I/O. ``n = 0`` is the identity.
+"""
+from __future__ import annotations
+
+import math
+from collections import deque
+
+import numpy as np
+
+from autopilot.core.law import VehicleModel
+from autopilot.core.types import StateEstimate
+from autopilot.frames import quat_from_rot, rot_from_quat
+
+def delay_steps(delay_s: float, dt: float) -> int:
+    """Whole control periods in ``delay_s`` (rounded, as the offline plant rounds its delay)."""
+    if not (math.isfinite(delay_s) and delay_s >= 0.0):
+        raise ValueError(f"delay must be finite and >= 0 (got {delay_s!r})")
+    return int(round(delay_s / dt))
+
+
+def _derivative(s: list[float], w: tuple, M, I, W: float, f1, f2) -> list[float]:
+    """``ṡ`` of ``s = [x, y, z, qw, qx, qy, qz, u, v, w, p, q, r]`` under wrench ``w = (T_x, T_z, K, M, N)``."""
+    _, _, _, qw, qx, qy, qz, u, v, ww, p, q, r = s
+    n = math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
+    qw, qx, qy, qz = qw / n, qx / n, qy / n, qz / n
+    r00 = 1 - 2 * (qy * qy + qz * qz); r01 = 2 * (qx * qy - qz * qw); r02 = 2 * (qx * qz + qy * qw)
+    r10 = 2 * (qx * qy + qz * qw); r11 = 1 - 2 * (qx * qx + qz * qz); r12 = 2 * (qy * qz - qx * qw)
+    r20 = 2 * (qx * qz - qy * qw); r21 = 2 * (qy * qz + qx * qw); r22 = 1 - 2 * (qx * qx + qy * qy)
+    m1, m2, m3 = M
+    mu, mv, mw = m1 * u, m2 * v, m3 * ww
+    fx = -(q * mw - r * mv) + w[0] + W * r20 + f1[0]
+    fy = -(r * mu - p * mw) + W * r21 + f1[1]
+    fz = -(p * mv - q * mu) + w[1] + W * r22 + f1[2]
+    return [
+        r00 * u + r01 * v + r02 * ww,
+        r10 * u + r11 * v + r12 * ww,
+        r20 * u + r21 * v + r22 * ww,
+        0.5 * (-qx * p - qy * q - qz * r),
+        0.5 * (qw * p + qy * r - qz * q),
+        0.5 * (qw * q - qx * r + qz * p),
+        0.5 * (qw * r + qx * q - qy * p),
+        fx / m1, fy / m2, fz / m3,
+        (w[2] + f2[0]) / I[0], (w[3] + f2[1]) / I[1], (w[4] + f2[2]) / I[2],
+    ]
+
+
+def _axpy(s: list[float], h: float, k: list[float]) -> list[float]:
+    return [a + h * b for a, b in zip(s, k)]
+
+
+class StatePredictor:
+    """Predict ``(η1, R, v1, v2)`` ``n`` control periods ahead over the commands not yet applied.
+
+    Parameters
+    ----------
+    model : VehicleModel
+        The law's nominal model (``M``, ``I``, net weight).
+    dt : float
+        Control period (s).
+    n_steps : int
+        Delay in periods (>= 0); 0 makes :meth:`predict` the identity.
+
+    State: ``queue``, the ``n`` wrenches ``[T_x, T_z, τ_x, τ_y, τ_z]`` the plant will
+    apply over the next ``n`` periods, oldest (applied next) first.
+
+    Use per period: ``est_ahead = predict(est)`` → the law → ``push(w)`` with the
+    wrench the plant will apply (``n`` periods from now) for the command just sent.
+    """
+
+    def __init__(self, model: VehicleModel, dt: float, n_steps: int):
+        if not (isinstance(n_steps, int) and n_steps >= 0):
+            raise ValueError(f"n_steps must be an integer >= 0 (got {n_steps!r})")
+        if not dt > 0.0:
+            raise ValueError(f"dt must be > 0 (got {dt!r})")
+        self.model = model
+        self.dt = float(dt)
+        self.n = n_steps
+        self._M = tuple(float(m) for m in model.M)
+        self._I = tuple(float(i) for i in model.I)
+        self._W = float(model.net_weight_N)
+        self.queue: deque[tuple[float, ...]] = deque()
+        self.reset()
+
+    @property
+    def delay_s(self) -> float:
+        return self.n * self.dt
+
+    def reset(self, wrench: np.ndarray | None = None) -> None:
+        """Fill the FIFO with ``wrench`` (what the plant applies now; zeros by default)."""
+        w = (0.0,) * 5 if wrench is None else tuple(float(v) for v in np.asarray(wrench, float).ravel())
+        if len(w) != 5:
+            raise ValueError(f"wrench must have 5 entries [T_x, T_z, τ_x, τ_y, τ_z] (got {len(w)})")
+        self.queue = deque([w] * self.n, maxlen=self.n)
+
+    def push(self, wrench: np.ndarray) -> None:
+        """The wrench of the command just sent (applied ``n`` periods from now); drops the oldest."""
+        if self.n == 0:
+            return
+        w = tuple(float(v) for v in np.asarray(wrench, float).ravel())
+        if len(w) != 5:
+            raise ValueError(f"wrench must have 5 entries [T_x, T_z, τ_x, τ_y, τ_z] (got {len(w)})")
+        self.queue.append(w)  # maxlen = n: the oldest falls out
+
+    def predict(self, est: StateEstimate, f1: np.ndarray | None = None,
+                f2: np.ndarray | None = None) -> StateEstimate:
+        """The state ``n`` periods after ``est`` under the queued wrenches (``est`` itself when ``n = 0``).
+
+        ``f1`` (N) and ``f2`` (N·m): body forces and moments the model does not know,
+        held over the horizon (default zero).
+        """
+        if self.n == 0:
+            return est
+        a = (0.0, 0.0, 0.0) if f1 is None else tuple(float(v) for v in f1)
+        b = (0.0, 0.0, 0.0) if f2 is None else tuple(float(v) for v in f2)
+        M, I, W, h = self._M, self._I, self._W, self.dt
+        s = [*(float(v) for v in est.eta1), *(float(v) for v in quat_from_rot(est.R)),
+             *(float(v) for v in est.v1), *(float(v) for v in est.v2)]
+        for w in self.queue:
+            k1 = _derivative(s, w, M, I, W, a, b)
+            k2 = _derivative(_axpy(s, 0.5 * h, k1), w, M, I, W, a, b)
+            k3 = _derivative(_axpy(s, 0.5 * h, k2), w, M, I, W, a, b)
+            k4 = _derivative(_axpy(s, h, k3), w, M, I, W, a, b)
+            s = [x + (h / 6.0) * (d1 + 2.0 * d2 + 2.0 * d3 + d4) for x, d1, d2, d3, d4 in zip(s, k1, k2, k3, k4)]
+            qn = math.sqrt(s[3] * s[3] + s[4] * s[4] + s[5] * s[5] + s[6] * s[6])
+            s[3:7] = [c / qn for c in s[3:7]]
+        return StateEstimate(eta1=np.array(s[0:3]), R=rot_from_quat(np.array(s[3:7])),
+                             v1=np.array(s[7:10]), v2=np.array(s[10:13]))
