@@ -47,6 +47,12 @@ arrived for ``esc_timeout_s`` (0.2 s) of plant time, and sends each frame at
 ``t_k`` with its due streams (one datagram per message). If it falls more than
 0.1 s behind it re-anchors (counted as an overrun) instead of bursting.
 
+Command delay: with ``[plant] command_delay_s`` in the scenario every thruster
+command acts that much later (lockstep: ``round(d / dt)`` frames, exactly as the
+offline simulator; realtime: on plant time at the sub-step rate), the bank keeping
+its initial state until the first delayed command; so a delay scenario (and the
+controller's delay compensation) can be flown across the two processes.
+
 In both modes HEARTBEAT (and SYS_STATUS by default) go out at 1 Hz, the truth
 log (:mod:`hil_plant.truth_log`) gets one row per frame, and the run ends after
 ``duration_s`` of plant time, on SIGINT/SIGTERM, or when the state diverges
@@ -78,6 +84,7 @@ __all__ = ["PlantConfig", "PlantServer", "build_plant", "Plant", "EXIT_DIVERGED"
 EXIT_OK = 0
 EXIT_DIVERGED = 3
 EXIT_PEER_LOST = 4
+_HOLD = object()  # command delay: nothing delayed has arrived yet, keep the bank as it is
 ARITHMETIC_FAULTS = (ZeroDivisionError, OverflowError, FloatingPointError, ValueError)
 """What a runaway state raises inside the integrator (a zero quaternion norm, math.sqrt of inf/NaN, …)."""
 
@@ -162,6 +169,13 @@ class PlantServer:
         self._ppid = os.getppid()
         self._next_hb = 0
         self._delay: deque = deque()
+        # [plant] command_delay_s: every thruster command acts this much later (whole frames in lockstep, as
+        # the offline simulator does; on plant time realtime); until the first delayed one the bank keeps its
+        # initial state (trim or off)
+        self.cmd_delay_s = float(self.plant.sc.plant_command_delay_s)
+        self._cmd_queue: deque = deque()
+        self._cmd_applied = False
+        self._last_delayed = _HOLD
         self._row: tuple | None = None
 
     def request_stop(self) -> None:
@@ -240,6 +254,7 @@ class PlantServer:
         sub = p.sc.plant_substeps
         hdt = p.dt / sub
         hb_every = max(1, round(1.0 / p.dt))
+        n_delay = int(round(self.cmd_delay_s / p.dt))
         for k in range(self.n_frames):
             if self._stop:
                 return EXIT_OK
@@ -262,11 +277,14 @@ class PlantServer:
                 return EXIT_OK if self._stop else EXIT_PEER_LOST
             cmd, armed = got
             u = self.esc.answer(cmd, armed, t)  # HIL command, the firmware's outputs, or the CAN ESCs'
+            if n_delay:
+                self._cmd_queue.append(u)
+                u = self._cmd_queue.popleft() if len(self._cmd_queue) > n_delay else _HOLD
             if u is None:
                 p.bank.stop()
-            else:
+            elif u is not _HOLD:
                 p.bank.set_normalised(u)
-            self.truth.set_command(u, armed)
+            self.truth.set_command(None if u is _HOLD else u, armed)
             x = p.x
             try:
                 for j in range(sub):
@@ -353,13 +371,15 @@ class PlantServer:
             for cmd, armed, _ in cmds:
                 self.esc.put(cmd, armed, t)
             u = self.esc.target(t, self.link.armed)
+            if self.cmd_delay_s > 0.0:
+                u = self._delayed(t, u)
             if u is None:
                 if u_now is not None:
                     self.counters["thrust_stops"] += 1
                 p.bank.stop()
-            else:
+            elif u is not _HOLD:
                 p.bank.set_normalised(u)
-            u_now = u
+            u_now = None if u is _HOLD else u
             p.bank.step(h)
             try:
                 p.x = rk4_step(p.x, p.bank.wrench(), t, h, p.params, p.dist)
@@ -367,6 +387,19 @@ class PlantServer:
                 return self._diverged(t, exc)
             i += 1
         return EXIT_OK
+
+    def _delayed(self, t: float, u):
+        """Realtime command delay: the command that was current ``cmd_delay_s`` ago (``_HOLD`` before any)."""
+        q = self._cmd_queue
+        q.append((t, u))
+        out = _HOLD
+        while q and q[0][0] <= t - self.cmd_delay_s + 1e-9:
+            out = q.popleft()[1]
+            self._cmd_applied = True
+        if out is _HOLD and self._cmd_applied:
+            out = self._last_delayed
+        self._last_delayed = out
+        return out
 
     def _hold_until_armed(self, first: list[bytes]) -> int | None:
         """Realtime start: repeat frame 0 at the frame rate, time frozen at 0, until an armed command

@@ -43,10 +43,13 @@ def _demo(tmp_path, **kw):
     return Demo(DemoOptions(run_dir=str(tmp_path), **kw)).run()
 
 
-@pytest.mark.parametrize("controller, duration", [("mlnn", 15.0), ("pid", 10.0)])
-def test_lockstep_reproduces_the_offline_simulator(tmp_path, controller, duration):
-    hil = _demo(tmp_path, scenario="paper-helix", controller=controller, duration_s=duration)
-    off = simulate("paper-helix", controller, duration_s=duration, actuators="thrusters").summary()
+@pytest.mark.parametrize("scenario, controller, duration", [
+    ("paper-helix", "mlnn", 15.0), ("paper-helix", "pid", 10.0),
+    ("bluerov-helix-delay", "mlnn", 10.0),  # the plant delays every command 50 ms; the pipeline predicts over it
+])
+def test_lockstep_reproduces_the_offline_simulator(tmp_path, scenario, controller, duration):
+    hil = _demo(tmp_path, scenario=scenario, controller=controller, duration_s=duration)
+    off = simulate(scenario, controller, duration_s=duration, actuators="thrusters").summary()
     assert hil["diverged_at_s"] == off["diverged_at_s"]
     for key in ("ub", "rmse"):
         for h, o in zip(hil[key], off[key]):
