@@ -22,6 +22,7 @@ arguments/configuration, 3 the link or the plant failed.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import signal
@@ -45,6 +46,12 @@ def _common(p: argparse.ArgumentParser) -> None:
                    help="run under SCHED_FIFO priority N (1-99; needs CAP_SYS_NICE; the demo's plant inherits it)")
 
 
+def _delay_compensation(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--delay-compensation", type=float, default=None, metavar="S",
+                   help="predict the state over S seconds of command delay (overrides the scenario's "
+                        "[controller] delay_compensation_s; measure your link first: docs/first-dive.md §7)")
+
+
 def parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="autopilot", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -52,6 +59,7 @@ def parser() -> argparse.ArgumentParser:
 
     run = sub.add_parser("run", help="fly a vehicle (or the HIL plant) over MAVLink")
     _common(run)
+    _delay_compensation(run)
     run.add_argument("--connect", required=True, metavar="URL",
                      help="pymavlink connection string: udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT, /dev/tty…[,BAUD]")
     run.add_argument("--lockstep", action="store_true", help="one cycle per plant frame (HIL plant only)")
@@ -76,6 +84,7 @@ def parser() -> argparse.ArgumentParser:
 
     demo = sub.add_parser("demo", help="HIL plant child process + autopilot over UDP loopback")
     _common(demo)
+    _delay_compensation(demo)
     demo.add_argument("--realtime", action="store_true", help="wall-clock pacing (default: lockstep)")
     demo.add_argument("--run-dir", default=None, help="default runs/<UTC timestamp>-<scenario>-<controller>/")
     add_output_argument(demo)  # the plant runs the route's personality (lockstep unless --realtime)
@@ -112,6 +121,9 @@ def _check(ap: argparse.ArgumentParser, args) -> None:
         ap.error("--duration must be > 0")
     if args.rt_priority is not None and not 1 <= args.rt_priority <= 99:
         ap.error("--rt-priority must be between 1 and 99")
+    dc = getattr(args, "delay_compensation", None)
+    if dc is not None and not 0.0 <= dc <= 2.0:
+        ap.error("--delay-compensation must be between 0 and 2 s")
 
 
 def set_rt_priority(priority: int) -> bool:
@@ -158,7 +170,8 @@ def _demo(ap, args) -> int:
 
     opts = DemoOptions(scenario=args.scenario, controller=args.controller, vehicle=args.vehicle,
                        duration_s=args.duration or 120.0, realtime=args.realtime, rate_hz=args.rate,
-                       run_dir=args.run_dir, output=args.output, can=args.can)
+                       run_dir=args.run_dir, output=args.output, can=args.can,
+                       delay_compensation_s=args.delay_compensation)
     prog = _Progress(f"{Path(args.scenario).stem}/{args.controller}", True)
     demo = Demo(opts, console=_stderr, progress=prog)
     _install_signals(demo.request_stop)
@@ -183,6 +196,8 @@ def _run(ap, args) -> int:
     from autopilot.pipeline import ControlPipeline
 
     sc = load_scenario(args.scenario)
+    if args.delay_compensation is not None:
+        sc = dataclasses.replace(sc, delay_compensation_s=args.delay_compensation)
     veh = load_vehicle(args.vehicle or sc.vehicle)
     rate = float(args.rate or sc.rate_hz)
     try:

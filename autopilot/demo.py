@@ -22,6 +22,7 @@ demo starts its own loopback hub (no ``--can``), ``can_hub.log``; the JSON then 
 """
 from __future__ import annotations
 
+import dataclasses
 import datetime as _dt
 import os
 import signal
@@ -61,6 +62,7 @@ class DemoOptions:
     plant_args: tuple = ()
     output: str = "hil"  # output route (autopilot.routes); the plant runs its personality
     can: str | None = None  # --output can: CAN channel (None: a loopback hub started for the demo)
+    delay_compensation_s: float | None = None  # overrides the scenario's [controller] delay_compensation_s
     frame_timeout_s: float = 2.0
     terminate_timeout_s: float = 3.0
 
@@ -92,6 +94,8 @@ class Demo:
     def run(self) -> dict:
         o = self.opts
         sc = load_scenario(o.scenario)
+        if o.delay_compensation_s is not None:
+            sc = dataclasses.replace(sc, delay_compensation_s=float(o.delay_compensation_s))
         veh = load_vehicle(o.vehicle or sc.vehicle)
         plan = demo_plan(o.output, veh)  # the plant's personality for the route (every route has lockstep)
         o.realtime = o.realtime or plan.realtime
@@ -100,7 +104,8 @@ class Demo:
         recorder = RunRecorder(run_dir, lockstep=not o.realtime)
         self.recorder = recorder
         pipe_args = {"controller": o.controller, "dt": 1.0 / rate, "actuators": "thrusters", "thrust_scale": 1.0,
-                     "lag_compensation": True, "anti_windup": "compensate"}
+                     "lag_compensation": True, "anti_windup": "compensate",
+                     "delay_compensation_s": sc.delay_compensation_s}
         pipe = ControlPipeline(veh, sc, pipe_args["controller"], pipe_args["dt"], actuators=pipe_args["actuators"])
         link = MavlinkLink("udpin:127.0.0.1:0", peer_system=1)
         port = link.local_address[1]

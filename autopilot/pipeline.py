@@ -19,12 +19,11 @@ Thruster lag: with ``lag_compensation`` (default on) the per-thruster thrust goe
 through :class:`~autopilot.core.actuator.LagCompensator` (deadbeat inverse of the
 first-order lag declared in the vehicle file) before it is sent.
 
-Command delay (``[controller] delay_compensation_s``, default 0 = off): with a
-delay of ``n = round(d / dt)`` periods between this step and the plant, the
-filtered state goes through :class:`~autopilot.core.predictor.StatePredictor`
-(the state ``n`` periods ahead, integrated over the wrenches already sent) and the
-reference is taken at ``t + n dt``, so the law computes the command for the moment
-it will act. The FIFO gets ``achieved``, the wrench the thrusters deliver at the end
+Command delay (``[controller] delay_compensation_s`` = ``d``, default 0 = off):
+the filtered state goes through :class:`~autopilot.core.predictor.StatePredictor`
+(the state ``d`` ahead, integrated over the wrenches already sent; ``d`` need not be
+a whole number of periods) and the reference is taken at ``t + d``, so the law
+computes the command for the moment it will act. The FIFO gets ``achieved``, the wrench the thrusters deliver at the end
 of the period (the lag model's thrust; the allocation's with ideal actuators or
 without lag compensation; zeros for a neutral output), held over the period.
 ``est`` in the output is then the predicted state. Off, nothing changes.
@@ -40,7 +39,7 @@ from autopilot.core.actuator import LagCompensator
 from autopilot.core.controllers import make_controller
 from autopilot.core.estimator import FilterConfig, StateFilter
 from autopilot.core.law import VehicleModel
-from autopilot.core.predictor import StatePredictor, delay_steps
+from autopilot.core.predictor import StatePredictor
 from autopilot.core.types import RefSample, StateEstimate
 from autopilot.reference import ApproachBlend, reference_of  # noqa: F401 (re-exported)
 from mixers import Allocator
@@ -103,10 +102,11 @@ class ControlPipeline:
                                       thrust_scale * np.array([t.max_forward_N for t in th]))
         self.predictor = None
         self._lead = 0.0
-        n_delay = delay_steps(scenario.delay_compensation_s, dt)
-        if n_delay > 0:
-            self.predictor = StatePredictor(model_of(vehicle), dt, n_delay)
-            self._lead = n_delay * dt
+        if scenario.delay_compensation_s > 0.0:
+            self.predictor = StatePredictor.for_delay(model_of(vehicle), dt, scenario.delay_compensation_s)
+            self._lead = self.predictor.delay_s
+            if self.predictor.n == 0:
+                self.predictor = None
 
     def set_thrust_state(self, thrust_N: np.ndarray) -> None:
         """Tell the lag model what the thrusters produce now (0 after disarm/failsafe, trim at a flying start)."""

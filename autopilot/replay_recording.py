@@ -81,7 +81,10 @@ class _Recording:
 
     def pipeline(self) -> ControlPipeline:
         p = self.config["pipeline"]
-        return ControlPipeline(self.vehicle, self.scenario, p["controller"], float(p["dt"]),
+        sc = self.scenario
+        if p.get("delay_compensation_s") is not None:  # --delay-compensation overrode the scenario's
+            sc = dataclasses.replace(sc, delay_compensation_s=float(p["delay_compensation_s"]))
+        return ControlPipeline(self.vehicle, sc, p["controller"], float(p["dt"]),
                                actuators=p.get("actuators", "thrusters"), thrust_scale=p.get("thrust_scale", 1.0),
                                lag_compensation=p.get("lag_compensation", True),
                                anti_windup=p.get("anti_windup", "compensate"))

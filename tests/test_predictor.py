@@ -131,8 +131,9 @@ def test_config_reads_and_validates_delay_compensation(tmp_path):
 def test_pipeline_predictor_only_when_asked():
     sc = load_scenario("paper-helix")
     assert ControlPipeline(VEH, sc, "mlnn", DT, actuators="thrusters").predictor is None
-    off = dataclasses.replace(sc, delay_compensation_s=0.004)  # rounds to 0 periods
-    assert ControlPipeline(VEH, off, "mlnn", DT, actuators="thrusters").predictor is None
+    part = ControlPipeline(VEH, dataclasses.replace(sc, delay_compensation_s=0.004), "mlnn", DT, actuators="thrusters")
+    assert part.predictor.n == 1 and part.predictor.partial_s == pytest.approx(0.004)  # 4 ms: less than a period
+    assert part._lead == pytest.approx(0.004)
     on = ControlPipeline(VEH, dataclasses.replace(sc, delay_compensation_s=0.05), "mlnn", DT, actuators="thrusters")
     assert on.predictor is not None and on.predictor.n == 5
     f0 = np.linalg.pinv(on.allocator.B) @ np.array([0.0, -VEH.net_weight_N, 0.0, 0.0, 0.0])
@@ -150,3 +151,27 @@ def test_compensation_holds_a_delay_that_diverges_without_it():
     assert comp["diverged_at_s"] is None
     assert comp["max_pos_err_last_half_m"] < 0.1
     assert comp["thruster_saturation_fraction"] < 0.05
+
+
+def test_fractional_delay_is_a_partial_step_with_the_older_command():
+    """d = 2.5 periods: over the first half period the command sent three periods ago still acts."""
+    model = model_of(VEH)
+    p = StatePredictor.for_delay(model, DT, 0.025)
+    assert p.n == 3 and p.partial_s == pytest.approx(0.005) and p.delay_s == pytest.approx(0.025)
+    w_old, w1, w2 = (np.array([40.0, -10.0, 1.0, -2.0, 5.0]), np.array([-30.0, 20.0, -1.0, 3.0, -4.0]),
+                     np.array([10.0, 5.0, 2.0, 1.0, 2.0]))
+    for w in (w_old, w1, w2):
+        p.push(w)
+    est = _est(_x0())
+    got = p.predict(est)
+    # the same as: half a period with w_old, then a whole one with w1, then one with w2
+    whole = StatePredictor(model, DT, 2)
+    for w in (w1, w2):
+        whole.push(w)
+    half_step = StatePredictor(model, 0.005, 1)  # one RK4 step of 5 ms
+    half_step.push(w_old)
+    mid = half_step.predict(est)
+    ref = whole.predict(mid)
+    assert np.allclose(got.eta1, ref.eta1, atol=1e-12) and np.allclose(got.v2, ref.v2, atol=1e-12)
+    assert np.allclose(got.R, ref.R, atol=1e-12)
+    assert StatePredictor.for_delay(model, DT, 0.05).n == 5 and StatePredictor.for_delay(model, DT, 0.05).partial_s == 0

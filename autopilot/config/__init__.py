@@ -190,7 +190,7 @@ class Scenario:
     plant_command_delay_s: float = 0.0  # transport delay of thruster commands (whole control periods; offline sim)
     filter: dict[str, Any] = field(default_factory=dict)
     controller: dict[str, dict[str, Any]] = field(default_factory=dict)
-    # [controller] delay_compensation_s: the command delay (s, rounded to whole control periods) the
+    # [controller] delay_compensation_s: the command delay (s; whole periods plus a fraction) the
     # pipeline predicts the state over (autopilot.core.predictor); 0 = off.
     delay_compensation_s: float = 0.0
     approach: bool = True  # guidance: blend onto the reference when engaging off it (autopilot.reference.ApproachBlend)

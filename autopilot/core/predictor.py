@@ -30,7 +30,14 @@ thrusters saturated 96 % of the time), and a low-passed n-step prediction error
 added back as a bias (1.9 m, saturated). Classical RK4, one step per period,
 with the wrench of that period held.
 
-Pure: explicit state (the FIFO), no clock, no I/O. ``n = 0`` is the identity.
+A delay that is not a whole number of periods, ``d = n dt + δ`` (0 < δ < dt; a
+realtime link: measured 2–4 ms through the HIL plant on loopback), is predicted
+exactly too (:meth:`StatePredictor.for_delay`): over ``[t, t + δ)`` the command
+sent ``n + 1`` periods ago still acts, then the ``n`` later ones for a period each,
+so the FIFO holds ``n + 1`` wrenches and the first RK4 step is ``δ`` long. (The
+offline simulator and the lockstep plant delay whole periods only.)
+
+Pure: explicit state (the FIFO), no clock, no I/O. ``n = 0`` (and ``δ = 0``) is the identity.
 """
 from __future__ import annotations
 
@@ -99,23 +106,37 @@ class StatePredictor:
     wrench the plant will apply (``n`` periods from now) for the command just sent.
     """
 
-    def __init__(self, model: VehicleModel, dt: float, n_steps: int):
+    def __init__(self, model: VehicleModel, dt: float, n_steps: int, partial_s: float = 0.0):
         if not (isinstance(n_steps, int) and n_steps >= 0):
             raise ValueError(f"n_steps must be an integer >= 0 (got {n_steps!r})")
         if not dt > 0.0:
             raise ValueError(f"dt must be > 0 (got {dt!r})")
+        if not 0.0 <= partial_s < dt:
+            raise ValueError(f"partial_s must be in [0, dt) (got {partial_s!r})")
         self.model = model
         self.dt = float(dt)
-        self.n = n_steps
+        self.partial_s = float(partial_s)  #: δ, the fraction of a period beyond the n whole ones
+        self.n = n_steps + (1 if partial_s > 0.0 else 0)  #: FIFO length (commands in flight)
+        # step lengths, oldest command first: δ with the one sent n + 1 periods ago, then whole periods
+        self._steps = ([self.partial_s] if partial_s > 0.0 else []) + [self.dt] * n_steps
         self._M = tuple(float(m) for m in model.M)
         self._I = tuple(float(i) for i in model.I)
         self._W = float(model.net_weight_N)
         self.queue: deque[tuple[float, ...]] = deque()
         self.reset()
 
+    @classmethod
+    def for_delay(cls, model: VehicleModel, dt: float, delay_s: float) -> StatePredictor:
+        """A predictor over ``delay_s`` (s): whole periods plus the remainder (see the module docstring)."""
+        if not (math.isfinite(delay_s) and delay_s >= 0.0):
+            raise ValueError(f"delay must be finite and >= 0 (got {delay_s!r})")
+        n = int(math.floor(delay_s / dt + 1e-9))
+        rest = delay_s - n * dt
+        return cls(model, dt, n, rest if rest > 1e-9 * dt else 0.0)
+
     @property
     def delay_s(self) -> float:
-        return self.n * self.dt
+        return sum(self._steps)
 
     def reset(self, wrench: np.ndarray | None = None) -> None:
         """Fill the FIFO with ``wrench`` (what the plant applies now; zeros by default)."""
@@ -144,10 +165,10 @@ class StatePredictor:
             return est
         a = (0.0, 0.0, 0.0) if f1 is None else tuple(float(v) for v in f1)
         b = (0.0, 0.0, 0.0) if f2 is None else tuple(float(v) for v in f2)
-        M, I, W, h = self._M, self._I, self._W, self.dt
+        M, I, W = self._M, self._I, self._W
         s = [*(float(v) for v in est.eta1), *(float(v) for v in quat_from_rot(est.R)),
              *(float(v) for v in est.v1), *(float(v) for v in est.v2)]
-        for w in self.queue:
+        for w, h in zip(self.queue, self._steps):
             k1 = _derivative(s, w, M, I, W, a, b)
             k2 = _derivative(_axpy(s, 0.5 * h, k1), w, M, I, W, a, b)
             k3 = _derivative(_axpy(s, 0.5 * h, k2), w, M, I, W, a, b)
