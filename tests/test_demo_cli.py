@@ -88,3 +88,20 @@ def test_bad_arguments_exit_2(args):
     r = _autopilot("demo", *args)
     assert r.returncode == 2
     assert "error" in r.stderr
+
+
+def test_delay_compensation_option_is_recorded_and_replayed(tmp_path):
+    """--delay-compensation overrides the scenario's setting, goes into config.json, and replay rebuilds it."""
+    rd = tmp_path / "dc"
+    r = _autopilot("demo", "--duration", "2", "--delay-compensation", "0.02", "--json", "--run-dir", str(rd))
+    assert r.returncode == 0, r.stderr
+    cfg = json.loads((rd / "config.json").read_text())
+    assert cfg["pipeline"]["delay_compensation_s"] == 0.02
+    plain = _autopilot("demo", "--duration", "2", "--json", "--run-dir", str(tmp_path / "plain"))
+    assert json.loads(plain.stdout)["rmse"] != json.loads(r.stdout)["rmse"]  # the predictor did act
+    rep = _autopilot("replay", str(rd), "--json", cwd=tmp_path)
+    assert rep.returncode == 0, rep.stderr
+    d = json.loads(rep.stdout)
+    assert d["compared"] > 0 and d["identical"] == d["compared"]
+    bad = _autopilot("demo", "--delay-compensation", "-1")
+    assert bad.returncode == 2 and "--delay-compensation" in bad.stderr

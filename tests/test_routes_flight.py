@@ -71,15 +71,17 @@ SERVO_FLAKY = pytest.mark.xfail(strict=False, reason=(
 
 
 # Deselected by default (slow): real-time tracking through a personality depends on how this shared
-# machine schedules two processes, and the law is delay-sensitive. Measured on the 2-core CI machine:
-# px4-actuator RMSE e1 0.064 m in one run and 0.368 m (5.8x hil) in another. Run with -m slow.
+# machine schedules two processes, and the law is delay-sensitive. Measured on the 2-core CI machine,
+# 10 s flights: without compensation 3 of 12 route flights left the path (px4-actuator 7 m, can 1.5 and
+# 26 m, ardusub-servo 14.5 m); with --delay-compensation 0.0025 (the measured 2.4 ms from frame to
+# command at the plant) 11 of 12 held 0.077-0.082 m, and px4-actuator failed once. Run with -m slow.
 @pytest.mark.slow
 @pytest.mark.realtime
 @pytest.mark.parametrize("output", ["ardusub-rc", pytest.param("ardusub-servo", marks=SERVO_FLAKY), "ardusub-lua",
-                                    "px4-actuator"])
+                                    "px4-actuator", "can"])
 def test_route_flies_the_helix_against_its_personality(tmp_path, output):
     ref = hil(tmp_path)
-    s, err = demo(tmp_path, output, "--realtime")
+    s, err = demo(tmp_path, output, "--realtime", "--delay-compensation", "0.0025")
     assert set(s) == set(ref)  # the same JSON keys as the hil demo
     assert s["mode"] == "realtime" and ref["mode"] == "lockstep"
     print(f"\n{output}: RMSE e1 {s['rmse'][0]:.4f} m UB {s['ub'][0]:.4f} m  (hil lockstep {ref['rmse'][0]:.4f} / "
