@@ -216,6 +216,9 @@ def _summary_text(r: dict) -> str:
         lines.append(f"commands compared {r['compared']}, identical {r['identical']}, max |diff| {r['max_abs_diff']}"
                      + (" (recording truncated)" if r["truncated"] else ""))
         lines.append(f"rows compared {r['rows_compared']}, identical {r['rows_identical']}")
+        if r["compared"] == 0 and r["rows_compared"]:
+            lines.append("(no MAVLink command was recorded: a dry run, or a realtime --output can run, whose commands "
+                         "went on the CAN bus; the rows' controls above are what was commanded)")
         if r["first_divergence"] is not None:
             lines.append(f"first divergence: {r['first_divergence']}")
         elif r["first_row_divergence"] is not None:
