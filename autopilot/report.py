@@ -114,6 +114,13 @@ def format_table(s: dict) -> str:
                 else f"loop {lp['rate_hz']:.0f} Hz, overruns {lp['overruns']}, jitter p50 {lp['jitter_p50_us']:.0f} µs, "
                      f"p99 {lp['jitter_p99_us']:.0f} µs")
         lines.append(f"messages in {s['messages_in']}, out {s['messages_out']}   {loop}")
+    c = s.get("can")
+    if c:  # --output can
+        plant = c.get("plant") or {}
+        lines.append(f"CAN: frames out {c.get('frames_tx', 0)}, in {c.get('frames_rx', 0)}, esc.Status "
+                     f"{c.get('esc_status_rx', 0)}, errors {c.get('errors', 0)}, link errors {c.get('link_errors', 0)}"
+                     + (f"; plant ESCs obeyed {plant['esc_commands_rx']} commands, sync timeouts "
+                        f"{plant.get('can_sync_timeouts', 0)}" if "esc_commands_rx" in plant else ""))
     if s.get("run_dir"):
         lines.append(f"run directory: {s['run_dir']}")
     return "\n".join(lines)
