@@ -30,6 +30,7 @@ without lag compensation; zeros for a neutral output), held over the period.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -65,6 +66,26 @@ class PipelineOutput:
     est: StateEstimate
     diag: object
     fault: str | None = None  # "nonfinite_input" / "nonfinite_output" / "law_exception": neutral output
+
+
+def _all_finite(*arrays) -> bool:
+    """``np.isfinite(a).all()`` for every array, on Python floats (cheaper on a few entries)."""
+    for a in arrays:
+        if not all(map(math.isfinite, (a if type(a) is np.ndarray else np.asarray(a)).ravel().tolist())):
+            return False
+    return True
+
+
+def _max_abs(values: list) -> float:
+    """``max |v|``; NaN if an entry is NaN (as numpy's max)."""
+    m = 0.0
+    for v in values:
+        a = abs(v)
+        if a > m:
+            m = a
+        elif a != a:
+            return a
+    return m
 
 
 class ControlPipeline:
@@ -130,7 +151,7 @@ class ControlPipeline:
                 self.ref = ApproachBlend.engage(self.path, t, eta1, *self._approach)
         eta_d, deta_d, ddeta_d = self.ref(t) if self.predictor is None else self.ref(t + self._lead)
         ref = RefSample(eta_d, deta_d, ddeta_d)
-        if not (np.isfinite(eta1).all() and np.isfinite(R).all() and np.isfinite(v1).all() and np.isfinite(v2).all()):
+        if not _all_finite(eta1, R, v1, v2):
             return self._neutral_output(ref, "nonfinite_input")
         try:
             est = self.filter.step(eta1, R, v1, v2)
@@ -146,22 +167,21 @@ class ControlPipeline:
             # A numerical failure inside the filter or the law (e.g. a singular Θ D² Θᵀ, or a value
             # that overflowed): neutral output and a fault flag, never an exception in the loop.
             return self._neutral_output(ref, "law_exception")
-        if not np.isfinite(wrench).all():
+        if not _all_finite(wrench):
             return self._neutral_output(ref, "nonfinite_output", est, diag)
         if self.allocator is None:
             if self.predictor is not None:
                 self.predictor.push(wrench)
             return PipelineOutput(wrench, wrench.copy(), None, None, adapt, ref, est, diag)
         res = self.allocator.allocate(wrench)
-        thrust = np.array(res.thrust_N)
-        saturated = np.array(res.saturated)
-        sat = bool(np.max(np.abs(res.unallocated)) > SATURATION_TOL)
-        achieved = np.array(res.achieved)
+        sat = _max_abs(res.unallocated.tolist()) > SATURATION_TOL
         if self.lag is not None:
-            thrust, limited = self.lag.step(thrust)
-            saturated = saturated | limited
-            sat = sat or bool(limited.any())
+            thrust, limited = self.lag.step(res.thrust_N)
+            saturated = res.saturated | limited
+            sat = sat or any(limited.tolist())
             achieved = self.allocator.B @ self.lag.f_hat  # what the modelled thrusters deliver
+        else:  # writable copies of the allocator's read-only arrays
+            thrust, saturated, achieved = np.array(res.thrust_N), np.array(res.saturated), np.array(res.achieved)
         if self.predictor is not None:
             self.predictor.push(achieved)
         self.saturated_prev = sat

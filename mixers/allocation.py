@@ -174,6 +174,10 @@ class Allocator:
         self._gradient_scale = _GRADIENT_RTOL * float(weights.max()) ** 2 * float(np.abs(self.B).max())
         self._thrust_scale = float(np.abs(self.B).max()) * float(np.maximum(self.upper_N, -self.lower_N).sum())
         self._saturation_tol = SATURATION_RTOL * np.maximum(self.upper_N, -self.lower_N)
+        # Saturation thresholds (upper − tol, lower + tol) and the limits as floats, for allocate().
+        self._upper_sat = self.upper_N - self._saturation_tol
+        self._lower_sat = self.lower_N + self._saturation_tol
+        self._limits = tuple(zip(self.lower_N.tolist(), self.upper_N.tolist()))
         self._bit_values = 1 << np.arange(n, dtype=np.int64)
         self._subsets: np.ndarray | None = None
         if n <= _MAX_PRECOMPUTED_THRUSTERS:
@@ -208,16 +212,20 @@ class Allocator:
         w = np.asarray(wrench, dtype=float)
         if w.shape != (5,):
             raise ValueError(f"wrench must have shape (5,) [X, Z, K, M, N], got {w.shape}")
-        if not np.isfinite(w).all():
+        # The scalar tests run on Python floats (numpy's per-call cost dominates on 5 and n entries).
+        wl = w.tolist()
+        if not all(map(math.isfinite, wl)):
             return self._fault(w)
         f = self.P @ w
-        if (f > self.upper_N).any() or (f < self.lower_N).any():
+        if any(x < lo or x > hi for x, (lo, hi) in zip(f.tolist(), self._limits)):
             f = self._solve_box(w, f)
             np.clip(f, self.lower_N, self.upper_N, out=f)  # final guard: limits are never exceeded
         achieved = self.B @ f
         unallocated = w - achieved
-        saturated = (f >= self.upper_N - self._saturation_tol) | (f <= self.lower_N + self._saturation_tol)
-        feasible = bool(np.abs(unallocated).max() <= FEASIBLE_RTOL * (1.0 + np.abs(w).max()))
+        saturated = (f >= self._upper_sat) | (f <= self._lower_sat)
+        # max|unallocated| <= tol (False when an entry is NaN, as the array max would give)
+        tol = FEASIBLE_RTOL * (1.0 + max(map(abs, wl)))
+        feasible = all(abs(u) <= tol for u in unallocated.tolist())
         return AllocationResult(_readonly(f), _readonly(achieved), _readonly(unallocated),
                                 _readonly(saturated), feasible, True)
 

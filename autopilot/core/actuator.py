@@ -55,7 +55,7 @@ class LagCompensator:
             True where the deadbeat command had to be clipped.
         """
         raw = self.f_hat + (np.asarray(f_desired, float) - self.f_hat) / self.alpha
-        u = np.clip(raw, self.lower, self.upper)
+        u = np.minimum(np.maximum(raw, self.lower), self.upper)  # np.clip (same values), without its wrapper cost
         limited = np.abs(u - raw) > 1e-9
         self.f_hat = self.f_hat + self.alpha * (u - self.f_hat)
         return u, limited

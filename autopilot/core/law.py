@@ -137,26 +137,37 @@ class LawDiagnostics:
     xi2: np.ndarray | None = None
     xi3: np.ndarray | None = None
 
+_ONE = np.ones(1)
 
-def _solve_sym3(G: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Solve ``G y = b`` for a symmetric positive definite 3×3 ``G`` (adjugate formula)."""
-    g00, g01, g02 = G[0]
-    g11, g12, g22 = G[1, 1], G[1, 2], G[2, 2]
+
+def _floats(a) -> list:
+    """The entries of a 1-D array (or sequence) as a list of Python floats."""
+    return a.tolist() if type(a) is np.ndarray and a.dtype == np.float64 else np.asarray(a, dtype=float).tolist()
+
+
+def _solve_sym3(G, b) -> list:
+    """Solve ``G y = b`` for a symmetric positive definite 3×3 ``G`` (adjugate formula).
+
+    ``G`` is indexed ``G[i][j]`` (nested lists or an array; only the upper triangle
+    is read), ``b`` has 3 entries. The determinant is a numpy scalar, so a singular
+    ``G`` gives inf/nan entries (caught downstream as a non-finite wrench) instead
+    of a ``ZeroDivisionError``.
+    """
+    g00, g01, g02 = G[0][0], G[0][1], G[0][2]
+    g11, g12, g22 = G[1][1], G[1][2], G[2][2]
     c00 = g11 * g22 - g12 * g12
     c01 = g02 * g12 - g01 * g22
     c02 = g01 * g12 - g02 * g11
     c11 = g00 * g22 - g02 * g02
     c12 = g01 * g02 - g00 * g12
     c22 = g00 * g11 - g01 * g01
-    det = g00 * c00 + g01 * c01 + g02 * c02
+    det = np.float64(g00 * c00 + g01 * c01 + g02 * c02)
     b0, b1, b2 = b
-    return np.array(
-        [
-            (c00 * b0 + c01 * b1 + c02 * b2) / det,
-            (c01 * b0 + c11 * b1 + c12 * b2) / det,
-            (c02 * b0 + c12 * b1 + c22 * b2) / det,
-        ]
-    )
+    return [
+        (c00 * b0 + c01 * b1 + c02 * b2) / det,
+        (c01 * b0 + c11 * b1 + c12 * b2) / det,
+        (c02 * b0 + c12 * b1 + c22 * b2) / det,
+    ]
 
 
 class NNBacksteppingLaw:
@@ -193,6 +204,7 @@ class NNBacksteppingLaw:
         self._Mrho = self._M * self._rho
         self._vmax = np.asarray(cfg.v2d_max, float)
         self._amax = np.asarray(cfg.v2d_rate_max, float)
+        self._vmax_f, self._amax_f = tuple(self._vmax.tolist()), tuple(self._amax.tolist())
         self.xi2 = np.zeros(3)
         self.xi3 = np.zeros(3)
         # Exact decay of the compensating filters over one period.
@@ -200,19 +212,29 @@ class NNBacksteppingLaw:
         self._g2 = (1.0 - self._k2) / (cfg.lambda2 / self._M)  # input (N) → ξ2 (m/s) gain over dt
         self._k3 = np.exp(-dt * cfg.lambda3 / self._I)
         self._g3 = (1.0 - self._k3) / cfg.lambda3
+        # The per-step arithmetic on 3-vectors runs on Python floats: the same IEEE
+        # operations in the same order as the array expressions quoted in step()
+        # (bit-identical results), without numpy's per-call cost, which dominates at
+        # this size. Matrix products stay numpy (BLAS rounds differently from a sum).
+        self._Mf = tuple(self._M.tolist())
+        self._If = tuple(self._I.tolist())
+        self._rhof = tuple(self._rho.tolist())
+        self._Mrhof = tuple(self._Mrho.tolist())
+        self._k2f, self._g2f = tuple(self._k2.tolist()), tuple(self._g2.tolist())
+        self._k3f, self._g3f = tuple(self._k3.tolist()), tuple(self._g3.tolist())
 
-    def _A(self, c: np.ndarray) -> np.ndarray:
+    def _A(self, c) -> np.ndarray:
         """``A = S(Mρ) + S(Mc) − M S(c)`` (3×3), written out with ``a = M(ρ + c)``."""
-        M0, M1, M2 = self._M
-        a0, a1, a2 = self._Mrho + self._M * c
+        M0, M1, M2 = self._Mf
+        a0, a1, a2 = [mr + m * ci for mr, m, ci in zip(self._Mrhof, self._Mf, c)]  # Mρ + M c
         c0, c1, c2 = c
         return np.array(
             [
-                [0.0, -a2 + M0 * c2, a1 - M0 * c1],
-                [a2 - M1 * c2, 0.0, -a0 + M1 * c0],
-                [-a1 + M2 * c1, a0 - M2 * c0, 0.0],
+                0.0, -a2 + M0 * c2, a1 - M0 * c1,
+                a2 - M1 * c2, 0.0, -a0 + M1 * c0,
+                -a1 + M2 * c1, a0 - M2 * c0, 0.0,
             ]
-        )
+        ).reshape(3, 3)
 
     def step(
         self, est: StateEstimate, ref: RefSample, adapt: bool = True, wrench_error: np.ndarray | None = None
@@ -236,77 +258,92 @@ class NNBacksteppingLaw:
             ``[T_x, T_z, τ_x, τ_y, τ_z]`` (N, N, N·m, N·m, N·m), body FRD.
         diag : LawDiagnostics
         """
-        cfg, M, I, dt = self.cfg, self._M, self._I, self.dt
-        Rt = est.R.T
-        c = Rt @ ref.deta_d
-        e1 = Rt @ (est.eta1 - ref.eta_d)
-        e2 = est.v1 - c + cfg.lambda1 * e1 / M - self._rho
-        Me2 = M * e2
+        # Names ending in _v are arrays (for matrix products and the NNs); the others
+        # are lists of floats, combined component-wise as the quoted array expression.
+        cfg, dt = self.cfg, self.dt
+        M, I, rho = self._Mf, self._If, self._rhof
+        l1, l2, l3 = cfg.lambda1, cfg.lambda2, cfg.lambda3
+        R = est.R
+        Rt = R.T
+        c_v = Rt @ ref.deta_d
+        e1_v = Rt @ (est.eta1 - ref.eta_d)
+        c, e1 = c_v.tolist(), e1_v.tolist()
+        v1 = _floats(est.v1)
+        # e2 = v1 − c + λ1 e1 / M − ρ
+        e2 = [v - ci + l1 * ei / m - r for v, ci, ei, m, r in zip(v1, c, e1, M, rho)]
+        Me2_v = np.array([m * e for m, e in zip(M, e2)])
         A = self._A(c)
 
-        x1 = np.empty(4)
-        x1[0] = 1.0
-        x1[1:] = est.v1
-        out1 = self.nn1.evaluate(x1, Me2)
+        out1 = self.nn1.evaluate(np.array([1.0, *v1]), Me2_v)  # x1 = [1, v1]
 
-        bracket = (
-            self.model.net_weight_N * Rt[:, 2]
-            - M * (Rt @ ref.ddeta_d)
-            + cfg.lambda1 * (est.v1 - c)
-            + cfg.lambda2 * e2 / M
-            + e1 / M
-            + out1.f_hat
-        )
+        # bracket = W Rᵀ[:, 2] − M (Rᵀ η̈_d) + λ1 (v1 − c) + λ2 e2 / M + e1 / M + f̂_n1
+        acc = (Rt @ ref.ddeta_d).tolist()
+        wn = self.model.net_weight_N
+        bracket = [
+            wn * r - m * a + l1 * (v - ci) + l2 * e / m + ee / m + f
+            for r, m, a, v, ci, e, ee, f in zip(R[2].tolist(), M, acc, v1, c, e2, e1, out1.f_hat.tolist())
+        ]
         # ω_d = −L bracket with L = D²Θᵀ(ΘD²Θᵀ)⁻¹, Θ = [u_x, u_z, A], D² = diag(t², t², w², w², w²):
-        # ΘD²Θᵀ = t² diag(1, 0, 1) + w² A Aᵀ (symmetric, invertible when ρ1 > 0).
+        # G = ΘD²Θᵀ = t² diag(1, 0, 1) + w² A Aᵀ (symmetric, invertible when ρ1 > 0).
         t2, w2 = self._t2, self._w2
-        G = w2 * (A @ A.T)
-        G[0, 0] += t2
-        G[2, 2] += t2
+        AAt = (A @ A.T).tolist()
+        G = [
+            [w2 * AAt[0][0] + t2, w2 * AAt[0][1], w2 * AAt[0][2]],
+            [None, w2 * AAt[1][1], w2 * AAt[1][2]],
+            [None, None, w2 * AAt[2][2] + t2],
+        ]
         y = _solve_sym3(G, bracket)
-        T = np.array([-t2 * y[0], -t2 * y[2]])
-        v2d = -w2 * (A.T @ y)
+        T = [-t2 * y[0], -t2 * y[2]]
+        v2d_v = -w2 * (A.T @ np.array(y))
         if cfg.command_filter:
-            v2d_c, nu = self.td_nu.step_limited(v2d, self._vmax, self._amax)
-            e3 = est.v2 - v2d_c
-            u2 = A @ (v2d_c - v2d)
-            u3 = np.zeros(3)
+            v2d_c_v, nu_v = self.td_nu.step_limited_floats(v2d_v.tolist(), self._vmax_f, self._amax_f)
+            e3_v = est.v2 - v2d_c_v
+            e3 = e3_v.tolist()
+            u2 = (A @ (v2d_c_v - v2d_v)).tolist()
+            u3 = (0.0, 0.0, 0.0)
             if wrench_error is not None:
-                u2[0] += wrench_error[0]
-                u2[2] += wrench_error[1]
-                u3 = wrench_error[2:]
-            self.xi2 = self._k2 * self.xi2 + self._g2 * u2
-            self.xi3 = self._k3 * self.xi3 + self._g3 * u3
-            e_adapt1 = M * (e2 - self.xi2)
-            e_adapt2 = e3 - self.xi3
+                we = _floats(wrench_error)
+                u2[0] += we[0]
+                u2[2] += we[1]
+                u3 = we[2:]
+            # ξ2 = k2 ξ2 + g2 u2,  ξ3 = k3 ξ3 + g3 u3
+            xi2 = [k * x + g * u for k, x, g, u in zip(self._k2f, self.xi2.tolist(), self._g2f, u2)]
+            xi3 = [k * x + g * u for k, x, g, u in zip(self._k3f, self.xi3.tolist(), self._g3f, u3)]
+            self.xi2, self.xi3 = np.array(xi2), np.array(xi3)
+            e_adapt1 = np.array([m * (e - x) for m, e, x in zip(M, e2, xi2)])  # M (e2 − ξ2)
+            e_adapt2 = np.array([e - x for e, x in zip(e3, xi3)])  # e3 − ξ3
         else:
-            v2d_c = v2d
-            _, nu = self.td_nu.step(v2d)
-            e3 = est.v2 - v2d
-            e_adapt1, e_adapt2 = Me2, e3
+            v2d_c_v = v2d_v
+            _, nu_v = self.td_nu.step(v2d_v)
+            e3_v = est.v2 - v2d_v
+            e3 = e3_v.tolist()
+            e_adapt1, e_adapt2 = Me2_v, e3_v
 
-        x2 = self._x2(out1, est, c)
-        out2 = self.nn2.evaluate(x2, e3)
-        tau = -cfg.lambda3 * e3 - A.T @ Me2 - out2.f_hat + I * nu
+        x2 = self._x2(out1, est, c_v)
+        out2 = self.nn2.evaluate(x2, e3_v)
+        # τ = −λ3 e3 − Aᵀ M e2 − f̂_n2 + I ν
+        tau = [
+            -l3 * e - a - f + i * n
+            for e, a, f, i, n in zip(e3, (A.T @ Me2_v).tolist(), out2.f_hat.tolist(), I, nu_v.tolist())
+        ]
 
-        if adapt:
-            self.nn1.update(out1, e_adapt1, dt)
-            self.nn2.update(out2, e_adapt2, dt)
-
-        w1n, v1n = self.nn1.norms()
-        w2n, v2n = self.nn2.norms()
-        wrench = np.concatenate((T, tau))
-        diag = LawDiagnostics(
-            e1=e1, e2=e2, e3=e3, f1_hat=out1.f_hat, f2_hat=out2.f_hat,
-            theta1=out1.theta, theta2=out2.theta,
-            w1_norm=w1n, v1_norm=v1n, w2_norm=w2n, v2_norm=v2n, v2d=v2d, nu=nu,
-            v2d_c=v2d_c, xi2=self.xi2.copy(), xi3=self.xi3.copy(),
+        if adapt:  # the updates give the squared norms of the new weights
+            w1n, v1n = map(math.sqrt, self.nn1.update(out1, e_adapt1, dt))
+            w2n, v2n = map(math.sqrt, self.nn2.update(out2, e_adapt2, dt))
+        else:
+            w1n, v1n = self.nn1.norms()
+            w2n, v2n = self.nn2.norms()
+        wrench = np.array(T + tau)
+        diag = LawDiagnostics(  # positional (cheaper), in field order
+            e1_v, np.array(e2), e3_v, out1.f_hat, out2.f_hat,  # e1, e2, e3, f1_hat, f2_hat
+            out1.theta, out2.theta, w1n, v1n, w2n, v2n,  # theta1, theta2, w1_norm, v1_norm, w2_norm, v2_norm
+            v2d_v, nu_v, v2d_c_v, self.xi2.copy(), self.xi3.copy(),  # v2d, nu, v2d_c, xi2, xi3
         )
         return wrench, diag
 
     def _x2(self, out1: NNOutput, est: StateEstimate, c: np.ndarray) -> np.ndarray:
         """NN2 input ``[1, vec(Ŵ1), σ'(V̂1ᵀx1), v1, v2, Rᵀη̇_d]`` (25 with defaults)."""
-        return np.concatenate(([1.0], self.nn1.W.ravel(), out1.dsh_diag, est.v1, est.v2, c))
+        return np.concatenate((_ONE, self.nn1.W.ravel(), out1.dsh_diag, est.v1, est.v2, c))
 
     def weights_within_bounds(self) -> bool:
         """True when every ``tr(ŴᵀŴ) ≤ W_m`` and ``tr(V̂ᵀV̂) ≤ V_m`` holds."""

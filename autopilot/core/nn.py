@@ -23,6 +23,12 @@ import numpy as np
 
 ACTIVATIONS = ("sigmoid", "tanh", "rbf")
 
+# Constants as 0-d arrays: a Python float operand is converted anew on every ufunc call,
+# which costs as much as the arithmetic on these small arrays (same values, same results).
+_HALF = np.array(0.5)
+_ONE = np.array(1.0)
+_SHRINK = 1.0 - 4.0 * np.finfo(float).eps  # a few ulps, in project_frobenius
+
 
 def activation(name: str, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Hidden activation ``σ(z)`` and its element-wise derivative ``σ'(z)``.
@@ -32,8 +38,8 @@ def activation(name: str, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """
     if name == "sigmoid":
         # 1/(1+e^{−z}) written as ½(1 + tanh(z/2)): one ufunc, no overflow for large |z|.
-        s = 0.5 + 0.5 * np.tanh(0.5 * z)
-        return s, s * (1.0 - s)
+        s = _HALF + _HALF * np.tanh(_HALF * z)
+        return s, s * (_ONE - s)
     if name == "tanh":
         t = np.tanh(z)
         return t, 1.0 - t * t
@@ -82,13 +88,21 @@ def robust_term(zeta: np.ndarray, e: np.ndarray, varsigma: float) -> np.ndarray:
 
 def project_frobenius(W: np.ndarray, W_m: float) -> np.ndarray:
     """Radial projection onto the ball ``tr(WᵀW) ≤ W_m`` (the nearest point; in place)."""
+    _project_frobenius(W, W_m)
+    return W
+
+
+def _project_frobenius(W: np.ndarray, W_m: float) -> float:
+    """:func:`project_frobenius`, returning ``tr(WᵀW)`` of the result."""
     n2 = float(np.vdot(W, W))
     if n2 > W_m:
         W *= math.sqrt(W_m / n2)
+        n2 = float(np.vdot(W, W))
         # Guard against rounding leaving the result a few ulps outside the ball.
-        while float(np.vdot(W, W)) > W_m:
-            W *= 1.0 - 4.0 * np.finfo(float).eps
-    return W
+        while n2 > W_m:
+            W *= _SHRINK
+            n2 = float(np.vdot(W, W))
+    return n2
 
 
 def projected_rate(W: np.ndarray, Wdot: np.ndarray, W_m: float) -> np.ndarray:
@@ -174,6 +188,8 @@ class MultilayerNN:
         self.V = rng.normal(0.0, cfg.v_init_scale, size=(cfg.n_in + 1, cfg.n_hidden))
         project_frobenius(self.V, cfg.v_max)
         self._zeta = np.asarray(cfg.zeta, dtype=float)
+        self._gamma_w = np.array(cfg.gamma_w)  # 0-d, see _HALF
+        self._gamma_v = np.array(cfg.gamma_v)
 
     def evaluate(self, x: np.ndarray, e: np.ndarray) -> NNOutput:
         """Switched estimate at input ``x`` (with leading 1) for error ``e`` (N3,)."""
@@ -189,34 +205,48 @@ class MultilayerNN:
             f_hat = theta * f_nn + (1.0 - theta) * robust_term(self._zeta, e, cfg.varsigma)
         else:
             f_hat = f_nn
-        return NNOutput(f_hat=f_hat, f_nn=f_nn, theta=theta, x=x, sh=sh, dsh_diag=ds, z=z)
+        return NNOutput(f_hat, f_nn, theta, x, sh, ds, z)
 
     def rates(self, out: NNOutput, e: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Unprojected ``(Ŵ̇, V̂̇)`` of eqs. (32)/(50)-(51) for error ``e``."""
-        cfg = self.cfg
+        Wdot, Vdot = self._rates(out, e)
+        return Wdot, (np.zeros_like(self.V) if Vdot is None else Vdot)
+
+    def _rates(self, out: NNOutput, e: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+        """:meth:`rates` with ``V̂̇ = None`` when Γ_V = 0 (V̂ fixed)."""
         th = out.theta
         # σ̂' V̂ᵀ x = [0, σ'(z) ⊙ z]
         z1 = out.sh.copy()
         z1[1:] -= out.dsh_diag * out.z
-        z1 *= th
-        Wdot = cfg.gamma_w * z1[:, None] * e
-        if cfg.gamma_v > 0.0:
+        if th != 1.0:  # (ϑ = 1 is the common case; × 1 is exact, so skipping it changes nothing)
+            z1 *= th
+        Wdot = self._gamma_w * z1[:, None] * e
+        if self.cfg.gamma_v > 0.0:
             # z2 = ϑ eᵀ Ŵᵀ σ̂'  → (N2,): (Ŵ[1:] e) ⊙ σ'(z)
-            z2 = th * (self.W[1:, :] @ e) * out.dsh_diag
-            Vdot = cfg.gamma_v * out.x[:, None] * z2
-        else:
-            Vdot = np.zeros_like(self.V)
-        return Wdot, Vdot
+            z2 = self.W[1:, :] @ e
+            if th != 1.0:
+                z2 = th * z2
+            z2 *= out.dsh_diag
+            return Wdot, self._gamma_v * out.x[:, None] * z2
+        return Wdot, None
 
-    def update(self, out: NNOutput, e: np.ndarray, dt: float) -> None:
-        """One Euler step of the projected update laws; bounds hold exactly afterwards."""
+    def update(self, out: NNOutput, e: np.ndarray, dt: float) -> tuple[float, float]:
+        """One Euler step of the projected update laws; bounds hold exactly afterwards.
+
+        Returns ``(tr(ŴᵀŴ), tr(V̂ᵀV̂))`` after the step (the squares of :meth:`norms`).
+        """
         cfg = self.cfg
-        Wdot, Vdot = self.rates(out, e)
-        self.W += dt * projected_rate(self.W, Wdot, cfg.w_max)
-        project_frobenius(self.W, cfg.w_max)
-        if cfg.gamma_v > 0.0:
-            self.V += dt * projected_rate(self.V, Vdot, cfg.v_max)
-            project_frobenius(self.V, cfg.v_max)
+        Wdot, Vdot = self._rates(out, e)
+        step = projected_rate(self.W, Wdot, cfg.w_max)
+        step *= dt  # a temporary: dt × rate
+        self.W += step
+        w2 = _project_frobenius(self.W, cfg.w_max)
+        if Vdot is None:
+            return w2, float(np.vdot(self.V, self.V))
+        step = projected_rate(self.V, Vdot, cfg.v_max)
+        step *= dt
+        self.V += step
+        return w2, _project_frobenius(self.V, cfg.v_max)
 
     def norms(self) -> tuple[float, float]:
         """``(‖Ŵ‖_F, ‖V̂‖_F)``."""

@@ -85,6 +85,10 @@ class TrackingDifferentiator:
             phi, gamma = td_matrices(float(ki), self.dt)
             self._p00[i], self._p01[i], self._p10[i], self._p11[i] = phi.ravel()
             self._g0[i], self._g1[i] = gamma
+        # Per channel (p00, p01, p10, p11, g0, g1) as Python floats: the steps below run
+        # on floats, the same IEEE operations as the array form in their comments
+        # (bit-identical), without numpy's per-call cost on 3-vectors.
+        self._coef = tuple(zip(*(a.tolist() for a in (self._p00, self._p01, self._p10, self._p11, self._g0, self._g1))))
 
     def reset(self, x: np.ndarray, xdot: np.ndarray | None = None) -> None:
         """Start the filter at ``x`` (and derivative ``xdot``, default zero)."""
@@ -100,10 +104,14 @@ class TrackingDifferentiator:
         if not self.initialised:
             self.reset(x)
             return self.xf.copy(), self.xm.copy()
-        xf = self._p00 * self.xf + self._p01 * self.xm + self._g0 * x
-        xm = self._p10 * self.xf + self._p11 * self.xm + self._g1 * x
-        self.xf, self.xm = xf, xm
-        return xf, xm
+        # xf⁺ = p00 xf + p01 xm + g0 x,  xm⁺ = p10 xf + p11 xm + g1 x   (component-wise)
+        xf, xm = [], []
+        for (p00, p01, p10, p11, g0, g1), f, m, u in zip(self._coef, self.xf.tolist(), self.xm.tolist(),
+                                                         _floats(x, len(self._coef))):
+            xf.append(p00 * f + p01 * m + g0 * u)
+            xm.append(p10 * f + p11 * m + g1 * u)
+        self.xf, self.xm = np.array(xf), np.array(xm)
+        return self.xf, self.xm
 
     def step_limited(self, x: np.ndarray, mag_limit: np.ndarray, rate_limit: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Command filter: track ``clip(x, ±mag_limit)`` with the derivative state clipped to ``±rate_limit``.
@@ -113,19 +121,54 @@ class TrackingDifferentiator:
         ``xm`` stays the derivative of ``xf`` (used as ν in the law); ``xf`` never
         moves more than ``rate_limit·dt`` in a period nor leaves ``±mag_limit``.
         """
-        lo, hi = -mag_limit, mag_limit
-        xin = np.minimum(np.maximum(x, lo), hi)
+        n = len(self._coef)
+        return self.step_limited_floats(_floats(x, n), _floats(mag_limit, n), _floats(rate_limit, n))
+
+    def step_limited_floats(self, x, mag, rate) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`step_limited` with ``x`` and the limits given as sequences of n floats."""
         if not self.initialised:
-            self.reset(xin)
+            self.reset([_clip(u, -m, m) for u, m in zip(x, mag)])
             return self.xf.copy(), self.xm.copy()
-        xf = self._p00 * self.xf + self._p01 * self.xm + self._g0 * xin
-        xm = self._p10 * self.xf + self._p11 * self.xm + self._g1 * xin
-        if (np.abs(xm) > rate_limit).any():
-            over = np.abs(xm) > rate_limit
-            xm = np.minimum(np.maximum(xm, -rate_limit), rate_limit)
-            xf = np.where(over, self.xf + self.dt * xm, xf)
-        # The exact map can move xf by a little more than rate·dt within a period: clip the step too.
-        step = self.dt * rate_limit
-        xf = np.minimum(np.maximum(xf, np.maximum(self.xf - step, lo)), np.minimum(self.xf + step, hi))
-        self.xf, self.xm = xf, xm
-        return xf, xm
+        dt = self.dt
+        xf, xm = [], []
+        any_over = False
+        for (p00, p01, p10, p11, g0, g1), f, m, u, lim, r in zip(self._coef, self.xf.tolist(), self.xm.tolist(),
+                                                                 x, mag, rate):
+            u = _clip(u, -lim, lim)  # the input, clipped to ±mag_limit
+            f1 = p00 * f + p01 * m + g0 * u
+            m1 = p10 * f + p11 * m + g1 * u
+            if abs(m1) > r:  # rate limit: clip the derivative, integrate it
+                any_over = True
+                m1 = _clip(m1, -r, r)
+                f1 = f + dt * m1
+            # The exact map can move xf by a little more than rate·dt within a period: clip the step too.
+            step = dt * r
+            xf.append(_clip(f1, _max(f - step, -lim), _min(f + step, lim)))
+            xm.append(m1)
+        if any_over:  # as the array form: once one channel is over, xm is clipped on all (the identity but for -0.0 or NaN limits)
+            xm = [_clip(m, -r, r) for m, r in zip(xm, rate)]
+        self.xf, self.xm = np.array(xf), np.array(xm)
+        return self.xf, self.xm
+
+
+def _floats(a, n: int) -> list:
+    """``a`` broadcast to ``n`` entries, as a list of Python floats."""
+    if type(a) is np.ndarray and a.dtype == np.float64 and a.shape == (n,):
+        return a.tolist()
+    return np.broadcast_to(np.asarray(a, dtype=float), (n,)).tolist()
+
+
+def _max(a: float, b: float) -> float:
+    """``np.maximum`` of two floats (NaN propagates; of two equal values, ``b``, as numpy's SIMD loop)."""
+    return a if (a > b or a != a) else b
+
+
+def _min(a: float, b: float) -> float:
+    """``np.minimum`` of two floats (NaN propagates; of two equal values, ``b``, as numpy's SIMD loop)."""
+    return a if (a < b or a != a) else b
+
+
+def _clip(v: float, lo: float, hi: float) -> float:
+    """``np.minimum(np.maximum(v, lo), hi)`` of floats."""
+    v = v if (v > lo or v != v) else lo
+    return v if (v < hi or v != v) else hi
