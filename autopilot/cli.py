@@ -258,8 +258,10 @@ def _run(ap, args) -> int:
         print(json.dumps(s, default=str))
     elif not args.quiet:
         lp = s["loop"]
+        age = s.get("input_age_us")
         _stderr(f"stopped in {s['mode']} after {s['cycles']} cycles; messages in {s['messages_in']}, "
-                f"out {s['messages_out']}; overruns {lp['overruns']}, jitter p99 {lp['jitter_p99_us']:.0f} µs")
+                f"out {s['messages_out']}; overruns {lp['overruns']}, jitter p99 {lp['jitter_p99_us']:.0f} µs"
+                + (f"; sensor age at use p50 {age['p50'] / 1e3:.1f} ms, p99 {age['p99'] / 1e3:.1f} ms" if age else ""))
     return 1 if runner.diverged_at_s is not None else 0
 
 

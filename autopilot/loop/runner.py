@@ -178,11 +178,23 @@ class Runner:
         finally:
             self.route.close()
 
+    def input_age_us(self) -> dict | None:
+        """Age of the oldest required input when the law used it (µs): p50, p99, max over the
+        cycles that stepped; None before the first. Live, half of what ``--delay-compensation``
+        should cover comes from here (the rest is the command path to the thrusters)."""
+        rows = self.log.records()
+        a = rows["input_age_us"][rows["stepped"] == 1]
+        if a.size == 0:
+            return None
+        p50, p99 = np.percentile(a, [50, 99])
+        return {"p50": round(float(p50), 1), "p99": round(float(p99), 1), "max": round(float(a.max()), 1)}
+
     def summary(self) -> dict:
         st = self.link.stats
         return {"mode": self.mode.name, "cycles": self.log.n, "messages_in": st.messages_in,
                 "messages_out": st.messages_out, "counters": dict(self.counters), "link": st.as_dict(),
-                "loop": self.loop_stats.summary(self.cfg.rate_hz), "events": self.events,
+                "loop": self.loop_stats.summary(self.cfg.rate_hz), "input_age_us": self.input_age_us(),
+                "events": self.events,
                 "diverged_at_s": self.diverged_at_s, "config": asdict(self.cfg), **(self.route.summary() or {})}
 
     # ---------------------------------------------------------------- loops
