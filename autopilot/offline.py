@@ -122,8 +122,8 @@ def simulate(
     wrench_log = np.zeros((n_steps, 5))
     rec: dict[str, np.ndarray] = {}
     if bank is not None:
-        rec["thrust"] = np.zeros((n_steps, len(bank.thrusters)))
-        rec["saturated_any"] = np.zeros(n_steps, bool)
+        rec["thrust"] = thrust_log = np.zeros((n_steps, len(bank.thrusters)))
+        rec["saturated_any"] = saturated_log = np.zeros(n_steps, bool)
     if record:
         for key, width in (("eta1", 3), ("eta_d", 3), ("eta1_meas", 3), ("eta1_filt", 3), ("v1", 3), ("v1_meas", 3),
                            ("v1_filt", 3), ("v2", 3), ("v2_meas", 3), ("v2_filt", 3), ("e1", 3), ("e2", 3), ("e3", 3),
@@ -131,7 +131,7 @@ def simulate(
             rec[key] = np.zeros((n_steps, width))
     diverged = None
     every = max(1, n_steps // 100)
-    w6 = np.zeros(6)
+    isfinite = math.isfinite
     t0 = time.perf_counter()
     k = 0
     for k in range(n_steps):
@@ -146,11 +146,11 @@ def simulate(
         e_norms[k, 1] = math.sqrt(float(diag.e2 @ diag.e2))
         e_norms[k, 2] = math.sqrt(float(diag.e3 @ diag.e3))
         dp = x[0:3] - pipe.path(t)[0]  # true error to the path (not to the approach blend)
-        pos_err[k] = math.sqrt(float(dp @ dp))
+        pos_err[k] = pe = math.sqrt(float(dp @ dp))
         wrench_log[k] = wrench
         if bank is not None:
-            rec["thrust"][k] = bank.thrust_N
-            rec["saturated_any"][k] = bool(out.saturated.any())
+            thrust_log[k] = bank.thrust_N
+            saturated_log[k] = bool(out.saturated.any())
         if record:
             est = out.est
             rec["eta1"][k] = x[0:3]; rec["eta_d"][k] = eta_d  # the reference the law tracked
@@ -165,11 +165,13 @@ def simulate(
             if hasattr(diag, "f1_hat"):
                 rec["f1_hat"][k] = diag.f1_hat; rec["f2_hat"][k] = diag.f2_hat
                 rec["norms"][k] = (diag.w1_norm, diag.v1_norm, diag.w2_norm, diag.v2_norm)
-        if not (np.isfinite(wrench).all() and pos_err[k] < 1e3):
+        # Plain floats (the plant takes any 6-sequence): cheaper than numpy on 5 elements.
+        wl = wrench.tolist()
+        if not (all(map(isfinite, wl)) and pe < 1e3):
             diverged = t
             break
         if bank is None:
-            w6[0], w6[2], w6[3], w6[4], w6[5] = wrench
+            w6 = (wl[0], 0.0, wl[1], wl[2], wl[3], wl[4])  # no sway actuation
             for j in range(sub):
                 x = rk4_step(x, w6, t + j * hdt, hdt, pp, dist)
         else:

@@ -51,17 +51,19 @@ class Measurement:
 
 def measure(x: np.ndarray, noise: NoiseModel, rng: np.random.Generator) -> Measurement:
     """Sample the sensors at true state ``x`` (13,) (see :mod:`hil_plant.dynamics`)."""
-    eta1 = x[0:3].copy()
-    R = rot_from_quat(x[3:7])
-    v1 = x[7:10].copy()
-    v2 = x[10:13].copy()
-    if not noise.is_zero:
-        # Always draw all four, so the sequence does not depend on which levels are zero.
-        n = rng.standard_normal(12)
-        eta1 += noise.position_m * n[0:3]
-        v1 += noise.velocity_mps * n[3:6]
-        v2 += noise.rate_radps * n[6:9]
-        if noise.attitude_rad:
-            da = noise.attitude_rad * n[9:12]
-            R = R @ rot_zyx(float(da[0]), float(da[1]), float(da[2]))
+    s = x.tolist()  # plain floats: cheaper than numpy scalars and 3-element array arithmetic
+    R = rot_from_quat(s[3:7])
+    if noise.is_zero:
+        return Measurement(eta1=x[0:3].copy(), R=R, v1=x[7:10].copy(), v2=x[10:13].copy())
+    # Always draw all four, so the sequence does not depend on which levels are zero.
+    n = rng.standard_normal(12)
+    e = n.tolist()
+    # x + σ·n per component, as ``x[0:3] + σ * n[0:3]`` computes it.
+    sp, sv, sr = noise.position_m, noise.velocity_mps, noise.rate_radps
+    eta1 = np.array([s[0] + sp * e[0], s[1] + sp * e[1], s[2] + sp * e[2]])
+    v1 = np.array([s[7] + sv * e[3], s[8] + sv * e[4], s[9] + sv * e[5]])
+    v2 = np.array([s[10] + sr * e[6], s[11] + sr * e[7], s[12] + sr * e[8]])
+    if noise.attitude_rad:
+        da = noise.attitude_rad * n[9:12]
+        R = R @ rot_zyx(float(da[0]), float(da[1]), float(da[2]))
     return Measurement(eta1=eta1, R=R, v1=v1, v2=v2)

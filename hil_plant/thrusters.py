@@ -15,7 +15,23 @@ from typing import Sequence
 
 import numpy as np
 
-from mixers import Thruster, effectiveness_matrix, get_curve
+from mixers import LinearCurve, Thruster, effectiveness_matrix, get_curve
+
+
+# mixers.LinearCurve's conversions for one float, with the same operations in the same order
+# (np.clip(x, lo, hi) is max-then-min; np.where evaluates the branch taken identically). The
+# plant converts every command once per period: numpy's overhead on a handful of thrusters
+# costs several times the arithmetic.
+def _linear_thrust_to_normalised(f: float, fwd: float, rev: float) -> float:
+    c = f if math.isfinite(f) else 0.0
+    c = -rev if c < -rev else (fwd if c > fwd else c)
+    return c / fwd if c >= 0.0 else c / rev
+
+
+def _linear_normalised_to_thrust(u: float, fwd: float, rev: float) -> float:
+    c = u if math.isfinite(u) else 0.0
+    c = -1.0 if c < -1.0 else (1.0 if c > 1.0 else c)
+    return c * fwd if c >= 0.0 else c * rev
 
 
 class ThrusterBank:
@@ -38,10 +54,25 @@ class ThrusterBank:
         self.gains = np.ones(n) if gains is None else np.asarray(gains, float)
         self.thrust_N = np.zeros(n)
         self.target_N = np.zeros(n)
+        # One group holding every thruster in order (the usual case): the curve converts the whole
+        # command at once, no gather/scatter (the conversions are element-wise: same numbers).
+        self._single = self._groups[0][1] if len(self._groups) == 1 and list(self._groups[0][0]) == list(range(n)) \
+            else None
+        # ... and if that curve is linear, its (max_forward_N, max_reverse_N) for the float path.
+        self._linear = (self._single.max_forward_N, self._single.max_reverse_N) \
+            if type(self._single) is LinearCurve else None
+        self._lag_by_dt: dict[float, np.ndarray] = {}  # dt → per-thruster lag factor (tau is fixed)
 
     def set_normalised(self, u: np.ndarray) -> None:
         """Command in normalised units (non-finite entries stop that thruster)."""
         u = np.asarray(u, float)
+        if self._single is not None and u.shape == self.thrust_N.shape:
+            if self._linear is not None:
+                fwd, rev = self._linear
+                self.target_N = np.array([_linear_normalised_to_thrust(v, fwd, rev) for v in u.tolist()])
+            else:
+                self.target_N = self._single.normalised_to_thrust(u)
+            return
         target = np.empty(len(self.thrusters))
         for ix, curve in self._groups:
             target[ix] = curve.normalised_to_thrust(u[ix])
@@ -51,6 +82,14 @@ class ThrusterBank:
         """Command in newtons, passed through the curve's wire quantisation and dead band
         (newtons → normalised → newtons), as a real ESC would see it."""
         f = np.asarray(thrust_N, float)
+        if self._single is not None and f.shape == self.thrust_N.shape:
+            if self._linear is not None:
+                fwd, rev = self._linear
+                self.target_N = np.array([_linear_normalised_to_thrust(_linear_thrust_to_normalised(v, fwd, rev), fwd, rev)
+                                          for v in f.tolist()])
+            else:
+                self.set_normalised(self._single.thrust_to_normalised(f))
+            return
         u = np.empty(len(self.thrusters))
         for ix, curve in self._groups:
             u[ix] = curve.thrust_to_normalised(f[ix])
@@ -69,10 +108,14 @@ class ThrusterBank:
 
     def step(self, dt: float) -> None:
         """Advance the lag by ``dt`` (s): ``f += (1 − e^{−dt/τ}) (clip(target) − f)``."""
-        target = np.clip(self.target_N, self.lower, self.upper)
-        for i, tau in enumerate(self.tau):
-            a = 1.0 if tau <= 0.0 else 1.0 - math.exp(-dt / tau)
-            self.thrust_N[i] += a * (target[i] - self.thrust_N[i])
+        a = self._lag_by_dt.get(dt)
+        if a is None:
+            a = np.array([1.0 if tau <= 0.0 else 1.0 - math.exp(-dt / tau) for tau in self.tau])
+            self._lag_by_dt[dt] = a
+        f = self.thrust_N
+        # In place, element by element the same operations as a per-thruster loop; minimum(maximum())
+        # is what np.clip computes, without its Python-level dispatch.
+        f += a * (np.minimum(np.maximum(self.target_N, self.lower), self.upper) - f)
 
     def wrench(self) -> np.ndarray:
         """Body wrench ``[X, Y, Z, K, M, N]`` (N, N·m) from the thrust now."""
