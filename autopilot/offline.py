@@ -20,6 +20,9 @@ from hil_plant.build import build_plant, initial_state, plant_params_of
 from hil_plant.dynamics import rk4_step
 from hil_plant.sensors import measure
 
+_RUNAWAY = (ValueError, ZeroDivisionError, OverflowError, FloatingPointError)
+"""What a runaway plant state raises in the sensor model or the integrator (counted as divergence)."""
+
 __all__ = ["simulate", "SimResult", "initial_state", "model_of", "reference_of", "plant_params_of"]  # re-exported
 
 
@@ -133,10 +136,14 @@ def simulate(
     every = max(1, n_steps // 100)
     isfinite = math.isfinite
     t0 = time.perf_counter()
-    k = 0
+    filled = 0  # rows of the log written
     for k in range(n_steps):
         t = k * dt
-        m = measure(x, noise, rng)
+        try:
+            m = measure(x, noise, rng)
+        except _RUNAWAY:  # a state that broke the sensor model (e.g. a zero quaternion): diverged
+            diverged = t
+            break
         out = pipe.step(t, m.eta1, m.R, m.v1, m.v2)
         if out.fault is not None:  # non-finite state or law output: the run has diverged
             diverged = t
@@ -165,26 +172,31 @@ def simulate(
             if hasattr(diag, "f1_hat"):
                 rec["f1_hat"][k] = diag.f1_hat; rec["f2_hat"][k] = diag.f2_hat
                 rec["norms"][k] = (diag.w1_norm, diag.v1_norm, diag.w2_norm, diag.v2_norm)
+        filled = k + 1
         # Plain floats (the plant takes any 6-sequence): cheaper than numpy on 5 elements.
         wl = wrench.tolist()
         if not (all(map(isfinite, wl)) and pe < 1e3):
             diverged = t
             break
-        if bank is None:
-            w6 = (wl[0], 0.0, wl[1], wl[2], wl[3], wl[4])  # no sway actuation
-            for j in range(sub):
-                x = rk4_step(x, w6, t + j * hdt, hdt, pp, dist)
-        else:
-            pending.append(out.thrust_N)
-            if len(pending) > lag:
-                bank.set_thrust(pending.pop(0))
-            for j in range(sub):
-                bank.step(hdt)
-                x = rk4_step(x, bank.wrench(), t + j * hdt, hdt, pp, dist)
+        try:
+            if bank is None:
+                w6 = (wl[0], 0.0, wl[1], wl[2], wl[3], wl[4])  # no sway actuation
+                for j in range(sub):
+                    x = rk4_step(x, w6, t + j * hdt, hdt, pp, dist)
+            else:
+                pending.append(out.thrust_N)
+                if len(pending) > lag:
+                    bank.set_thrust(pending.pop(0))
+                for j in range(sub):
+                    bank.step(hdt)
+                    x = rk4_step(x, bank.wrench(), t + j * hdt, hdt, pp, dist)
+        except _RUNAWAY:  # the integrator itself failed on a runaway state
+            diverged = t
+            break
         if progress is not None and k % every == 0:
             progress(t, dur)
     wall = time.perf_counter() - t0
-    n = k if diverged is not None and out.fault is not None else (k + 1 if diverged is not None else n_steps)
+    n = filled if diverged is not None else n_steps
     arrays = {"t": t_arr[:n], "e_norms": e_norms[:n], "pos_err": pos_err[:n], "wrench": wrench_log[:n]}
     arrays.update({key: v[:n] for key, v in rec.items()})
     return SimResult(

@@ -218,7 +218,11 @@ class PlantServer:
         if not (np.isfinite(x).all() and np.abs(x[0:3]).max() < codec.MAX_POSITION_M):
             self.log(f"plant state diverged at t = {t:.3f} s: stopping")
             return None
-        m = measure(x, p.noise, p.rng)
+        try:
+            m = measure(x, p.noise, p.rng)
+        except ARITHMETIC_FAULTS as exc:  # e.g. a zero quaternion: the state has run away
+            self.log(f"plant state diverged at t = {t:.3f} s ({exc}): stopping")
+            return None
         d = round(self.cfg.latency_s / p.dt) if lockstep else 0
         if d:
             self._delay.append(m)

@@ -63,14 +63,20 @@ def test_lag_compensation_is_what_makes_it_fly():
         pipe.set_thrust_state(f0)
         rng, d, worst = np.random.default_rng(0), Table2Disturbance(), 0.0
         for k in range(60000):
-            m = measure(x, NoiseModel(), rng)
+            try:
+                m = measure(x, NoiseModel(), rng)
+            except ValueError:  # a zero quaternion: the state ran away
+                return np.inf
             out = pipe.step(k * 0.01, m.eta1, m.R, m.v1, m.v2)
             if out.fault:
                 return np.inf
             worst = max(worst, float(np.linalg.norm(x[0:3] - out.ref.eta_d)))
             bank.set_thrust(out.thrust_N)
             bank.step(0.01)
-            x = rk4_step(x, bank.wrench(), k * 0.01, 0.01, pp, d)
+            try:
+                x = rk4_step(x, bank.wrench(), k * 0.01, 0.01, pp, d)
+            except (ValueError, ZeroDivisionError, OverflowError, FloatingPointError):
+                return np.inf  # the state ran away far enough to break the integrator (a zero quaternion)
         return worst
 
     assert run(True) < 0.2

@@ -82,7 +82,7 @@ SERVO_FLAKY = pytest.mark.xfail(strict=False, reason=(
 def test_route_flies_the_helix_against_its_personality(tmp_path, output):
     ref = hil(tmp_path)
     s, err = demo(tmp_path, output, "--realtime", "--delay-compensation", "0.0025")
-    assert set(s) == set(ref)  # the same JSON keys as the hil demo
+    assert set(s) - {"can"} == set(ref)  # the same JSON keys as the hil demo (and the can route's counters)
     assert s["mode"] == "realtime" and ref["mode"] == "lockstep"
     print(f"\n{output}: RMSE e1 {s['rmse'][0]:.4f} m UB {s['ub'][0]:.4f} m  (hil lockstep {ref['rmse'][0]:.4f} / "
           f"{ref['ub'][0]:.4f}); ratio {s['rmse'][0] / ref['rmse'][0]:.3f}")
