@@ -120,7 +120,11 @@ class Demo:
         init = initial_thrust_of(sc, veh)
         can_channel = None
         if plan.route.name == "can":
-            can_channel = self._open_can(plan.route, veh, run_dir, recorder)
+            try:
+                can_channel = self._open_can(plan.route, veh, run_dir, recorder)
+            except DemoError:
+                link.close()
+                raise
             cmd += ["--can", can_channel]
         recorder.write_config(run_config(
             "demo", options=asdict(o), scenario=sc, vehicle=veh, pipeline=pipe_args, runner_config=cfg,

@@ -414,3 +414,9 @@ def test_check_can_finds_a_silent_esc_and_a_second_commander():
     assert rep["escs"][0]["node"] is None
     bank.bus.shutdown()
     other.shutdown()
+
+
+def test_demo_output_can_with_a_dead_bus_says_so_and_exits_3(tmp_path):
+    r = _cli("demo", "--output", "can", "--can", "remote:ws://127.0.0.1:1/", "--duration", "1",
+             "--run-dir", str(tmp_path / "d"))
+    assert r.returncode == 3 and "cannot connect to the CAN hub" in r.stderr, r.stderr
