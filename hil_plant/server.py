@@ -174,8 +174,7 @@ class PlantServer:
         # initial state (trim or off)
         self.cmd_delay_s = float(self.plant.sc.plant_command_delay_s)
         self._cmd_queue: deque = deque()
-        self._cmd_applied = False
-        self._last_delayed = _HOLD
+        self._last_delayed = _HOLD  # realtime: the delayed command now acting (_HOLD before the first)
         self._row: tuple | None = None
 
     def request_stop(self) -> None:
@@ -396,14 +395,9 @@ class PlantServer:
         """Realtime command delay: the command that was current ``cmd_delay_s`` ago (``_HOLD`` before any)."""
         q = self._cmd_queue
         q.append((t, u))
-        out = _HOLD
         while q and q[0][0] <= t - self.cmd_delay_s + 1e-9:
-            out = q.popleft()[1]
-            self._cmd_applied = True
-        if out is _HOLD and self._cmd_applied:
-            out = self._last_delayed
-        self._last_delayed = out
-        return out
+            self._last_delayed = q.popleft()[1]
+        return self._last_delayed
 
     def _hold_until_armed(self, first: list[bytes]) -> int | None:
         """Realtime start: repeat frame 0 at the frame rate, time frozen at 0, until an armed command

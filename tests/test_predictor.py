@@ -1,12 +1,11 @@
 """Delay compensation: the state predictor (autopilot/core/predictor.py) and its hook in the pipeline."""
 import dataclasses
-import math
 
 import numpy as np
 import pytest
 
 from autopilot.config import ConfigError, load_scenario, load_vehicle
-from autopilot.core.predictor import StatePredictor, delay_steps
+from autopilot.core.predictor import StatePredictor
 from autopilot.core.types import StateEstimate
 from autopilot.frames import rot_zyx
 from autopilot.offline import simulate
@@ -25,17 +24,6 @@ def _est(x: np.ndarray) -> StateEstimate:
 
 def _x0() -> np.ndarray:
     return make_state([3.0, -2.0, 5.0], rot_zyx(0.1, -0.05, 1.2), [0.4, -0.05, 0.03], [0.05, -0.08, 0.3])
-
-
-def test_delay_steps_rounds_to_whole_periods():
-    assert delay_steps(0.0, DT) == 0
-    assert delay_steps(0.004, DT) == 0
-    assert delay_steps(0.05, DT) == 5
-    assert delay_steps(0.1, 0.02) == 5
-    with pytest.raises(ValueError):
-        delay_steps(-0.01, DT)
-    with pytest.raises(ValueError):
-        delay_steps(math.nan, DT)
 
 
 def test_zero_delay_is_the_identity():

@@ -50,11 +50,6 @@ from autopilot.core.law import VehicleModel
 from autopilot.core.types import StateEstimate
 from autopilot.frames import quat_from_rot, rot_from_quat
 
-def delay_steps(delay_s: float, dt: float) -> int:
-    """Whole control periods in ``delay_s`` (rounded, as the offline plant rounds its delay)."""
-    if not (math.isfinite(delay_s) and delay_s >= 0.0):
-        raise ValueError(f"delay must be finite and >= 0 (got {delay_s!r})")
-    return int(round(delay_s / dt))
 
 
 def _derivative(s: list[float], w: tuple, M, I, W: float, f1, f2) -> list[float]:
