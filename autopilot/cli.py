@@ -13,7 +13,7 @@ Examples
     autopilot run --connect udpin:127.0.0.1:14550 --lockstep --duration 30 --log-dir runs/hil
     autopilot check --connect udpin:0.0.0.0:14550 --output ardusub-lua     # preflight (docs/first-dive.md)
     autopilot run --connect udpin:0.0.0.0:14550 --output ardusub-lua --thrust-scale 0.3 --dry-run
-    autopilot replay runs/<run directory> --json     # same commands, bit for bit? (autopilot.replay)
+    autopilot replay runs/<run directory> --json     # same commands, bit for bit? (autopilot.replay.run)
     autopilot replay someone-elses.tlog              # open loop on a foreign log: what would it command?
 
 Exit status: 0 done, 1 the run diverged (replay: the outputs differ), 2 bad
@@ -29,7 +29,8 @@ import signal
 import sys
 from pathlib import Path
 
-from autopilot.config import ConfigError, builtin_scenarios
+from auv.config.validate import ConfigError
+from auv.config import builtin_scenarios
 
 CONTROLLER_CHOICES = ("mlnn", "slnn-s", "slnn-l", "pid")
 
@@ -91,12 +92,12 @@ def parser() -> argparse.ArgumentParser:
     demo.add_argument("--can", default=None, metavar="CHANNEL",
                       help="with --output can: the CAN bus to use (default: a loopback hub started for the demo)")
 
-    from autopilot.check import add_check_arguments
+    from autopilot.preflight.check import add_check_arguments
     check = sub.add_parser("check", help="preflight report on a vehicle for an output route")
     _common(check)
     add_check_arguments(check)
 
-    from autopilot.replay import add_arguments as add_replay_arguments
+    from autopilot.replay.run import add_arguments as add_replay_arguments
     replay = sub.add_parser("replay", help="re-run a recorded run (or a foreign tlog) through the loop and compare")
     add_replay_arguments(replay)
     return ap
@@ -164,7 +165,7 @@ class _Progress:
 
 
 def _demo(ap, args) -> int:
-    from autopilot.demo import Demo, DemoError, DemoOptions
+    from autopilot.sim.demo import Demo, DemoError, DemoOptions
     from autopilot.io.mavlink_link import LinkError
     from autopilot.report import format_table
 
@@ -190,9 +191,11 @@ def _demo(ap, args) -> int:
 
 
 def _run(ap, args) -> int:
-    from autopilot.config import load_scenario, load_vehicle
+    from auv.config import load_scenario, load_vehicle
     from autopilot.io.mavlink_link import LinkError, MavlinkLink
-    from autopilot.loop.runner import Runner, RunnerConfig, initial_thrust_of
+    from autopilot.loop.runner import Runner
+    from autopilot.loop.settings import RunnerConfig
+    from autopilot.loop.thrust import initial_thrust_of
     from autopilot.pipeline import ControlPipeline
 
     sc = load_scenario(args.scenario)
@@ -216,10 +219,11 @@ def _run(ap, args) -> int:
         _stderr(f"error: {exc}")
         return 2
     from autopilot.logs.run_dir import record_cli_run, write_cli_config
-    recorder = record_cli_run(args)  # the run directory (tlog, cycle log, config.json): autopilot.logs
+    from autopilot.loop.clock import StampingClock
+    recorder = record_cli_run(args, StampingClock())  # the run directory (tlog, cycle log, config.json): autopilot.logs
     link = recorder.wrap(link)
     from autopilot.routes.options import build_live
-    from autopilot.signing import SigningError
+    from auv.wire.signing import SigningError
     try:
         live = build_live(args, veh, link)
     except (ValueError, SigningError) as exc:
@@ -268,8 +272,8 @@ def _run(ap, args) -> int:
 def main(argv: list[str] | None = None) -> int:
     ap = parser()
     args = ap.parse_args(argv)
-    if args.command == "replay":  # its own options (autopilot.replay)
-        from autopilot.replay import main as replay_main
+    if args.command == "replay":  # its own options (autopilot.replay.run)
+        from autopilot.replay.run import main as replay_main
         try:
             return replay_main(args)
         except ConfigError as exc:
@@ -280,7 +284,7 @@ def main(argv: list[str] | None = None) -> int:
         set_rt_priority(args.rt_priority)
     try:
         if args.command == "check":
-            from autopilot.check import main as check_main
+            from autopilot.preflight.check import main as check_main
             return check_main(args, _stderr)
         return _demo(ap, args) if args.command == "demo" else _run(ap, args)
     except ConfigError as exc:

@@ -35,15 +35,16 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from autopilot.config import Scenario, Vehicle
+from auv.config import Scenario, Vehicle
 from autopilot.core.actuator import LagCompensator
 from autopilot.core.controllers import make_controller
 from autopilot.core.estimator import FilterConfig, StateFilter
 from autopilot.core.law import VehicleModel
 from autopilot.core.predictor import StatePredictor
 from autopilot.core.types import RefSample, StateEstimate
-from autopilot.reference import ApproachBlend, reference_of  # noqa: F401 (re-exported)
-from mixers import Allocator
+from autopilot.guidance.approach import ApproachBlend
+from auv.path import reference_of
+from mixers.allocation import Allocator
 
 SATURATION_TOL = 1e-6
 """Unallocated wrench (N or N·m, any component) above which a period counts as saturated."""

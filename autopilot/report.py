@@ -1,8 +1,7 @@
 """Run summaries and the metrics table, from the autopilot's and the plant's logs.
 
-The autopilot's per-cycle log (:class:`CycleLog`, schema ``autopilot_cycles/1``) lives in
-:mod:`autopilot.logs.cycle_log` and is re-exported here. The
-summary has the keys of ``tools/sim.py --json`` (same definitions, from
+The autopilot's per-cycle log (``CycleLog``, schema ``autopilot_cycles/1``) lives in
+:mod:`autopilot.logs.cycle_log`. The summary has the keys of ``tools/sim.py --json`` (same definitions, from
 :mod:`autopilot.metrics`): UB and RMSE of ‖e1‖, ‖e2‖, ‖e3‖ from the autopilot's
 per-cycle log (the cycles in which the law ran), position errors
 ``‖η1_true − η_d‖`` and the time to converge from the plant's truth log, plus
@@ -12,13 +11,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from autopilot.logs.cycle_log import CycleLog, load_cycles
 from autopilot.metrics import rmse, time_to_converge, ultimate_bound
 
-__all__ = ["CycleLog", "summarize", "format_table", "load_cycles", "DIVERGE_POS_ERR_M"]
+__all__ = ["summarize", "format_table", "DIVERGE_POS_ERR_M"]
 
 DIVERGE_POS_ERR_M = 1e3
-"""A position error at or above this counts as divergence (as in :func:`autopilot.offline.simulate`)."""
+"""A position error at or above this counts as divergence (as in :func:`autopilot.sim.offline.simulate`)."""
 
 
 def _floats(a) -> list[float]:

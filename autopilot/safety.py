@@ -25,8 +25,8 @@ import time
 from dataclasses import dataclass, field
 from typing import Callable
 
-from autopilot.codec import mavlink as codec
-from autopilot.codec.mavlink import mavlink2
+from auv.wire import mavlink as codec
+from auv.wire.mavlink import mavlink2
 
 __all__ = ["SafetyConfig", "SafetyMonitor", "OperatorGate", "OperatorAction", "StallWatchdog", "LockedLink"]
 

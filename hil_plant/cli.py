@@ -15,10 +15,11 @@ import argparse
 import signal
 import sys
 
-from autopilot.config import ConfigError, builtin_scenarios
-from hil_plant import personalities
+from auv.config.validate import ConfigError
+from auv.config import builtin_scenarios
+from hil_plant.firmware import personalities
 from hil_plant.server import PlantConfig, PlantServer
-from hil_plant.vehicle_link import DEFAULT_STREAM_HZ, LinkSetupError
+from hil_plant.link.vehicle_link import DEFAULT_STREAM_HZ, LinkSetupError
 
 
 def _stream(text: str) -> tuple[str, float]:
@@ -66,14 +67,14 @@ def parser() -> argparse.ArgumentParser:
                     help="depth of the NED origin below the surface (for SCALED_PRESSURE)")
     ap.add_argument("--exit-with-parent", action="store_true", help="stop when the parent process exits")
     ap.add_argument("--personality", choices=personalities.PERSONALITIES, default="px4-hil",
-                    help="firmware to emulate: px4-hil (HIL_ACTUATOR_CONTROLS), ardusub, px4 (hil_plant.personalities)")
+                    help="firmware to emulate: px4-hil (HIL_ACTUATOR_CONTROLS), ardusub, px4 (hil_plant.firmware.personalities)")
     ap.add_argument("--param", type=_param, action="append", default=[], metavar="NAME=VALUE",
                     help="set a personality parameter (VALUE 'none' removes it); repeatable")
     ap.add_argument("--signing-key", default=None, metavar="FILE", help="MAVLink 2 signing key (32 bytes or 64 hex)")
     ap.add_argument("--signing-allow-unsigned", action="store_true", help="with --signing-key: accept unsigned too")
     ap.add_argument("--can", default=None, metavar="CHANNEL",
                     help="drive the thrusters from DroneCAN RawCommands on this bus (six emulated ESC nodes; "
-                         "socketcan:vcan0, remote:ws://127.0.0.1:PORT/, …; hil_plant.can_bus)")
+                         "socketcan:vcan0, remote:ws://127.0.0.1:PORT/, …; hil_plant.link.can_bus)")
     ap.add_argument("--no-wait-arm", action="store_true",
                     help="realtime: start the clock at once (default: hold at t = 0 until armed and commanded)")
     return ap

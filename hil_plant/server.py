@@ -1,6 +1,6 @@
 """The HIL plant process: integrate the vehicle, speak MAVLink as a vehicle.
 
-The plant mirrors :func:`autopilot.offline.simulate` step for step, so that a
+The plant mirrors :func:`autopilot.sim.offline.simulate` step for step, so that a
 lockstep HIL run reproduces the offline simulator up to float32 on the wire:
 the same initial state, one ``measure`` per control period from
 ``np.random.default_rng(scenario.seed)``, ``scenario.plant_substeps`` RK4
@@ -69,15 +69,16 @@ from pathlib import Path
 
 import numpy as np
 
-from autopilot.codec import mavlink as codec
-from autopilot.config import ConfigError, load_scenario, load_vehicle
-from hil_plant.build import Plant, build_plant
-from hil_plant.can_bus import CanEscInput, CanSetupError
-from hil_plant.dynamics import rk4_step
-from hil_plant.sensors import measure
+from auv.wire import mavlink as codec
+from auv.config.validate import ConfigError
+from auv.config import load_scenario, load_vehicle
+from hil_plant.physics.build import Plant, build_plant
+from hil_plant.link.can_bus import CanEscInput, CanSetupError
+from hil_plant.physics.dynamics import rk4_step
+from hil_plant.physics.sensors import measure
 from hil_plant.truth_log import TruthLog
-from hil_plant import personalities
-from hil_plant.vehicle_link import EscInput, VehicleLink
+from hil_plant.firmware import personalities
+from hil_plant.link.vehicle_link import EscInput, VehicleLink
 
 __all__ = ["PlantConfig", "PlantServer", "build_plant", "Plant", "EXIT_DIVERGED", "EXIT_PEER_LOST"]
 
@@ -113,11 +114,11 @@ class PlantConfig:
     depth_at_origin_m: float = 50.0
     exit_with_parent: bool = False
     wait_for_arm: bool = True
-    personality: str = "px4-hil"  # hil_plant.personalities: px4-hil, ardusub, px4
+    personality: str = "px4-hil"  # hil_plant.firmware.personalities: px4-hil, ardusub, px4
     params: dict = field(default_factory=dict)  # personality parameter overrides (None removes one)
     signing_key: str | None = None
     signing_allow_unsigned: bool = False
-    can: str | None = None  # CAN channel: the thrusters follow RawCommands on it (hil_plant.can_bus)
+    can: str | None = None  # CAN channel: the thrusters follow RawCommands on it (hil_plant.link.can_bus)
 
     def __post_init__(self) -> None:
         if self.mode not in ("lockstep", "realtime"):

@@ -14,16 +14,18 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from autopilot.codec import mavlink as codec
-from autopilot.codec.mavlink import SensorFrame, mavlink2
-from autopilot.config import load_scenario, load_vehicle
-from autopilot.frames import rot_zyx
+from auv.wire import mavlink as codec
+from auv.wire.mavlink import SensorFrame, mavlink2
+from auv.config import load_scenario, load_vehicle
+from auv.frames import rot_zyx
 from autopilot.io.mavlink_link import FakeLink, MavlinkLink
 from autopilot.loop.clock import MonotonicClock, SimulatedClock
-from autopilot.loop.runner import Runner, RunnerConfig
+from autopilot.loop.runner import Runner
+from autopilot.loop.settings import RunnerConfig
 from autopilot.loop.scheduler import Scheduler
 from autopilot.loop.state import Mode
-from autopilot.pipeline import ControlPipeline, reference_of
+from autopilot.pipeline import ControlPipeline
+from auv.path import reference_of
 
 ROOT = Path(__file__).resolve().parents[1]
 SC = load_scenario("paper-helix")
@@ -252,8 +254,8 @@ def test_udpin_replies_only_to_the_vehicle():
 FLOODER = r"""
 import socket, sys, time
 sys.path.insert(0, sys.argv[2])
-from autopilot.codec import mavlink as codec
-from autopilot.codec.mavlink import mavlink2
+from auv.wire import mavlink as codec
+from auv.wire.mavlink import mavlink2
 port = int(sys.argv[1]); rate = 10000
 mav = codec.new_codec(2, 1)
 bufs = [codec.pack(mav, mavlink2.MAVLink_local_position_ned_message(i, 9e3, 0, 0, 0, 0, 0)) for i in range(50)]

@@ -1,7 +1,7 @@
 """Autopilot CAN output ↔ emulated ESCs in another OS process, over the loopback hub (no vcan needed).
 
 Three processes: this one (the autopilot's :class:`CanThrusterOutput`), the hub
-(``python -m autopilot.io.can_hub``) and a plant child running
+(``python -m auv.wire.can_hub``) and a plant child running
 :class:`EmulatedEscBank` on a plain ``can.Bus(interface="remote")``, as the plant
 process can build it without importing ``autopilot.io``. Only 127.0.0.1 is used;
 every child is ended in a ``finally``. Wall-clock waits here are bounded.
@@ -16,10 +16,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from autopilot.config import load_vehicle
-from autopilot.io.can_hub import HubProcess
+from auv.config import load_vehicle
+from auv.wire.can_hub import HubProcess
 from autopilot.io.can_output import CanThrusterOutput
-from autopilot.io.can_transport import CanLinkError, open_bus
+from auv.wire.can_transport import CanLinkError, open_bus
 
 pytestmark = pytest.mark.can
 
@@ -29,8 +29,8 @@ ROOT = str(Path(__file__).resolve().parents[1])
 PLANT_CHILD = r"""
 import json, sys, time
 import can
-from autopilot.config import load_vehicle
-from hil_plant.can_escs import EmulatedEscBank
+from auv.config import load_vehicle
+from hil_plant.link.can_escs import EmulatedEscBank
 
 url, n_expected = sys.argv[1], int(sys.argv[2])
 bus = can.Bus(interface="remote", channel=url)

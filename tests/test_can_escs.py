@@ -6,13 +6,13 @@ import can
 import numpy as np
 import pytest
 
-from autopilot.codec import dronecan_esc as dc
-from autopilot.config import load_vehicle
+from auv.wire import dronecan_esc as dc
+from auv.config import load_vehicle
 from autopilot.io.can_output import CanThrusterOutput
-from autopilot.io.can_transport import open_bus
-from hil_plant.can_escs import EmulatedEscBank, esc_table_for
-from hil_plant.thrusters import ThrusterBank
-from mixers import get_curve
+from auv.wire.can_transport import open_bus
+from hil_plant.link.can_escs import EmulatedEscBank, esc_table_for
+from hil_plant.physics.thrusters import ThrusterBank
+from mixers.curves import get_curve
 
 DT = 0.01  # plant step, s
 _names = itertools.count()

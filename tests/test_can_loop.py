@@ -10,16 +10,17 @@ import can
 import numpy as np
 import pytest
 
-from autopilot.codec import dronecan_esc as dc
-from autopilot.codec import mavlink as codec
+from auv.wire import dronecan_esc as dc
+from auv.wire import mavlink as codec
 from autopilot.io.can_output import CanThrusterOutput
-from autopilot.io.can_transport import open_bus
-from autopilot.loop.runner import Runner, RunnerConfig
+from auv.wire.can_transport import open_bus
+from autopilot.loop.runner import Runner
+from autopilot.loop.settings import RunnerConfig
 from autopilot.loop.state import Mode
 from autopilot.pipeline import ControlPipeline
-from autopilot.routes import DryRun, make_route
-from hil_plant.can_bus import CanEscInput
-from hil_plant.can_escs import EmulatedEscBank
+from autopilot.routes.registry import DryRun, make_route
+from hil_plant.link.can_bus import CanEscInput
+from hil_plant.link.can_escs import EmulatedEscBank
 from tests.test_autopilot_bad_input import PERIOD_NS, RATE, SC, VEH, feed
 from autopilot.io.mavlink_link import FakeLink
 from autopilot.loop.clock import SimulatedClock
@@ -227,7 +228,7 @@ DEMO_S = 15.0
 
 
 def _demo(tmp_path, output, **kw):
-    from autopilot.demo import Demo, DemoOptions
+    from autopilot.sim.demo import Demo, DemoOptions
     lines = []
     d = Demo(DemoOptions(duration_s=DEMO_S, output=output, run_dir=str(tmp_path / output), **kw), console=lines.append)
     return d, lines
@@ -319,7 +320,7 @@ def test_run_output_can_lockstep_against_the_plant_and_its_escs(tmp_path):
     import subprocess
     import sys
     from pathlib import Path
-    from autopilot.io.can_hub import HubProcess
+    from auv.wire.can_hub import HubProcess
     root = Path(__file__).resolve().parents[1]
     s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     s.bind(("127.0.0.1", 0))
@@ -364,7 +365,7 @@ class _FakeClock:
 
 
 def _check_on(ch, traffic, listen_s=0.2):
-    from autopilot.check_can import check_can_bus
+    from autopilot.preflight.can_bus import check_can_bus
     out = CanThrusterOutput(open_bus(ch), VEH.thrusters)
     traffic()  # what the bus carries while check listens (queued for it: the virtual bus delivers in order)
     try:

@@ -8,12 +8,18 @@ import can
 import numpy as np
 import pytest
 
-from autopilot.codec import dronecan_esc as dc
-from autopilot.config import load_vehicle
+from auv.wire import dronecan_esc as dc
+from auv.config import load_vehicle
 from autopilot.io.can_output import CanThrusterOutput
-from autopilot.io.can_transport import (CanChannelError, CanLinkError, CanOpenError, ChannelSpec, open_bus,
-                                        parse_channel)
-from mixers import get_curve
+from auv.wire.can_transport import (
+    CanChannelError,
+    CanLinkError,
+    CanOpenError,
+    ChannelSpec,
+    open_bus,
+    parse_channel,
+)
+from mixers.curves import get_curve
 
 _names = itertools.count()
 
@@ -287,14 +293,14 @@ def test_open_bus_errors_are_typed():
 
 @pytest.mark.parametrize("host", ["0.0.0.0", "10.0.0.1", "192.168.0.10", "::"])
 def test_hub_refuses_to_listen_beyond_loopback(host):
-    from autopilot.io.can_hub import make_server
+    from auv.wire.can_hub import make_server
 
     with pytest.raises(ValueError, match="loopback only"):
         make_server(0, host)  # refused before any socket is bound
 
 
 def test_hub_binds_loopback():
-    from autopilot.io.can_hub import make_server
+    from auv.wire.can_hub import make_server
 
     server = make_server(0, "127.0.0.1")
     try:

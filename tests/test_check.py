@@ -8,9 +8,9 @@ from pathlib import Path
 
 import pytest
 
-from autopilot.check import firmware_version, run_check
+from autopilot.preflight.check import firmware_version, run_check
 from autopilot.io.mavlink_link import MavlinkLink
-from autopilot.routes import demo_plan, make_route
+from autopilot.routes.registry import demo_plan, make_route
 from tests.test_autopilot_bad_input import VEH
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -5,14 +5,15 @@ import math
 import numpy as np
 import pytest
 
-from autopilot.config import load_scenario
+from auv.config import load_scenario
 from autopilot.core.controllers import make_controller
 from autopilot.core.types import RefSample, StateEstimate
-from autopilot.frames import F_ZUP, rot_from_quat, rot_zyx
-from autopilot.offline import model_of, simulate
-from autopilot.config import load_vehicle
-from hil_plant.disturbances import Table2Disturbance, table2_paper_frame
-from hil_plant.dynamics import PlantParams, make_state, rk4_step
+from auv.frames import F_ZUP, rot_from_quat, rot_zyx
+from autopilot.pipeline import model_of
+from autopilot.sim.offline import simulate
+from auv.config import load_vehicle
+from hil_plant.physics.disturbances import Table2Disturbance, table2_paper_frame
+from hil_plant.physics.dynamics import PlantParams, make_state, rk4_step
 
 
 def test_paper_helix_60s_bounded():

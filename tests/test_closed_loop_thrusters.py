@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from autopilot.offline import simulate
+from autopilot.sim.offline import simulate
 
 
 def test_paper_helix_through_thrusters_within_10_percent_of_ideal_actuators():
@@ -45,13 +45,13 @@ def test_lag_compensation_is_what_makes_it_fly():
 
     Measured: with it, 600 s at the ideal-actuator numbers; without it, divergence at 385 s.
     """
-    from autopilot.config import load_scenario, load_vehicle
-    from autopilot.offline import initial_state, plant_params_of
+    from auv.config import load_scenario, load_vehicle
+    from hil_plant.physics.build import initial_state, plant_params_of
     from autopilot.pipeline import ControlPipeline
-    from hil_plant.dynamics import rk4_step
-    from hil_plant.disturbances import Table2Disturbance
-    from hil_plant.sensors import NoiseModel, measure
-    from hil_plant.thrusters import ThrusterBank
+    from hil_plant.physics.dynamics import rk4_step
+    from hil_plant.physics.disturbances import Table2Disturbance
+    from hil_plant.physics.sensors import NoiseModel, measure
+    from hil_plant.physics.thrusters import ThrusterBank
 
     sc, veh = load_scenario("paper-helix"), load_vehicle("paper")
 
@@ -95,7 +95,7 @@ def test_command_delay_is_applied():
     """The offline plant applies thruster commands `command_delay_s` late (whole periods)."""
     import dataclasses
 
-    from autopilot.config import load_scenario
+    from auv.config import load_scenario
 
     sc = load_scenario("paper-helix")
     a = simulate(sc, "mlnn", duration_s=2.0, record=False, actuators="thrusters")

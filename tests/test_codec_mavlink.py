@@ -6,9 +6,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from autopilot.codec import mavlink as codec
-from autopilot.codec.mavlink import SampleRejected, SensorFrame, mavlink2
-from autopilot.frames import rot_zyx
+from auv.wire import mavlink as codec
+from auv.wire.mavlink import SampleRejected, SensorFrame, mavlink2
+from auv.frames import rot_zyx
 
 ALL = codec.SENSOR_MESSAGES
 

@@ -1,9 +1,10 @@
 """Configuration: built-ins load; bad files give errors naming the file, the field and the range."""
 import pytest
 
-from autopilot.config import ConfigError, builtin_scenarios, builtin_vehicles, load_scenario, load_vehicle
+from auv.config.validate import ConfigError
+from auv.config import builtin_scenarios, builtin_vehicles, load_scenario, load_vehicle
 from autopilot.core.controllers import OverrideError, make_controller
-from autopilot.offline import model_of
+from autopilot.pipeline import model_of
 
 
 def test_builtins_load():

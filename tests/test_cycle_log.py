@@ -5,16 +5,25 @@ import math
 import numpy as np
 import pytest
 
-from autopilot.codec import mavlink as codec
-from autopilot.config import load_scenario, load_vehicle
-from autopilot.frames import rot_zyx
+from auv.wire import mavlink as codec
+from auv.config import load_scenario, load_vehicle
+from auv.frames import rot_zyx
 from autopilot.io.mavlink_link import FakeLink
-from autopilot.logs.cycle_log import (FIELDS, SCHEMA, SCHEMA_VERSION, CycleJournal, CycleLog, load_cycles,
-                                      schema_json)
+from autopilot.logs.cycle_log import (
+    FIELDS,
+    SCHEMA,
+    SCHEMA_VERSION,
+    CycleJournal,
+    CycleLog,
+    load_cycles,
+    schema_json,
+)
 from autopilot.loop.clock import SimulatedClock
-from autopilot.loop.runner import Runner, RunnerConfig
+from autopilot.loop.runner import Runner
+from autopilot.loop.settings import RunnerConfig
 from autopilot.loop.state import Mode
-from autopilot.pipeline import ControlPipeline, reference_of
+from autopilot.pipeline import ControlPipeline
+from auv.path import reference_of
 
 SC = load_scenario("paper-helix")
 VEH = load_vehicle("paper")

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from autopilot.offline import simulate
+from autopilot.sim.offline import simulate
 
 ROOT = Path(__file__).resolve().parents[1]
 ENV = dict(os.environ, PYTHONPATH=str(ROOT))

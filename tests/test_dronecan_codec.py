@@ -14,11 +14,11 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from autopilot.codec import dronecan_esc as dc
-from autopilot.config import load_vehicle
+from auv.wire import dronecan_esc as dc
+from auv.config import load_vehicle
 from autopilot.io.can_output import CanThrusterOutput
-from autopilot.io.can_transport import open_bus
-from mixers import get_curve
+from auv.wire.can_transport import open_bus
+from mixers.curves import get_curve
 
 # Data type signatures as published with the DSDL (libcanard's generated headers carry the same numbers).
 RAW_COMMAND_SIGNATURE = 0x217F5C87D7EC951D

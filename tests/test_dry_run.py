@@ -11,8 +11,8 @@ from pathlib import Path
 
 import pytest
 
-from autopilot.codec import mavlink as codec
-from autopilot.codec.mavlink import Parser, new_codec, pack
+from auv.wire import mavlink as codec
+from auv.wire.mavlink import Parser, new_codec, pack
 from tests.test_autopilot_bad_input import frame_msgs
 from tests.test_routes_encoding import actuator_messages
 

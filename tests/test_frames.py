@@ -4,8 +4,7 @@ import math
 import numpy as np
 import pytest
 
-from autopilot.frames import (F_ZUP, euler_from_rot, orthonormalize, quat_from_rot, rot_from_quat, rot_zyx, skew,
-                              wrap_pi)
+from auv.frames import F_ZUP, euler_from_rot, orthonormalize, quat_from_rot, rot_from_quat, rot_zyx, skew, wrap_pi
 
 rng = np.random.default_rng(42)
 

@@ -11,15 +11,16 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from autopilot.codec import mavlink as codec
-from autopilot.codec.mavlink import mavlink2
+from auv.wire import mavlink as codec
+from auv.wire.mavlink import mavlink2
 from autopilot.io.mavlink_link import FakeLink, MavlinkLink
 from autopilot.loop.clock import MonotonicClock, SimulatedClock
-from autopilot.loop.runner import Runner, RunnerConfig
+from autopilot.loop.runner import Runner
+from autopilot.loop.settings import RunnerConfig
 from autopilot.loop.scheduler import Scheduler
 from autopilot.loop.state import Mode
 from autopilot.pipeline import ControlPipeline
-from hil_plant.vehicle_link import EscInput
+from hil_plant.link.vehicle_link import EscInput
 from tests.test_autopilot_bad_input import PERIOD_NS, RATE, SC, VEH, feed, frame_msgs, make_runner, sent_controls, step
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -252,7 +253,7 @@ def test_sigterm_sends_neutral_and_disarm_before_exit(tmp_path):
 
 
 def test_plant_answers_interval_stream_and_arm_commands():
-    from hil_plant.vehicle_link import VehicleLink
+    from hil_plant.link.vehicle_link import VehicleLink
 
     vl = VehicleLink("udpin:127.0.0.1:0", frame_dt=0.01)
     gcs = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)

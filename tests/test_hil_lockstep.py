@@ -6,11 +6,11 @@ noise sequence, sub-steps and thrust path); only float32 on the wire differs.
 import numpy as np
 import pytest
 
-from autopilot.config import builtin_scenarios, load_scenario, load_vehicle
-from autopilot.demo import Demo, DemoOptions
-from autopilot.loop.runner import hover_trim_N, initial_thrust_of
-from autopilot.offline import simulate
-from autopilot.report import load_cycles
+from auv.config import builtin_scenarios, load_scenario, load_vehicle
+from autopilot.sim.demo import Demo, DemoOptions
+from autopilot.loop.thrust import hover_trim_N, initial_thrust_of
+from autopilot.sim.offline import simulate
+from autopilot.logs.cycle_log import load_cycles
 from hil_plant import server
 from hil_plant.truth_log import load_truth
 
@@ -19,7 +19,7 @@ REL_TOL = 0.05
 
 @pytest.mark.parametrize("name", builtin_scenarios())
 def test_autopilot_flying_start_matches_the_plant_trim(name):
-    """The HIL plant and the offline simulator share hil_plant.build.build_plant; the autopilot's own
+    """The HIL plant and the offline simulator share hil_plant.physics.build.build_plant; the autopilot's own
     belief about the thrust at a flying start (from its vehicle model) must equal the plant's trim."""
     sc = load_scenario(name)
     veh = load_vehicle(sc.vehicle)

@@ -7,7 +7,7 @@ import pytest
 from autopilot.core.controllers import default_law_config
 from autopilot.core.law import NNBacksteppingLaw, VehicleModel
 from autopilot.core.types import RefSample, StateEstimate
-from autopilot.frames import rot_zyx, skew
+from auv.frames import rot_zyx, skew
 
 M = (54.5476, 54.595, 54.78)
 I = (13.581, 20.397, 13.5904)
@@ -80,7 +80,7 @@ def test_sway_error_is_answered_with_yaw_rate_not_pitch_rate():
 
 def test_pipeline_turns_a_numerical_failure_into_a_neutral_fault(monkeypatch):
     """A failure inside the law gives neutral thrust and a fault flag, not an exception in the loop."""
-    from autopilot.config import load_scenario, load_vehicle
+    from auv.config import load_scenario, load_vehicle
     from autopilot.pipeline import ControlPipeline
 
     pipe = ControlPipeline(load_vehicle("paper"), load_scenario("paper-helix"), "mlnn", 0.01)

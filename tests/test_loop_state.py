@@ -3,7 +3,7 @@ from dataclasses import dataclass
 
 import pytest
 
-from autopilot.codec.mavlink import SampleRejected
+from auv.wire.mavlink import SampleRejected
 from autopilot.loop.hold import SampleHold
 from autopilot.loop.state import Mode, StateMachine
 

@@ -23,7 +23,7 @@ HYPOTHESIS = settings(derandomize=True, deadline=None, database=None, max_exampl
 
 
 def vehicle(name: str) -> tuple[Thruster, ...]:
-    path = REPO / f"autopilot/config/vehicles/{name}.toml"
+    path = REPO / f"auv/config/vehicles/{name}.toml"
     with open(path, "rb") as handle:
         return parse_thrusters(tomllib.load(handle)["thrusters"], source=str(path))
 

@@ -29,7 +29,7 @@ from mixers.geometry import (
 )
 
 REPO = Path(__file__).resolve().parents[1]
-VEHICLES = REPO / "autopilot/config/vehicles"
+VEHICLES = REPO / "auv/config/vehicles"
 
 
 def load_tables(name: str) -> tuple[list[dict], str]:

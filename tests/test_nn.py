@@ -4,8 +4,15 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from autopilot.core.nn import (ACTIVATIONS, MultilayerNN, NNConfig, activation, project_frobenius, sigma_hat,
-                               smooth_switch)
+from autopilot.core.nn import (
+    ACTIVATIONS,
+    MultilayerNN,
+    NNConfig,
+    activation,
+    project_frobenius,
+    sigma_hat,
+    smooth_switch,
+)
 
 
 def test_switch_is_one_below_a1_zero_above_a2_monotone_and_continuous():

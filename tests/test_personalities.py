@@ -5,9 +5,13 @@ import struct
 import numpy as np
 import pytest
 
-from autopilot.codec.mavlink import Parser, mavlink2, new_codec, pack
-from autopilot.routes import make_route
-from hil_plant.personalities import (ArduSubFirmware, ParamTable, PwmOutputs, Px4Firmware, attach, parse_param)
+from auv.wire.mavlink import Parser, mavlink2, new_codec, pack
+from autopilot.routes.registry import make_route
+from hil_plant.firmware.ardusub import ArduSubFirmware
+from hil_plant.firmware.params import ParamTable, parse_param
+from hil_plant.firmware.base import PwmOutputs
+from hil_plant.firmware.px4 import Px4Firmware
+from hil_plant.firmware.personalities import attach
 from tests.test_autopilot_bad_input import VEH
 
 CH = (1, 2, 3, 4, 5, 6)

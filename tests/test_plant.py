@@ -4,9 +4,9 @@ import math
 import numpy as np
 import pytest
 
-from autopilot.frames import F_ZUP, rot_from_quat, rot_zyx
-from hil_plant.disturbances import Table2Disturbance, table2_paper_frame
-from hil_plant.dynamics import PlantParams, derivative, make_state, rk4_step
+from auv.frames import F_ZUP, rot_from_quat, rot_zyx
+from hil_plant.physics.disturbances import Table2Disturbance, table2_paper_frame
+from hil_plant.physics.dynamics import PlantParams, derivative, make_state, rk4_step
 
 M = (54.5476, 54.595, 54.78)
 I = (13.581, 20.397, 13.5904)

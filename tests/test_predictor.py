@@ -4,14 +4,15 @@ import dataclasses
 import numpy as np
 import pytest
 
-from autopilot.config import ConfigError, load_scenario, load_vehicle
+from auv.config.validate import ConfigError
+from auv.config import load_scenario, load_vehicle
 from autopilot.core.predictor import StatePredictor
 from autopilot.core.types import StateEstimate
-from autopilot.frames import rot_zyx
-from autopilot.offline import simulate
+from auv.frames import rot_zyx
+from autopilot.sim.offline import simulate
 from autopilot.pipeline import ControlPipeline, model_of
-from hil_plant.build import plant_params_of
-from hil_plant.dynamics import make_state, rk4_step, unpack
+from hil_plant.physics.build import plant_params_of
+from hil_plant.physics.dynamics import make_state, rk4_step, unpack
 
 VEH = load_vehicle("paper")
 DT = 0.01

@@ -4,7 +4,8 @@ import math
 import numpy as np
 import pytest
 
-from autopilot.reference import ApproachBlend, Helix
+from autopilot.guidance.approach import ApproachBlend
+from auv.path import Helix
 
 
 def _fd(f, t, h=1e-4):

@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from autopilot.logs.tlog import read_tlog
-from autopilot.replay import replay_foreign
+from autopilot.replay.foreign import replay_foreign
 from pymavlink import mavutil
 
 ROOT = Path(__file__).resolve().parents[1]

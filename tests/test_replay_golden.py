@@ -22,11 +22,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from autopilot.codec import mavlink as codec
-from autopilot.codec.mavlink import new_codec, pack
-from autopilot.io.replay_link import Pacer
+from auv.wire import mavlink as codec
+from auv.wire.mavlink import new_codec, pack
+from autopilot.replay.link import Pacer
 from autopilot.loop.clock import SimulatedClock
-from autopilot.replay import Command, _payload, compare_commands, replay_run
+from autopilot.replay.compare import Command, _payload, compare_commands
+from autopilot.replay.run import replay_run
 
 ROOT = Path(__file__).resolve().parents[1]
 GOLDEN = ROOT / "tests" / "data" / "golden"

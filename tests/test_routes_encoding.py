@@ -5,17 +5,18 @@ import struct
 import numpy as np
 import pytest
 
-from autopilot.codec import mavlink as codec
-from autopilot.codec.mavlink import mavlink2
-from autopilot.config import load_vehicle
+from auv.wire import mavlink as codec
+from auv.wire.mavlink import mavlink2
+from auv.config import load_vehicle
 from autopilot.io.mavlink_link import FakeLink
 from autopilot.loop.clock import SimulatedClock
-from autopilot.loop.runner import Runner, RunnerConfig
+from autopilot.loop.runner import Runner
+from autopilot.loop.settings import RunnerConfig
 from autopilot.loop.state import Mode
 from autopilot.pipeline import ControlPipeline
-from autopilot.routes import ROUTE_NAMES, DryRun, make_route
+from autopilot.routes.registry import ROUTE_NAMES, DryRun, make_route
 from autopilot.routes.ardusub_lua import SCRIPT_PARAMS, pack_channels, script_text, unpack_channels
-from hil_plant.personalities import SCRIPT_PARAM_DEFAULTS
+from hil_plant.firmware.params import SCRIPT_PARAM_DEFAULTS
 from tests.test_autopilot_bad_input import PERIOD_NS, RATE, SC, VEH, feed
 
 ACTUATOR_KINDS = {"HIL_ACTUATOR_CONTROLS", "RC_CHANNELS_OVERRIDE"}
@@ -100,7 +101,7 @@ def test_thrust_scale_limits_the_wire(name):
     veh = load_vehicle("bluerov")  # T200 table curves: the limit goes through the curve
     r = make_route(name, veh, thrust_scale=0.3)
     u = r.limit(np.array([1.0, -1.0, 1.0, -1.0, 1.0, -1.0]))
-    from mixers import get_curve
+    from mixers.curves import get_curve
     t = veh.thrusters[0]
     c = get_curve(t.curve, max_forward_N=t.max_forward_N, max_reverse_N=t.max_reverse_N)
     # the commands produce at most 30 % of each thruster's limits

@@ -102,8 +102,8 @@ def _free_port():
 @pytest.mark.realtime
 def test_killed_autopilot_ardusub_rc_outputs_neutral_within_fs_pilot_timeout(tmp_path):
     """The link drops mid-run (the autopilot dies, no goodbye): the pilot-input failsafe brings neutral."""
-    from autopilot.config import load_vehicle
-    from autopilot.routes import demo_plan
+    from auv.config import load_vehicle
+    from autopilot.routes.registry import demo_plan
     from hil_plant.truth_log import load_truth
 
     timeout_s = 0.5

@@ -3,14 +3,15 @@ import time
 
 import numpy as np
 
-from autopilot.codec import mavlink as codec
-from autopilot.codec.mavlink import mavlink2
+from auv.wire import mavlink as codec
+from auv.wire.mavlink import mavlink2
 from autopilot.io.mavlink_link import FakeLink
 from autopilot.loop.clock import SimulatedClock
-from autopilot.loop.runner import Runner, RunnerConfig
+from autopilot.loop.runner import Runner
+from autopilot.loop.settings import RunnerConfig
 from autopilot.loop.state import Mode
 from autopilot.pipeline import ControlPipeline
-from autopilot.routes import make_route
+from autopilot.routes.registry import make_route
 from autopilot.safety import LockedLink, OperatorGate, SafetyConfig, SafetyMonitor, StallWatchdog
 from tests.test_autopilot_bad_input import PERIOD_NS, RATE, SC, VEH, feed
 

@@ -18,9 +18,10 @@ import pytest
 
 from autopilot.logs.cycle_log import load_cycles
 from autopilot.logs.recorder import RunRecorder
+from autopilot.loop.clock import StampingClock
 from autopilot.logs.run_dir import open_run_dir
 from autopilot.logs.tlog import read_tlog
-from autopilot.replay import replay_run
+from autopilot.replay.run import replay_run
 from pymavlink import mavutil
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -100,7 +101,7 @@ def test_killed_run_directory_opens_and_replays(tmp_path, mode, extra, after_s):
 
 
 def test_can_log_hook_writes_blf_that_python_can_reads_while_open(tmp_path):
-    rec = RunRecorder(tmp_path / "run", lockstep=False)
+    rec = RunRecorder(tmp_path / "run", lockstep=False, clock=StampingClock())
     log = rec.can_log()
     for i in range(40):
         log.log(can.Message(arbitration_id=0x1E0000 + i, data=bytes([i] * 8), is_extended_id=True),

@@ -9,11 +9,11 @@ from pathlib import Path
 
 import pytest
 
-from autopilot.codec import mavlink as codec
-from autopilot.codec.mavlink import Parser, mavlink2, new_codec, pack
+from auv.wire import mavlink as codec
+from auv.wire.mavlink import Parser, mavlink2, new_codec, pack
 from autopilot.io.mavlink_link import FakeLink
-from autopilot.signing import SigningError, configure, enable_on_link, load_key, signing_stats
-from hil_plant.personalities import load_signing_key
+from auv.wire.signing import SigningError, configure, enable_on_link, load_key, signing_stats
+from hil_plant.firmware.personalities import load_signing_key
 
 ROOT = Path(__file__).resolve().parents[1]
 ENV = dict(os.environ, PYTHONPATH=str(ROOT))

@@ -8,10 +8,11 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from autopilot.codec import mavlink as codec
-from autopilot.codec.mavlink import new_codec, pack
+from auv.wire import mavlink as codec
+from auv.wire.mavlink import new_codec, pack
 from autopilot.io.mavlink_link import FakeLink
-from autopilot.logs.recorder import RecordingLink, StampingClock
+from autopilot.logs.recorder import RecordingLink
+from autopilot.loop.clock import StampingClock
 from autopilot.logs.tlog import TlogWriter, decode_record, iter_records, read_tlog
 from autopilot.loop.clock import SimulatedClock
 from pymavlink import mavutil

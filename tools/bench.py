@@ -28,10 +28,11 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from autopilot.config import load_scenario, load_vehicle  # noqa: E402
-from autopilot.offline import initial_state, simulate  # noqa: E402
+from auv.config import load_scenario, load_vehicle  # noqa: E402
+from hil_plant.physics.build import initial_state
+from autopilot.sim.offline import simulate  # noqa: E402
 from autopilot.pipeline import ControlPipeline  # noqa: E402
-from mixers import Allocator  # noqa: E402
+from mixers.allocation import Allocator  # noqa: E402
 
 TARGETS = {
     "controller_step_median_us": 50.0,
@@ -49,7 +50,7 @@ def bench_controller_step(n: int) -> dict:
     a = run.arrays
     pipe = ControlPipeline(veh, sc, "mlnn", 1.0 / sc.rate_hz, actuators="ideal")
     x0 = initial_state(sc, pipe.ref)
-    from hil_plant.dynamics import unpack
+    from hil_plant.physics.dynamics import unpack
 
     _, R0, _, _ = unpack(x0)
     times = np.empty(len(a["t"]))

@@ -5,7 +5,7 @@
   called: curves, encoding, two frames written) to the plant's receipt (the
   emulated ESCs obey it: frames relayed by the loopback hub, read, reassembled,
   CRC-checked, decoded), over the loopback transport
-  (``python -m autopilot.io.can_hub``), for 600 commands at 200 Hz. Both ends
+  (``python -m auv.wire.can_hub``), for 600 commands at 200 Hz. Both ends
   stamp with CLOCK_MONOTONIC (system-wide on Linux). The plant child blocks in
   ``recv``, so this is the transport's latency; a plant that polls the bus once
   per step adds up to one step. The child also publishes the six ESCs' status at
@@ -34,9 +34,9 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from autopilot.codec import dronecan_esc as dc  # noqa: E402
-from autopilot.config import load_vehicle  # noqa: E402
-from autopilot.io.can_hub import HubProcess  # noqa: E402
+from auv.wire import dronecan_esc as dc  # noqa: E402
+from auv.config import load_vehicle  # noqa: E402
+from auv.wire.can_hub import HubProcess  # noqa: E402
 from autopilot.io.can_output import CanThrusterOutput  # noqa: E402
 
 N_COMMANDS = 600
@@ -47,8 +47,8 @@ WALL_LIMIT_S = 20.0
 RECEIVER = r"""
 import json, sys, time
 import can
-from autopilot.config import load_vehicle
-from hil_plant.can_escs import EmulatedEscBank
+from auv.config import load_vehicle
+from hil_plant.link.can_escs import EmulatedEscBank
 
 url, n, limit_s = sys.argv[1], int(sys.argv[2]), float(sys.argv[3])
 bus = can.Bus(interface="remote", channel=url)

@@ -32,8 +32,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from autopilot.demo import Demo, DemoOptions  # noqa: E402
-from autopilot.report import load_cycles  # noqa: E402
+from autopilot.sim.demo import Demo, DemoOptions  # noqa: E402
+from autopilot.logs.cycle_log import load_cycles  # noqa: E402
 from hil_plant.truth_log import load_truth  # noqa: E402
 
 

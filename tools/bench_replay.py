@@ -3,7 +3,7 @@
 
 Records short HIL flights with ``autopilot demo`` (lockstep mlnn and pid, 20 s;
 realtime mlnn, 3 s), then replays each through the real loop
-(:func:`autopilot.replay.replay_run`, no output files) and reports
+(:func:`autopilot.replay.run.replay_run`, no output files) and reports
 
 * ``replay_speed_x``: simulated seconds per wall second of the replay (whole
   replay: reading and decoding the tlog, the loop, the comparison); target ≥ 50×;
@@ -32,9 +32,9 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from autopilot.demo import Demo, DemoOptions  # noqa: E402
+from autopilot.sim.demo import Demo, DemoOptions  # noqa: E402
 from autopilot.logs.cycle_log import CycleLog  # noqa: E402
-from autopilot.replay import replay_run  # noqa: E402
+from autopilot.replay.run import replay_run  # noqa: E402
 
 TARGET_SPEED_X = 50.0
 CASES = (("lockstep_mlnn", "mlnn", False, 20.0), ("lockstep_pid", "pid", False, 20.0),

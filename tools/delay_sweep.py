@@ -29,9 +29,10 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from autopilot.config import ConfigError, builtin_scenarios, load_scenario  # noqa: E402
+from auv.config.validate import ConfigError
+from auv.config import builtin_scenarios, load_scenario  # noqa: E402
 from autopilot.core.controllers import CONTROLLERS, OverrideError  # noqa: E402
-from autopilot.offline import simulate  # noqa: E402
+from autopilot.sim.offline import simulate  # noqa: E402
 
 
 def parse_delays(text: str) -> list[float]:

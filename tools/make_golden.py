@@ -98,7 +98,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--max-kb", type=float, default=300.0)
     args = ap.parse_args(argv)
     sys.path.insert(0, str(ROOT))
-    from autopilot.replay import replay_run
+    from autopilot.replay.run import replay_run
 
     bad = 0
     for name in args.only or FIXTURES:

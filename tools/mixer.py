@@ -26,16 +26,16 @@ _REPO_ROOT = Path(__file__).resolve().parents[1]
 if str(_REPO_ROOT) not in sys.path:  # so that `python tools/mixer.py` works from any directory
     sys.path.insert(0, str(_REPO_ROOT))
 
-from mixers import (  # noqa: E402  (after the path set-up above)
+from mixers.geometry import (
     CONTROLLED_LABELS,
     DOF_LABELS,
-    Allocator,
     ThrusterConfigError,
     effectiveness_matrix,
     parse_thrusters,
 )
+from mixers.allocation import Allocator
 
-VEHICLES_DIR = _REPO_ROOT / "autopilot/config/vehicles"
+VEHICLES_DIR = _REPO_ROOT / "auv/config/vehicles"
 _UNITS = {"X": "N", "Y": "N", "Z": "N", "K": "N·m", "M": "N·m", "N": "N·m"}
 _BISECTION_STEPS = 60  # halvings of the bracket: below 1e-15 of the bound
 
@@ -45,7 +45,7 @@ class VehicleFileError(Exception):
 
 
 def resolve_vehicle(vehicle: str) -> Path:
-    """A vehicle name (``paper`` → ``autopilot/config/vehicles/paper.toml``) or a TOML path."""
+    """A vehicle name (``paper`` → ``auv/config/vehicles/paper.toml``) or a TOML path."""
     candidate = Path(vehicle)
     if candidate.suffix == ".toml" or candidate.exists() or "/" in vehicle:
         return candidate

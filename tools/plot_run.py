@@ -43,7 +43,7 @@ def _title(cfg: dict) -> str:
 
 
 def _vehicle(run_dir: Path, cfg: dict):
-    from autopilot.config import load_vehicle
+    from auv.config import load_vehicle
 
     for p in (run_dir / "vehicle.toml", Path((cfg.get("vehicle") or {}).get("source", "")), None):
         if p is not None and p.is_file():
@@ -62,8 +62,8 @@ def _truth(run_dir: Path):
 
 def _disturbance(run_dir: Path, cfg: dict, truth: dict):
     """(t, f1, f2) of the Table 2 disturbance at the true state, or None."""
-    from autopilot.config import load_scenario
-    from hil_plant.disturbances import Table2Disturbance
+    from auv.config import load_scenario
+    from hil_plant.physics.disturbances import Table2Disturbance
 
     p = run_dir / "scenario.toml"
     if truth is None or not p.is_file():

@@ -18,7 +18,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from autopilot.offline import simulate  # noqa: E402
+from autopilot.sim.offline import simulate  # noqa: E402
 
 PAPER = {
     "mlnn": {"ub": [0.0852, 0.0034, 0.0115], "rmse": [0.0845, 0.0024, 0.0045]},

@@ -19,7 +19,7 @@ import numpy as np
 
 from autopilot.core.law import VehicleModel
 from autopilot.core.types import RefSample, StateEstimate
-from autopilot.frames import euler_from_rot, wrap_pi
+from auv.frames import euler_from_rot, wrap_pi
 
 
 @dataclass(frozen=True)

@@ -48,7 +48,7 @@ import numpy as np
 
 from autopilot.core.law import VehicleModel
 from autopilot.core.types import StateEstimate
-from autopilot.frames import quat_from_rot, rot_from_quat
+from auv.frames import quat_from_rot, rot_from_quat
 
 
 

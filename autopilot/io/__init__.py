@@ -4,6 +4,3 @@
 connection strings (UDP, TCP, serial) and an in-memory fake with the same
 interface for tests.
 """
-from autopilot.io.mavlink_link import FakeLink, Link, LinkError, LinkIOError, LinkOpenError, LinkStats, MavlinkLink
-
-__all__ = ["FakeLink", "Link", "LinkError", "LinkIOError", "LinkOpenError", "LinkStats", "MavlinkLink"]

@@ -20,7 +20,7 @@ Per control cycle the loop calls, with its own clock's time ``now_s``:
 Faults
 ------
 * The bus or transport fails (interface down, hub gone, device unplugged):
-  ``send``/``poll`` raise :class:`~autopilot.io.can_transport.CanLinkError`, and
+  ``send``/``poll`` raise :class:`~auv.wire.can_transport.CanLinkError`, and
   keep raising it until :meth:`CanThrusterOutput.reconnect` succeeds. The loop
   turns it into FAILSAFE. A full transmit queue (``ENOBUFS``) is transient: the
   transfer is dropped and counted (``send_dropped``) unless it happens
@@ -42,7 +42,7 @@ import can
 import numpy as np
 from numpy.typing import ArrayLike
 
-from autopilot.codec.dronecan_esc import (
+from auv.wire.dronecan_esc import (
     DEFAULT_AUTOPILOT_NODE_ID,
     DEFAULT_ESC_NODE_ID_BASE,
     ESC_STATUS_DTID,
@@ -61,8 +61,9 @@ from autopilot.codec.dronecan_esc import (
     encode_raw_command,
     parse_can_id,
 )
-from autopilot.io.can_transport import CanLinkError, open_bus
-from mixers import Thruster, get_curve
+from auv.wire.can_transport import CanLinkError, open_bus
+from mixers.geometry import Thruster
+from mixers.curves import get_curve
 from mixers.curves import DRONECAN_RAW_MAX
 
 __all__ = ["DEFAULT_ESC_NODES", "CanOutputStats", "CanThrusterOutput", "EscTelemetry", "NodeTelemetry"]
@@ -140,7 +141,7 @@ class CanThrusterOutput:
     Parameters
     ----------
     bus : can.BusABC
-        An open bus (:func:`autopilot.io.can_transport.open_bus`); the adapter owns
+        An open bus (:func:`auv.wire.can_transport.open_bus`); the adapter owns
         it from now on (``close`` shuts it down).
     thrusters : sequence of Thruster
         The vehicle's thrusters (``vehicle.thrusters``): their order is the order of
@@ -208,7 +209,7 @@ class CanThrusterOutput:
 
     @classmethod
     def from_channel(cls, channel: str, thrusters: Sequence[Thruster], **kwargs) -> CanThrusterOutput:
-        """Open ``channel`` (see :mod:`autopilot.io.can_transport`) and reopen it the same way on reconnect.
+        """Open ``channel`` (see :mod:`auv.wire.can_transport`) and reopen it the same way on reconnect.
 
         Raises
         ------

@@ -4,7 +4,7 @@ The interface (:class:`Link`) is four calls: ``poll(timeout_s)`` (wait until
 something is readable), ``read(max_datagrams)`` (parsed messages, non-blocking),
 ``send(msg)`` and ``close()``, plus ``stats``. :class:`MavlinkLink` opens a
 pymavlink ``mavutil`` connection string and then reads and writes the transport
-itself, parsing with :class:`autopilot.codec.mavlink.Parser` (one datagram at a
+itself, parsing with :class:`auv.wire.mavlink.Parser` (one datagram at a
 time on UDP, so a truncated frame cannot swallow the next one).
 :class:`FakeLink` is the in-memory equivalent for tests.
 
@@ -23,7 +23,7 @@ from collections import deque
 from dataclasses import dataclass, field
 from typing import Callable, Protocol
 
-from autopilot.codec.mavlink import Parser, new_codec, pack
+from auv.wire.mavlink import Parser, new_codec, pack
 
 __all__ = ["Link", "LinkError", "LinkOpenError", "LinkIOError", "LinkStats", "MavlinkLink", "FakeLink"]
 

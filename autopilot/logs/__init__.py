@@ -30,5 +30,5 @@ Modules: :mod:`~autopilot.logs.tlog` (tlog framing, writer, robust reader),
 :mod:`~autopilot.logs.recorder` (stamping clock, recording link, the run directory's writer),
 :mod:`~autopilot.logs.run_dir` (where runs go, ``autopilot run``'s configuration, reading a run directory),
 :mod:`~autopilot.logs.can_log` (the CAN log hook), :mod:`~autopilot.logs.audit` (what a foreign log offers).
-Replay itself is :mod:`autopilot.replay` with :mod:`autopilot.io.replay_link`.
+Replay itself is :mod:`autopilot.replay.run` with :mod:`autopilot.replay.link`.
 """

@@ -1,7 +1,7 @@
 """What a MAVLink log offers the loop: per input, which messages, how often, with what gaps; dead sensors.
 
 Used on foreign logs (someone else's vehicle) before replaying them open-loop
-(:mod:`autopilot.replay`). Pure: decoded messages and their log times in, an
+(:mod:`autopilot.replay.run`). Pure: decoded messages and their log times in, an
 :class:`InputAudit` out. The input groups are the runner's
 (:data:`autopilot.loop.runner.GROUPS`: attitude, position, rates, depth).
 

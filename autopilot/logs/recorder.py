@@ -4,7 +4,7 @@ What replay needs from a live run is what the loop saw and when it saw it
 (DESIGN §6): every message in, stamped with the loop-clock time the loop stamped
 it with, every message out, and (realtime) when each cycle ran. The pieces:
 
-:class:`StampingClock`
+:class:`~autopilot.loop.clock.StampingClock` (in the loop, which owns the clocks)
     The live monotonic clock, quantised to whole microseconds (so that the tlog's
     µs timestamps hold the loop's times exactly) and remembering its last reading.
     It is the runner's loop clock in realtime and its watchdog clock in lockstep.
@@ -37,9 +37,8 @@ from typing import Callable
 
 from autopilot.logs.cycle_log import JOURNAL_NAME, NPZ_NAME, CycleJournal
 from autopilot.logs.tlog import TlogWriter
-from autopilot.loop.clock import MonotonicClock
 
-__all__ = ["StampingClock", "RecordingLink", "RunRecorder", "run_config", "write_json_atomic", "TLOG_NAME", "CONFIG_NAME",
+__all__ = ["RecordingLink", "RunRecorder", "run_config", "write_json_atomic", "TLOG_NAME", "CONFIG_NAME",
            "SUMMARY_NAME", "CAN_NAME"]
 
 TLOG_NAME = "mavlink.tlog"
@@ -57,20 +56,12 @@ def write_json_atomic(path: Path, obj) -> None:
     os.replace(tmp, path)
 
 
-class StampingClock:
-    """``time.monotonic_ns`` quantised down to whole µs; :attr:`last_ns` is the last value returned."""
+class _WallClock:
+    """Monotonic time for flushing the files (housekeeping, not the loop's time)."""
 
-    def __init__(self, inner=None):
-        self._inner = inner or MonotonicClock()
-        self.last_ns = self.now_ns()
-
-    def now_ns(self) -> int:
-        t = self._inner.now_ns() // 1000 * 1000
-        self.last_ns = t
-        return t
-
-    def sleep_until_ns(self, deadline_ns: int) -> None:
-        self._inner.sleep_until_ns(-(-int(deadline_ns) // 1000) * 1000)  # until the quantised clock reads it
+    @staticmethod
+    def now_ns() -> int:
+        return time.monotonic_ns()
 
 
 class RecordingLink:
@@ -130,18 +121,21 @@ class RunRecorder:
     ----------
     run_dir : created if needed.
     lockstep : the run's time mode (which clock stamps the tlog; see :class:`RecordingLink`).
+    clock : the run's :class:`~autopilot.loop.clock.StampingClock` (the loop's clock in realtime, its
+        watchdog clock in lockstep; see :meth:`runner_clocks`).
     flush_interval_s : wall time between flushes, at most (the most a kill can lose).
     flush_rows : also flush after this many new cycles (lockstep runs faster than real time).
     """
 
-    def __init__(self, run_dir: str | Path, lockstep: bool, flush_interval_s: float = 1.0, flush_rows: int = 100):
+    def __init__(self, run_dir: str | Path, lockstep: bool, clock, flush_interval_s: float = 1.0,
+                 flush_rows: int = 100):
         self.dir = Path(run_dir)
         self.dir.mkdir(parents=True, exist_ok=True)
         self.lockstep = lockstep
-        self.clock = StampingClock()
+        self.clock = clock
         self.epoch_offset_us = time.time_ns() // 1000 - self.clock.now_ns() // 1000
         self.tlog = TlogWriter(self.dir / TLOG_NAME, self.epoch_offset_us)
-        self._flush_clock = MonotonicClock()
+        self._flush_clock = _WallClock()  # never the stamping clock: reading it would move its last reading
         self._flush_ns = round(flush_interval_s * 1e9)
         self._flush_rows = flush_rows
         self._last_flush = self._flush_clock.now_ns()
@@ -248,7 +242,7 @@ def run_config(command: str, *, options: dict, scenario, vehicle, pipeline: dict
     ----------
     command : ``"run"`` or ``"demo"``.
     options : every command-line option (``vars(args)``) or the demo's options.
-    scenario, vehicle : the loaded :class:`~autopilot.config.Scenario` / ``Vehicle`` (their files are copied).
+    scenario, vehicle : the loaded :class:`~auv.config.Scenario` / ``Vehicle`` (their files are copied).
     pipeline : the :class:`~autopilot.pipeline.ControlPipeline` arguments: ``controller``, ``dt``,
         ``actuators``, ``thrust_scale``, ``lag_compensation``, ``anti_windup``.
     runner_config : the :class:`~autopilot.loop.runner.RunnerConfig`.

@@ -25,14 +25,15 @@ def default_run_dir(scenario: str, controller: str, root: str | Path = "runs", k
     return Path(root) / f"{stamp}-{Path(scenario).stem}-{controller}{'-' + kind if kind else ''}"
 
 
-def record_cli_run(args) -> RunRecorder:
+def record_cli_run(args, clock) -> RunRecorder:
     """The recorder of an ``autopilot run``, in ``--log-dir`` (default ``runs/<stamp>-<scenario>-<controller>-run``).
 
-    Wrap the link with :meth:`RunRecorder.wrap` before anything else sends on it, then
+    ``clock`` is the run's :class:`~autopilot.loop.clock.StampingClock`. Wrap the link with
+    :meth:`RunRecorder.wrap` before anything else sends on it, then
     call :func:`write_cli_config` once the settings are final.
     """
     d = Path(args.log_dir) if args.log_dir else default_run_dir(args.scenario, args.controller, kind="run")
-    return RunRecorder(d, lockstep=args.lockstep)
+    return RunRecorder(d, lockstep=args.lockstep, clock=clock)
 
 
 def write_cli_config(rec: RunRecorder, args, scenario, vehicle, runner_config, initial_thrust_N=None) -> dict:

@@ -11,7 +11,7 @@ component ids.
 
 Timestamps of the autopilot's own logs: ``t_us = epoch_offset_us + loop_clock_ns // 1000``,
 where the loop clock is quantised to whole microseconds
-(:class:`autopilot.logs.recorder.StampingClock`), so that replay recovers the loop-clock
+(:class:`autopilot.loop.clock.StampingClock`), so that replay recovers the loop-clock
 time of every record exactly (``epoch_offset_us`` is in the run's ``config.json``).
 
 :class:`TlogWriter` buffers records and writes them with one ``write`` per
@@ -30,7 +30,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterator
 
-from autopilot.codec.mavlink import mavlink2, new_codec
+from auv.wire.mavlink import mavlink2, new_codec
 
 __all__ = ["TlogRecord", "TlogStats", "TlogWriter", "read_tlog", "iter_records", "decode_record",
            "MAX_TS_JUMP_US"]

@@ -10,7 +10,7 @@ from __future__ import annotations
 import time
 from typing import Protocol
 
-__all__ = ["Clock", "MonotonicClock", "SimulatedClock", "NS_PER_S"]
+__all__ = ["Clock", "MonotonicClock", "SimulatedClock", "StampingClock", "NS_PER_S"]
 
 NS_PER_S = 1_000_000_000
 
@@ -71,3 +71,23 @@ class SimulatedClock:
     def set_ns(self, t_ns: int) -> None:
         """Move to ``t_ns`` (never backwards: an earlier time leaves the clock where it is)."""
         self._now = max(self._now, int(t_ns))
+
+
+class StampingClock:
+    """``time.monotonic_ns`` quantised down to whole µs; :attr:`last_ns` is the last value returned.
+
+    The clock of a recorded run (:class:`autopilot.logs.recorder.RunRecorder`): the runner's loop clock
+    in realtime and its watchdog clock in lockstep; the tlog's µs stamps then hold the loop's times exactly.
+    """
+
+    def __init__(self, inner=None):
+        self._inner = inner or MonotonicClock()
+        self.last_ns = self.now_ns()
+
+    def now_ns(self) -> int:
+        t = self._inner.now_ns() // 1000 * 1000
+        self.last_ns = t
+        return t
+
+    def sleep_until_ns(self, deadline_ns: int) -> None:
+        self._inner.sleep_until_ns(-(-int(deadline_ns) // 1000) * 1000)  # until the quantised clock reads it

@@ -19,7 +19,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any, Mapping, Sequence
 
-from autopilot.codec.mavlink import SampleRejected
+from auv.wire.mavlink import SampleRejected
 
 __all__ = ["Held", "SampleHold"]
 

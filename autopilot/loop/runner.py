@@ -16,7 +16,7 @@ tracking degrades quickly with delay: measured, 5 ms ≈ 10× the position error
 Per cycle, in this order:
 
 1. ingest messages from the vehicle's system id (others are counted and
-   dropped); sensor messages are decoded to SI by :mod:`autopilot.codec.mavlink`
+   dropped); sensor messages are decoded to SI by :mod:`auv.wire.mavlink`
    (rejected values are counted) and held;
 2. the mode machine (:mod:`autopilot.loop.state`) sees which inputs are stale;
 3. in ACTIVE, the measurement ``(η1, R, v1 = Rᵀ v_ned, v2)`` goes through
@@ -46,15 +46,15 @@ from typing import Callable
 
 import numpy as np
 
-from autopilot.codec import mavlink as codec
-from autopilot.codec.mavlink import FRAME_MARKER, MSG_ID, SampleRejected, mavlink2
+from auv.wire import mavlink as codec
+from auv.wire.mavlink import FRAME_MARKER, MSG_ID, SampleRejected, mavlink2
 from autopilot.loop.clock import NS_PER_S, Clock, MonotonicClock, SimulatedClock
 from autopilot.loop.hold import SampleHold
 from autopilot.loop.scheduler import LoopStats, Scheduler, phase_shift_ns
 from autopilot.loop.settings import DATA_STREAMS, GROUPS, REQUIRED, STREAMS, RunnerConfig
 from autopilot.loop.state import Mode, StateMachine, Transition
 from autopilot.loop.thrust import _curve_groups, hover_trim_N, initial_thrust_of
-from autopilot.report import CycleLog
+from autopilot.logs.cycle_log import CycleLog
 from autopilot.routes.hil import HilRoute
 
 __all__ = ["RunnerConfig", "Runner", "GROUPS", "REQUIRED", "STREAMS", "hover_trim_N", "initial_thrust_of"]
@@ -100,7 +100,7 @@ class Runner:
         self.counters: Counter = Counter()
         self.log = CycleLog(len(thr))
         self.loop_stats = LoopStats()
-        self.make_scheduler = Scheduler  # replay substitutes one that wakes at the recorded times (autopilot.replay)
+        self.make_scheduler = Scheduler  # replay substitutes one that wakes at the recorded times (autopilot.replay.run)
         self.events: list[tuple[float, str]] = []
         self.vehicle_seen = False
         self.vehicle_armed = False

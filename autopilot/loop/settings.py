@@ -7,7 +7,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from autopilot.codec.mavlink import mavlink2
+from auv.wire.mavlink import mavlink2
 
 __all__ = ["RunnerConfig", "GROUPS", "REQUIRED", "STREAMS", "DATA_STREAMS"]
 

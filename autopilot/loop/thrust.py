@@ -3,7 +3,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from mixers import effectiveness_matrix, get_curve
+from mixers.geometry import effectiveness_matrix
+from mixers.curves import get_curve
 
 __all__ = ["hover_trim_N", "initial_thrust_of"]
 

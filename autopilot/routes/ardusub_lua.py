@@ -27,7 +27,7 @@ from importlib import resources
 
 import numpy as np
 
-from autopilot.codec.mavlink import mavlink2
+from auv.wire.mavlink import mavlink2
 from autopilot.routes.base import ERROR, INFO, OK, UNSAFE, WARN, CheckContext, Finding, Route, param_or_none
 
 __all__ = ["ArduSubLuaRoute", "LUA_COMMAND", "pack_channels", "unpack_channels", "script_text", "SCRIPT_PARAMS"]

@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from autopilot.codec.mavlink import mavlink2
+from auv.wire.mavlink import mavlink2
 from autopilot.routes.base import ERROR, INFO, OK, UNSAFE, WARN, CheckContext, Finding, Route, param_or_none
 
 __all__ = ["ArduSubRcRoute", "gcs_sysid_finding"]

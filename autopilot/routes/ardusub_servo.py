@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from autopilot.codec.mavlink import mavlink2
+from auv.wire.mavlink import mavlink2
 from autopilot.routes.base import ERROR, OK, UNSAFE, WARN, CheckContext, Finding, Route, param_or_none
 
 __all__ = ["ArduSubServoRoute", "SERVO_ALLOWED_FUNCTIONS"]

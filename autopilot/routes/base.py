@@ -18,7 +18,7 @@ thruster's curve (:mod:`mixers.curves`; ``pwm_us = 1500 + 400 u``). A route:
 Lockstep (the HIL plant only): every route can fly the HIL plant in lockstep. The
 ``hil`` route's HIL_ACTUATOR_CONTROLS answers the frame itself; every other route
 sends its own messages and then a *sync token*
-(:func:`autopilot.codec.mavlink.encode_lockstep_sync`, a HIL_ACTUATOR_CONTROLS that
+(:func:`auv.wire.mavlink.encode_lockstep_sync`, a HIL_ACTUATOR_CONTROLS that
 is not armed and carries no command) that tells the plant the frame is answered.
 The plant's personality then runs its firmware emulation on plant time (as
 ArduPilot's SITL does in lockstep). A real vehicle is always realtime.
@@ -38,8 +38,8 @@ from typing import ClassVar, Sequence
 
 import numpy as np
 
-from autopilot.codec.mavlink import encode_lockstep_sync
-from mixers import get_curve
+from auv.wire.mavlink import encode_lockstep_sync
+from mixers.curves import get_curve
 from mixers.curves import PWM_HALF_RANGE_US, PWM_MAX_US, PWM_MIN_US, PWM_NEUTRAL_US
 
 __all__ = ["Route", "Finding", "CheckContext", "pwm_us_of", "ERROR", "UNSAFE", "WARN", "OK", "INFO"]

@@ -11,7 +11,7 @@ with our NodeStatus at 1 Hz. Neutral: every entry 0. The ESCs' ``esc.Status``
 Nothing thruster-related goes over MAVLink: the route never arms the flight
 controller (the ESCs obey RawCommand directly; arming the flight controller would
 let it drive its own outputs). In lockstep against the HIL plant a sync token
-follows each command (:func:`autopilot.codec.mavlink.encode_lockstep_sync`); it
+follows each command (:func:`auv.wire.mavlink.encode_lockstep_sync`); it
 carries the number of RawCommands issued so far, so that the plant steps on the
 command of this frame and not on one still in flight on the bus.
 
@@ -35,7 +35,7 @@ from typing import Sequence
 
 import numpy as np
 
-from autopilot.io.can_transport import CanLinkError
+from auv.wire.can_transport import CanLinkError
 from autopilot.routes.base import INFO, OK, UNSAFE, CheckContext, Finding, Route
 
 __all__ = ["CanRoute", "ESC_ROW_FIELDS", "ESC_TIMEOUT_S"]

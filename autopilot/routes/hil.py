@@ -13,8 +13,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from autopilot.codec import mavlink as codec
-from autopilot.codec.mavlink import mavlink2
+from auv.wire import mavlink as codec
+from auv.wire.mavlink import mavlink2
 from autopilot.routes.base import ERROR, OK, CheckContext, Finding, Route
 
 __all__ = ["HilRoute"]

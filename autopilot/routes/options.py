@@ -10,9 +10,9 @@ from __future__ import annotations
 import argparse
 from dataclasses import dataclass
 
-from autopilot.routes import ROUTE_NAMES, DryRun, make_route
+from autopilot.routes.registry import ROUTE_NAMES, DryRun, make_route
 from autopilot.safety import LockedLink, OperatorGate, SafetyConfig, SafetyMonitor, StallWatchdog
-from autopilot.signing import enable_on_link, load_key
+from auv.wire.signing import enable_on_link, load_key
 
 __all__ = ["add_output_argument", "add_run_arguments", "add_signing_arguments", "add_can_arguments", "build_live",
            "open_can_output", "Live"]
@@ -73,7 +73,7 @@ def add_can_arguments(p: argparse.ArgumentParser) -> None:
 def open_can_output(route, vehicle, channel: str | None, node_id: int = 10) -> None:
     """Open the CAN bus of a ``can`` route (ValueError naming the option and the cause)."""
     from autopilot.io.can_output import CanThrusterOutput
-    from autopilot.io.can_transport import CanLinkError
+    from auv.wire.can_transport import CanLinkError
 
     if not channel:
         raise ValueError("--output can needs --can CHANNEL (socketcan:can0, socketcan:vcan0, "
@@ -112,7 +112,7 @@ def build_live(args, vehicle, link, open_can: bool = True) -> Live:
     """Route, safety monitor, operator gate, signing and watchdog from the parsed ``run`` arguments.
 
     ``open_can``: open the CAN bus of ``--output can`` (replay does not).
-    Raises ValueError on inconsistent options, :class:`autopilot.signing.SigningError` on a bad key.
+    Raises ValueError on inconsistent options, :class:`auv.wire.signing.SigningError` on a bad key.
     """
     if args.dry_run and args.lockstep:
         raise ValueError("--dry-run cannot be lockstep (the plant waits for our commands)")

@@ -21,7 +21,7 @@ import math
 
 import numpy as np
 
-from autopilot.codec.mavlink import mavlink2
+from auv.wire.mavlink import mavlink2
 from autopilot.routes.base import ERROR, INFO, OK, UNSAFE, WARN, CheckContext, Finding, Route, param_or_none
 
 __all__ = ["Px4ActuatorRoute", "ACTUATOR_SET1"]

@@ -21,7 +21,7 @@
 -- only for outputs in NNT_CHMASK; PWM is clamped to 1100..1900 us.
 -- Once a second the script sends NAMED_VALUE_FLOAT "NNT_RX" = commands applied.
 --
--- The same semantics are emulated by hil_plant/firmware_ardusub.py (personality ardusub)
+-- The same semantics are emulated by hil_plant/firmware/ardusub.py (personality ardusub)
 -- and checked by autopilot check --output ardusub-lua.
 
 local mavlink_msgs = require("MAVLink/mavlink_msgs")

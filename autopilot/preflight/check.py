@@ -1,0 +1,396 @@
+"""``autopilot check``: preflight report on a vehicle for one output route.
+
+What it does (about ``2 × --listen`` seconds, after the vehicle's first HEARTBEAT:
+it waits up to ``max(5, 2 × --listen)`` s for one):
+
+1. listens: the vehicle's HEARTBEAT (type, autopilot, armed, mode), every message
+   it streams and at what rate by default, other systems on the link;
+2. asks: AUTOPILOT_VERSION (MAV_CMD_REQUEST_MESSAGE), the route's parameters
+   (PARAM_REQUEST_READ by name, retried), and, unless ``--no-request``, the loop's
+   streams at the loop rate (SET_MESSAGE_INTERVAL, as ``run`` will); listens again
+   and measures the rates the loop would get;
+3. reports: the vehicle, the streams, whether LOCAL_POSITION_NED is there, the
+   parameters, and a plain list of findings, each ``error`` (the route cannot
+   work), ``unsafe`` (it works, but a fault is not bounded), ``warn``, ``ok``,
+   ``info``; with ``--json`` one JSON object.
+
+Exit status: 0 no error, 1 at least one error, 2 bad arguments, 3 the link could
+not be opened. The stream-rate requests change the vehicle's rates until it reboots
+(``run`` asks for the same).
+"""
+from __future__ import annotations
+
+import json
+import math
+import struct
+import time
+from collections import defaultdict
+from dataclasses import dataclass, field
+from typing import Callable
+
+from auv.wire import mavlink as codec
+from auv.wire.mavlink import MSG_ID, mavlink2
+from autopilot.loop.settings import GROUPS, REQUIRED, STREAMS
+from autopilot.routes.registry import make_route
+from autopilot.routes.base import ERROR, INFO, OK, UNSAFE, WARN, CheckContext, Finding
+
+__all__ = ["add_check_arguments", "main", "run_check", "CheckReport", "firmware_version", "RATE_MARGIN"]
+
+RATE_MARGIN = 0.9
+"""A stream counts as "at the loop rate" from this fraction of it up (measurement over a short window)."""
+_INT_TYPES = {mavlink2.MAV_PARAM_TYPE_INT8, mavlink2.MAV_PARAM_TYPE_UINT8, mavlink2.MAV_PARAM_TYPE_INT16,
+              mavlink2.MAV_PARAM_TYPE_UINT16, mavlink2.MAV_PARAM_TYPE_INT32, mavlink2.MAV_PARAM_TYPE_UINT32}
+_AUTOPILOT = {mavlink2.MAV_AUTOPILOT_ARDUPILOTMEGA: "ArduPilot", mavlink2.MAV_AUTOPILOT_PX4: "PX4",
+              mavlink2.MAV_AUTOPILOT_GENERIC: "generic"}
+_TYPES = {mavlink2.MAV_TYPE_SUBMARINE: "submarine", mavlink2.MAV_TYPE_GCS: "ground station",
+          mavlink2.MAV_TYPE_ONBOARD_CONTROLLER: "onboard controller"}
+_FW_TYPE = {0: "dev", 64: "alpha", 128: "beta", 192: "rc", 255: "official"}
+
+
+def firmware_version(flight_sw_version: int) -> str:
+    """AUTOPILOT_VERSION.flight_sw_version → ``"4.5.7 official"`` (major, minor, patch, type bytes)."""
+    v = int(flight_sw_version)
+    if v == 0:
+        return "unknown"
+    return f"{v >> 24 & 0xFF}.{v >> 16 & 0xFF}.{v >> 8 & 0xFF} {_FW_TYPE.get(v & 0xFF, str(v & 0xFF))}"
+
+
+def add_check_arguments(p) -> None:
+    from autopilot.routes.options import add_can_arguments, add_output_argument, add_signing_arguments
+
+    p.add_argument("--connect", required=True, metavar="URL", help="as for run (e.g. udpin:0.0.0.0:14550)")
+    add_output_argument(p)
+    p.add_argument("--system-id", type=int, default=255, help="our MAVLink system id (as run will use)")
+    p.add_argument("--component-id", type=int, default=191)
+    p.add_argument("--vehicle-system-id", type=int, default=1)
+    p.add_argument("--vehicle-component-id", type=int, default=1)
+    p.add_argument("--listen", type=float, default=2.0, metavar="S", help="length of each listening window")
+    p.add_argument("--no-request", action="store_true", help="do not change the vehicle's stream rates")
+    add_signing_arguments(p)
+    add_can_arguments(p)  # --output can: listen to the ESCs on the bus too (autopilot.preflight.can_bus)
+
+
+@dataclass
+class CheckReport:
+    route: str
+    vehicle: dict = field(default_factory=dict)
+    streams_default_hz: dict = field(default_factory=dict)
+    streams_hz: dict = field(default_factory=dict)
+    inputs: dict = field(default_factory=dict)
+    local_position: bool = False
+    params: dict = field(default_factory=dict)
+    vehicle_timeout_s: float | None = None
+    other_systems: list = field(default_factory=list)
+    statustext: list = field(default_factory=list)
+    signing: dict = field(default_factory=dict)
+    can: dict | None = None  # --output can --can CHANNEL: the ESCs heard on the bus (autopilot.preflight.can_bus)
+    findings: list[Finding] = field(default_factory=list)
+
+    @property
+    def ok(self) -> bool:
+        return not any(f.level == ERROR for f in self.findings)
+
+    def as_dict(self) -> dict:
+        d = {k: v for k, v in vars(self).items() if k != "findings"}
+        d["findings"] = [f.as_dict() for f in self.findings]
+        d["ok"] = self.ok
+        d["errors"] = [f"{f.what}: {f.detail}" for f in self.findings if f.level == ERROR]
+        d["unsafe"] = [f"{f.what}: {f.detail}" for f in self.findings if f.level == UNSAFE]
+        return d
+
+    def text(self) -> str:
+        v = self.vehicle
+        lines = [f"autopilot check, output route {self.route}"]
+        if v.get("heartbeat"):
+            lines.append(f"vehicle: system {v['system']} {v['type']} autopilot {v['autopilot']}, firmware "
+                         f"{v.get('firmware', 'unknown')}, {'ARMED' if v['armed'] else 'disarmed'}, custom mode "
+                         f"{v['custom_mode']}, heartbeat {v['heartbeat_hz']:.1f} Hz")
+        else:
+            lines.append("vehicle: no heartbeat")
+        lines.append("streams (Hz, default -> requested): " + ", ".join(
+            f"{k} {self.streams_default_hz.get(k, 0):.1f}->{self.streams_hz.get(k, 0):.1f}"
+            for k in sorted(set(self.streams_default_hz) | set(self.streams_hz))))
+        lines.append("inputs: " + ", ".join(f"{g} {i['message'] or 'none'} {i['hz']:.1f} Hz"
+                                            for g, i in self.inputs.items()))
+        lines.append("parameters: " + ", ".join(f"{k}={_fmt(val)}" for k, val in self.params.items()))
+        if self.can is not None:
+            lines.append(f"CAN ({self.can['listen_s']:g} s): " + ", ".join(
+                f"ESC {e['esc_index']} " + (f"node {e['node']} {e['status_hz']:.0f} Hz" if e["node"] else "silent")
+                for e in self.can["escs"]))
+        t = self.vehicle_timeout_s
+        lines.append(f"outputs neutral after link loss: {'never (no vehicle-side timeout)' if t is None else f'{t:g} s'}")
+        for level in (ERROR, UNSAFE, WARN, OK, INFO):
+            for f in self.findings:
+                if f.level == level:
+                    lines.append(f"  {level.upper():6s} {f.what}: {f.detail}")
+        n_err = sum(f.level == ERROR for f in self.findings)
+        n_unsafe = sum(f.level == UNSAFE for f in self.findings)
+        lines.append(f"result: {'READY' if self.ok else 'NOT READY'} ({n_err} error(s), {n_unsafe} unsafe)")
+        return "\n".join(lines)
+
+
+def _fmt(v) -> str:
+    return "missing" if v is None else f"{v:g}"
+
+
+class _Listener:
+    """Message times per type from the vehicle, heartbeats, other systems, parameters."""
+
+    def __init__(self, vehicle_system: int, vehicle_component: int):
+        self.vs, self.vc = vehicle_system, vehicle_component
+        self.times: dict[str, list[float]] = defaultdict(list)
+        self.heartbeats: list[float] = []
+        self.hb = None
+        self.others: dict[int, str] = {}
+        self.version = None
+        self.params: dict[str, tuple[float, int]] = {}
+        self.statustext: list[str] = []
+
+    def take(self, m, t: float) -> None:
+        src = m.get_srcSystem()
+        kind = m.get_type()
+        if src != self.vs:
+            if kind == "HEARTBEAT":
+                self.others[src] = _TYPES.get(m.type, f"type {m.type}")
+            return
+        self.times[kind].append(t)
+        if kind == "HEARTBEAT" and m.get_srcComponent() == self.vc:
+            self.heartbeats.append(t)
+            self.hb = m
+        elif kind == "AUTOPILOT_VERSION":
+            self.version = m
+        elif kind == "PARAM_VALUE":
+            name = m.param_id if isinstance(m.param_id, str) else m.param_id.decode(errors="replace")
+            self.params[name.rstrip("\x00")] = (m.param_value, m.param_type)
+        elif kind == "STATUSTEXT":
+            self.statustext.append(m.text if isinstance(m.text, str) else m.text.decode(errors="replace"))
+
+    def rates(self, t0: float, t1: float) -> dict[str, float]:
+        span = max(t1 - t0, 1e-6)
+        return {k: sum(t0 <= x <= t1 for x in ts) / span for k, ts in self.times.items()
+                if k not in ("PARAM_VALUE", "COMMAND_ACK", "AUTOPILOT_VERSION", "STATUSTEXT")
+                and any(t0 <= x <= t1 for x in ts)}
+
+
+def _param_value(value: float, ptype: int, bytewise: bool) -> float:
+    if bytewise and ptype in _INT_TYPES:
+        return float(struct.unpack("<i", struct.pack("<f", value))[0])  # PX4: the integer's bytes in the float
+    return float(value)
+
+
+def run_check(link, route, rate_hz: float, listen_s: float = 2.0, request: bool = True,
+              clock: Callable[[], float] = time.monotonic, system_id: int = 255) -> CheckReport:
+    """The preflight report (see the module docstring). ``link``: a :class:`~autopilot.io.mavlink_link.Link`."""
+    vs, vc = route.target_system, route.target_component
+    L = _Listener(vs, vc)
+    rep = CheckReport(route=route.name)
+    next_hb = [0.0]
+
+    def pump(until: float, each: Callable[[float], None] | None = None,
+             done: Callable[[], bool] | None = None) -> None:
+        while True:
+            now = clock()
+            if now >= until or (done is not None and done()):
+                return
+            if now >= next_hb[0]:
+                next_hb[0] = now + 1.0
+                link.send(codec.heartbeat(mavlink2.MAV_TYPE_ONBOARD_CONTROLLER, mavlink2.MAV_STATE_STANDBY))
+            if each is not None:
+                each(now)
+            if link.poll(min(0.05, until - now)):
+                t = clock()
+                for m in link.read(2000):
+                    L.take(m, t)
+
+    # 0. wait for the vehicle (a vehicle that is still booting, a link that is slow to come up): the windows
+    # below measure rates, and our requests can only reach a udpin peer once it has been heard from
+    pump(clock() + max(5.0, 2.0 * listen_s), done=lambda: L.hb is not None)
+
+    # 1. listen
+    t0 = clock()
+    pump(t0 + listen_s)
+    t1 = clock()
+    rep.streams_default_hz = {k: round(v, 2) for k, v in L.rates(t0, t1).items()}
+
+    # 2. ask
+    names = list(dict.fromkeys(route.params_to_read()))
+    last_ask = [-1.0]
+
+    def ask(now: float) -> None:
+        if now - last_ask[0] < 0.5:
+            return
+        last_ask[0] = now
+        if request and L.hb is not None and not asked_streams[0]:  # the vehicle was not heard before step 2
+            asked_streams[0] = True
+            for name in STREAMS:
+                link.send(codec.set_message_interval(vs, vc, MSG_ID[name], 1e6 / rate_hz))
+        if L.version is None:
+            link.send(codec._command_long(vs, vc, mavlink2.MAV_CMD_REQUEST_MESSAGE,
+                                          float(mavlink2.MAVLINK_MSG_ID_AUTOPILOT_VERSION)))
+        for n in names:
+            if n not in L.params:
+                link.send(mavlink2.MAVLink_param_request_read_message(vs, vc, n.encode(), -1))
+
+    asked_streams = [False]
+    if request and L.hb is not None:
+        asked_streams[0] = True
+        for name in STREAMS:
+            link.send(codec.set_message_interval(vs, vc, MSG_ID[name], 1e6 / rate_hz))
+    t2 = clock()
+    settle = min(0.3, listen_s / 4)
+    pump(t2 + settle + listen_s, ask)
+    t3 = clock()
+    rates = L.rates(t2 + settle, t3)
+    rep.streams_hz = {k: round(v, 2) for k, v in rates.items()}
+
+    # 3. report
+    F = rep.findings
+    hb = L.hb
+    autopilot = None if hb is None else hb.autopilot
+    if hb is None:
+        heard = ", ".join(f"{s} ({t})" for s, t in sorted(L.others.items())) or "nothing"
+        F.append(Finding(ERROR, "heartbeat", f"none from system {vs} in {t3 - t0:.1f} s (heard: {heard}); "
+                                             "check --connect and --vehicle-system-id"))
+    else:
+        span = (L.heartbeats[-1] - L.heartbeats[0]) if len(L.heartbeats) > 1 else 0.0
+        rep.vehicle = {"heartbeat": True, "system": vs, "type": _TYPES.get(hb.type, f"type {hb.type}"),
+                       "autopilot": _AUTOPILOT.get(hb.autopilot, f"autopilot {hb.autopilot}"),
+                       "armed": bool(hb.base_mode & mavlink2.MAV_MODE_FLAG_SAFETY_ARMED),
+                       "hil": bool(hb.base_mode & mavlink2.MAV_MODE_FLAG_HIL_ENABLED),
+                       "custom_mode": int(hb.custom_mode),
+                       "heartbeat_hz": (len(L.heartbeats) - 1) / span if span > 0 else 0.0}
+        if L.version is not None:
+            rep.vehicle["firmware"] = firmware_version(L.version.flight_sw_version)
+        else:
+            F.append(Finding(WARN, "AUTOPILOT_VERSION", "no answer to MAV_CMD_REQUEST_MESSAGE"))
+        F.extend(_vehicle_findings(route, rep.vehicle, autopilot))
+    rep.other_systems = [{"system": s, "type": t} for s, t in sorted(L.others.items())]
+    for s, t in sorted(L.others.items()):
+        if t == "ground station":
+            F.append(Finding(WARN, f"system {s}", "another ground station is on the link: it may re-request stream "
+                                                  "rates (overriding ours) or send joystick input"))
+    rep.statustext = L.statustext[-20:]
+
+    # streams and inputs
+    for g in GROUPS:
+        best = max(((k, rates.get(k, 0.0)) for k in GROUPS[g]), key=lambda kv: kv[1])
+        rep.inputs[g] = {"message": best[0] if best[1] > 0 else None, "hz": round(best[1], 2)}
+        if g not in REQUIRED:
+            continue
+        if best[1] <= 0:
+            F.append(Finding(ERROR, f"input {g}", f"no {' / '.join(GROUPS[g])} from the vehicle"))
+        elif best[1] < RATE_MARGIN * rate_hz:
+            F.append(Finding(ERROR, f"input {g}", f"{best[0]} at {best[1]:.1f} Hz, the loop needs {rate_hz:g} Hz: "
+                                                  "stale-input FAILSAFE (raise the stream rate, or run with a lower "
+                                                  "--rate / higher --stale-periods)"))
+        else:
+            F.append(Finding(OK, f"input {g}", f"{best[0]} at {best[1]:.1f} Hz"))
+    rep.local_position = "LOCAL_POSITION_NED" in L.times
+    if not rep.local_position:
+        F.append(Finding(ERROR, "LOCAL_POSITION_NED", "never received: the vehicle needs a position source "
+                                                      "(DVL, USBL, visual odometry) and an EKF origin"))
+    if "SCALED_IMU2" in rates and "ATTITUDE" not in rates and "HIGHRES_IMU" not in rates:
+        F.append(Finding(WARN, "SCALED_IMU2", "may be all zeros on ArduSub: body rates from ATTITUDE or RAW_IMU"))
+    if hb is not None and autopilot == mavlink2.MAV_AUTOPILOT_ARDUPILOTMEGA:
+        F.append(Finding(INFO, "stream rates", "a ground station (or SRn_ parameters) may re-request rates: "
+                                               "re-run check with it connected"))
+
+    # parameters
+    bytewise = autopilot == mavlink2.MAV_AUTOPILOT_PX4 or (
+        L.version is not None and L.version.capabilities & mavlink2.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE)
+    params = {n: _param_value(*L.params[n], bytewise) for n in names if n in L.params}
+    rep.params = {n: params.get(n) for n in names}
+    if hb is not None:
+        F.extend(route.check_params(params, CheckContext(system_id=system_id, autopilot=autopilot)))
+    rep.vehicle_timeout_s = route.vehicle_timeout_s(params)
+
+    # signing
+    sig = link.parser.mav.signing if hasattr(link, "parser") else None
+    if sig is not None and sig.secret_key is not None:
+        rep.signing = {"key": True, "good": sig.goodsig_count, "bad": sig.badsig_count, "rejected": sig.reject_count}
+        if sig.goodsig_count == 0:
+            F.append(Finding(ERROR, "signing", f"no validly signed message ({sig.reject_count} rejected): the vehicle "
+                                               "does not sign, or with another key"))
+        else:
+            F.append(Finding(OK, "signing", f"{sig.goodsig_count} signed messages verified"))
+    else:
+        rep.signing = {"key": False}
+        F.append(Finding(INFO, "signing", "link not signed (--signing-key to require it)"))
+    return rep
+
+
+def _vehicle_findings(route, v: dict, autopilot: int | None) -> list[Finding]:
+    out = []
+    fw = route.firmware
+    if fw == "ardusub" and autopilot != mavlink2.MAV_AUTOPILOT_ARDUPILOTMEGA:
+        out.append(Finding(ERROR, "firmware", f"route {route.name} needs ArduSub, the vehicle is {v['autopilot']}"))
+    elif fw == "px4" and autopilot != mavlink2.MAV_AUTOPILOT_PX4:
+        out.append(Finding(ERROR, "firmware", f"route {route.name} needs PX4, the vehicle is {v['autopilot']}"))
+    else:
+        out.append(Finding(OK, "firmware", f"{v['autopilot']} {v.get('firmware', '')}".strip()))
+    if fw in ("ardusub", "px4") and v["type"] != "submarine":
+        out.append(Finding(WARN, "vehicle type", f"{v['type']}, not a submarine"))
+    if v["armed"]:
+        out.append(Finding(WARN, "armed", "the vehicle is armed now"))
+    return out
+
+
+def _check_can(args, veh, rep: CheckReport) -> None:
+    """Listen on ``--can`` for the ESCs (nothing is sent); findings into ``rep``."""
+    from autopilot.preflight.can_bus import check_can_bus
+    from autopilot.io.can_output import CanThrusterOutput
+    from auv.wire.can_transport import CanLinkError
+
+    try:
+        out = CanThrusterOutput.from_channel(args.can, veh.thrusters, node_id=args.can_node_id)
+    except (CanLinkError, ValueError) as exc:
+        rep.findings.append(Finding(ERROR, "CAN bus", f"--can {args.can}: {exc}"))
+        return
+    try:
+        rep.can, found = check_can_bus(out, args.listen)
+        rep.findings.extend(found)
+    finally:
+        out._shutdown_bus()  # not close(): that would announce a NodeStatus, and check sends nothing
+
+
+def main(args, console: Callable[[str], None]) -> int:
+    """``autopilot check`` (arguments from :func:`add_check_arguments` and the common ones)."""
+    from auv.config import load_scenario, load_vehicle
+    from autopilot.io.mavlink_link import LinkError, MavlinkLink
+    from auv.wire.signing import SigningError, enable_on_link, load_key
+
+    sc = load_scenario(args.scenario)
+    veh = load_vehicle(args.vehicle or sc.vehicle)
+    rate = float(args.rate or sc.rate_hz)
+    if not args.listen > 0:
+        console("error: --listen must be > 0")
+        return 2
+    try:
+        route = make_route(args.output, veh, args.vehicle_system_id, args.vehicle_component_id, args.system_id)
+    except ValueError as exc:
+        console(f"error: {exc}")
+        return 2
+    try:
+        link = MavlinkLink(args.connect, args.system_id, args.component_id, peer_system=args.vehicle_system_id)
+    except LinkError as exc:
+        console(f"error: {exc}")
+        return 3
+    try:
+        if args.signing_key:
+            enable_on_link(link, load_key(args.signing_key), link_id=1, allow_unsigned=args.allow_unsigned)
+        rep = run_check(link, route, rate, args.listen, not args.no_request, system_id=args.system_id)
+        if route.name == "can" and getattr(args, "can", None):
+            _check_can(args, veh, rep)
+    except SigningError as exc:
+        console(f"error: {exc}")
+        return 2
+    except LinkError as exc:
+        console(f"error: {exc}")
+        return 3
+    finally:
+        link.close()
+    if args.json:
+        print(json.dumps(rep.as_dict(), default=lambda o: None if isinstance(o, float) and math.isnan(o) else str(o)))
+    else:
+        print(rep.text())
+    return 0 if rep.ok else 1

@@ -1,0 +1,126 @@
+"""A run directory of this autopilot, loaded for ``autopilot replay``.
+
+:func:`is_run_dir` tells a run directory (or its tlog) from a foreign log;
+:func:`_load_recording` reads ``config.json``, the copied ``scenario.toml`` /
+``vehicle.toml``, the tlog (inbound messages decoded, our own commands kept as
+bytes) and the per-cycle log into a :class:`_Recording`; :func:`_route_for`
+rebuilds the run's output route (and for ``run`` its safety monitor and operator
+gate) for the replayed Runner. The replay itself: :mod:`autopilot.replay.run`.
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+from pathlib import Path
+
+from auv.config import load_scenario, load_vehicle
+from autopilot.logs.cycle_log import load_cycles
+from autopilot.logs.recorder import CONFIG_NAME, SUMMARY_NAME, TLOG_NAME
+from autopilot.logs.tlog import decode_record, read_tlog
+from autopilot.pipeline import ControlPipeline
+from autopilot.replay.compare import Command, _is_command_packet, _payload
+
+__all__ = ["is_run_dir"]
+
+
+def is_run_dir(path: str | Path) -> Path | None:
+    """The run directory ``path`` is (or whose tlog it is), or None for a foreign log."""
+    p = Path(path)
+    d = p if p.is_dir() else p.parent
+    return d if (d / CONFIG_NAME).is_file() and (d / TLOG_NAME).is_file() else None
+
+
+def _source(packet: bytes) -> tuple[int, int]:
+    return (packet[5], packet[6]) if packet[0] == 0xFD else (packet[3], packet[4])
+
+
+def _known_fields(cls, d: dict) -> dict:
+    names = {f.name for f in dataclasses.fields(cls)}
+    return {k: v for k, v in d.items() if k in names}
+
+
+def _route_for(config: dict, vehicle, replay_link):
+    """The recorded run's output route (and for ``run``: safety monitor, operator gate) for the replayed Runner."""
+    route = (config.get("route") or {}).get("output")
+    if route is None:
+        return {}
+    try:
+        if config.get("command") == "run":
+            from autopilot.routes.options import build_live
+
+            ns = argparse.Namespace(**config.get("options", {}))
+            ns.signing_key = None  # the recorded packets are replayed as they are; nothing is checked
+            ns.watchdog_timeout = None  # no wall-clock thread in a replay
+            live = build_live(ns, vehicle, replay_link, open_can=False)  # a CAN run replays without a bus
+            return {"route": live.route, "safety": live.safety, "operator": live.operator}
+        from autopilot.routes.registry import demo_plan
+
+        return {"route": demo_plan(route, vehicle).route}
+    except ImportError:
+        return {}
+
+
+@dataclasses.dataclass
+class _Recording:
+    """A run directory of this autopilot, loaded for replay."""
+
+    path: Path
+    config: dict
+    complete: bool
+    scenario: object
+    vehicle: object
+    runner_config: object
+    epoch_offset_us: int
+    inbound: list  # (loop-clock ns, message), in file order
+    recorded: list  # Command, in file order
+    cycles: dict  # the recorded per-cycle arrays ({} if none)
+    tlog_stats: object
+    undecodable: int = 0
+    bad_timestamps: int = 0
+
+    def pipeline(self) -> ControlPipeline:
+        p = self.config["pipeline"]
+        sc = self.scenario
+        if p.get("delay_compensation_s") is not None:  # --delay-compensation overrode the scenario's
+            sc = dataclasses.replace(sc, delay_compensation_s=float(p["delay_compensation_s"]))
+        return ControlPipeline(self.vehicle, sc, p["controller"], float(p["dt"]),
+                               actuators=p.get("actuators", "thrusters"), thrust_scale=p.get("thrust_scale", 1.0),
+                               lag_compensation=p.get("lag_compensation", True),
+                               anti_windup=p.get("anti_windup", "compensate"))
+
+
+def _load_recording(rd: Path) -> _Recording:
+    from autopilot.loop.settings import RunnerConfig
+
+    config = json.loads((rd / CONFIG_NAME).read_text())
+    recording = config.get("recording", {})
+    sc_file = rd / (recording.get("scenario_file") or "scenario.toml")
+    veh_file = rd / (recording.get("vehicle_file") or "vehicle.toml")
+    sc = load_scenario(str(sc_file) if sc_file.is_file() else config["scenario"]["source"])
+    veh = load_vehicle(str(veh_file) if veh_file.is_file() else config["vehicle"]["source"])
+    rcfg = RunnerConfig(**_known_fields(RunnerConfig, config["runner"]))
+    offset_us = int(recording.get("tlog_epoch_offset_us", 0))
+    ours = (rcfg.system_id, rcfg.component_id)
+    records, tstats = read_tlog(rd / TLOG_NAME)
+    rec = _Recording(rd, config, (rd / SUMMARY_NAME).is_file(), sc, veh, rcfg, offset_us, [], [], {}, tstats)
+    for r in records:
+        stamp = (r.t_us - offset_us) * 1000
+        if not 0 <= stamp < 1 << 62:  # a corrupt timestamp (the loop clock is monotonic since boot)
+            rec.bad_timestamps += 1
+            continue
+        if _source(r.data) == ours:  # ours: compared as bytes, decoded only to explain a difference
+            mid, pay = _payload(r.data)
+            if _is_command_packet(mid, pay):
+                rec.recorded.append(Command(mid, pay, r.data, stamp))
+            continue
+        m = decode_record(r)
+        if m is None:
+            rec.undecodable += 1
+        else:
+            rec.inbound.append((stamp, m))
+    try:
+        rec.cycles, _ = load_cycles(rd)
+    except (FileNotFoundError, ValueError, OSError):
+        rec.cycles = {}
+    return rec

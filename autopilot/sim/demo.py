@@ -1,0 +1,237 @@
+"""``autopilot demo``: the HIL plant as a child process, the autopilot against it over UDP loopback.
+
+The autopilot's socket is bound first (``udpin:127.0.0.1:0``, an ephemeral
+port), then ``python -m hil_plant --url udpout:127.0.0.1:<port>`` is started in
+its own process group; nothing is ever bound beyond 127.0.0.1. The loop runs in
+this process (lockstep by default, ``realtime`` on request) until the duration
+is reached, the run diverges, the plant exits, or :meth:`Demo.request_stop`
+(SIGINT/SIGTERM). The plant is always ended in ``finally``: SIGTERM to its
+group, SIGKILL after a timeout.
+
+Run directory (default ``runs/<UTC timestamp>-<scenario>-<controller>/``), written
+by :class:`autopilot.logs.recorder.RunRecorder` (layout in :mod:`autopilot.logs`):
+``mavlink.tlog`` (every message in and out), ``autopilot.npz`` (per-cycle log,
+:mod:`autopilot.logs.cycle_log`), ``config.json`` (the effective settings, seeds and
+the plant's command line) with ``scenario.toml`` and ``vehicle.toml``,
+``summary.json`` (the summary printed by ``--json``), and the plant's
+``truth.npz`` (:mod:`hil_plant.truth_log`) and ``plant.log`` (its stderr).
+With ``--output can`` also ``can.blf`` (every CAN frame in and out) and, when the
+demo starts its own loopback hub (no ``--can``), ``can_hub.log``; the JSON then has
+``can: {frames_tx, frames_rx, esc_status_rx, errors, …, plant: {…}}``.
+``autopilot replay RUN_DIR`` re-runs it.
+"""
+from __future__ import annotations
+
+import dataclasses
+import datetime as _dt
+import os
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Callable
+
+from auv.config import load_scenario, load_vehicle
+from autopilot.io.mavlink_link import MavlinkLink
+from autopilot.logs.recorder import RunRecorder, run_config
+from autopilot.loop.clock import StampingClock
+from autopilot.loop.runner import Runner
+from autopilot.loop.settings import RunnerConfig
+from autopilot.loop.thrust import initial_thrust_of
+from autopilot.pipeline import ControlPipeline
+from autopilot.report import DIVERGE_POS_ERR_M, summarize
+from autopilot.routes.registry import demo_plan
+
+__all__ = ["DemoOptions", "Demo", "DemoError", "default_run_dir"]
+
+PROJECT_ROOT = Path(__file__).resolve().parents[1]
+
+
+class DemoError(RuntimeError):
+    """The demo could not run (the plant failed to start, wrote no log, …)."""
+
+
+@dataclass
+class DemoOptions:
+    scenario: str = "paper-helix"
+    controller: str = "mlnn"
+    vehicle: str | None = None
+    duration_s: float = 120.0
+    realtime: bool = False
+    rate_hz: float | None = None
+    run_dir: str | None = None
+    plant_args: tuple = ()
+    output: str = "hil"  # output route (autopilot.routes); the plant runs its personality
+    can: str | None = None  # --output can: CAN channel (None: a loopback hub started for the demo)
+    delay_compensation_s: float | None = None  # overrides the scenario's [controller] delay_compensation_s
+    frame_timeout_s: float = 2.0
+    terminate_timeout_s: float = 3.0
+
+
+def default_run_dir(scenario: str, controller: str, root: str | Path = "runs") -> Path:
+    stamp = _dt.datetime.now(_dt.timezone.utc).strftime("%Y%m%dT%H%M%S.%fZ")
+    return Path(root) / f"{stamp}-{Path(scenario).stem}-{controller}"
+
+
+class Demo:
+    """One demo run. ``console(text)`` gets status lines; ``progress(t, duration)`` gets progress."""
+
+    def __init__(self, opts: DemoOptions, console: Callable[[str], None] | None = None,
+                 progress: Callable[[float, float], None] | None = None):
+        self.opts = opts
+        self.console = console or (lambda s: None)
+        self.progress = progress
+        self.runner: Runner | None = None
+        self.recorder: RunRecorder | None = None
+        self.plant: subprocess.Popen | None = None
+        self.hub = None  # auv.wire.can_hub.HubProcess of --output can
+        self._stop = False
+
+    def request_stop(self) -> None:
+        self._stop = True
+        if self.runner is not None:
+            self.runner.request_stop()
+
+    def run(self) -> dict:
+        o = self.opts
+        sc = load_scenario(o.scenario)
+        if o.delay_compensation_s is not None:
+            sc = dataclasses.replace(sc, delay_compensation_s=float(o.delay_compensation_s))
+        veh = load_vehicle(o.vehicle or sc.vehicle)
+        plan = demo_plan(o.output, veh)  # the plant's personality for the route (every route has lockstep)
+        o.realtime = o.realtime or plan.realtime
+        rate = float(o.rate_hz or sc.rate_hz)
+        run_dir = Path(o.run_dir) if o.run_dir else default_run_dir(o.scenario, o.controller)
+        recorder = RunRecorder(run_dir, lockstep=not o.realtime, clock=StampingClock())
+        self.recorder = recorder
+        pipe_args = {"controller": o.controller, "dt": 1.0 / rate, "actuators": "thrusters", "thrust_scale": 1.0,
+                     "lag_compensation": True, "anti_windup": "compensate",
+                     "delay_compensation_s": sc.delay_compensation_s}
+        pipe = ControlPipeline(veh, sc, pipe_args["controller"], pipe_args["dt"], actuators=pipe_args["actuators"])
+        link = MavlinkLink("udpin:127.0.0.1:0", peer_system=1)
+        port = link.local_address[1]
+        cfg = RunnerConfig(rate_hz=rate, lockstep=not o.realtime, duration_s=o.duration_s,
+                           diverge_limit_m=DIVERGE_POS_ERR_M, stop_on_fault=True, exit_on_peer_loss=True,
+                           frame_timeout_s=o.frame_timeout_s, arm=plan.route.arms)
+        plant_duration = o.duration_s if not o.realtime else o.duration_s + 2.0
+        cmd = [sys.executable, "-m", "hil_plant", "--scenario", sc.source, "--vehicle", veh.source,
+               "--url", f"udpout:127.0.0.1:{port}", "--mode", "realtime" if o.realtime else "lockstep",
+               "--duration", repr(plant_duration), "--rate", repr(rate), "--run-dir", str(run_dir),
+               "--on-peer-loss", "exit", "--peer-timeout", "5", "--exit-with-parent", *plan.plant_args, *o.plant_args]
+        init = initial_thrust_of(sc, veh)
+        can_channel = None
+        if plan.route.name == "can":
+            try:
+                can_channel = self._open_can(plan.route, veh, run_dir, recorder)
+            except DemoError:
+                link.close()
+                raise
+            cmd += ["--can", can_channel]
+        recorder.write_config(run_config(
+            "demo", options=asdict(o), scenario=sc, vehicle=veh, pipeline=pipe_args, runner_config=cfg,
+            initial_thrust_N=init, route={"output": o.output, "can": can_channel}, link={"url": "udpin:127.0.0.1:0", "system_id": 255,
+                                                                     "component_id": 191},
+            extra={"demo": asdict(o), "plant_command": cmd, "scenario_source": sc.source,
+                   "vehicle_source": veh.source}), sc.source, veh.source)
+        self.runner = Runner(recorder.wrap(link), pipe, veh, cfg, console=self.console, initial_thrust_N=init,
+                             route=plan.route, **recorder.runner_clocks())
+        recorder.attach(self.runner)
+        if self._stop:
+            self.runner.request_stop()
+        env = dict(os.environ)
+        env["PYTHONPATH"] = os.pathsep.join(p for p in (str(PROJECT_ROOT), env.get("PYTHONPATH")) if p)
+        wall0 = time.perf_counter()
+        try:
+            with open(run_dir / "plant.log", "w") as plant_log:
+                self.plant = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=plant_log, stderr=plant_log,
+                                              env=env, start_new_session=True)
+            self.console(f"plant pid {self.plant.pid} ({'realtime' if o.realtime else 'lockstep'}), "
+                         f"autopilot on udpin:127.0.0.1:{port}")
+            prog = None if self.progress is None else (lambda t: self.progress(t or 0.0, o.duration_s))
+            self.runner.run(progress=prog, stop_when=lambda: self.plant.poll() is not None)
+            wall = time.perf_counter() - wall0
+            finished = not self._stop and self.runner.diverged_at_s is None
+            plant_rc = self._end_plant(wait_first=finished and not o.realtime)  # lockstep: it ends by itself
+        finally:
+            self._end_plant(wait_first=False)
+            self.runner.shutdown()  # idempotent: closes the route's transport also if the loop never ran
+            link.close()
+            if self.hub is not None:
+                self.hub.stop()
+            recorder.close_streams()
+        return self._finish(run_dir, sc, rate, wall, plant_rc)
+
+    def _open_can(self, route, veh, run_dir: Path, recorder) -> str:
+        """``--output can``: the bus (a loopback hub unless ``--can`` names one), our adapter on it, its log."""
+        from auv.wire.can_hub import HubProcess
+        from autopilot.routes.options import open_can_output
+
+        channel = self.opts.can
+        if channel is None:
+            with open(run_dir / "can_hub.log", "w") as hub_log:
+                self.hub = HubProcess(stderr=hub_log)
+            channel = self.hub.channel
+            self.console(f"CAN hub pid {self.hub.proc.pid} on {channel}")
+        try:
+            open_can_output(route, veh, channel)
+        except ValueError as exc:
+            if self.hub is not None:
+                self.hub.stop()
+            raise DemoError(str(exc)) from None
+        route.log_frames(recorder.can_log)
+        return channel
+
+    def _end_plant(self, wait_first: bool) -> int | None:
+        """End the plant (SIGTERM to its group, SIGKILL after the timeout); its exit status."""
+        p = self.plant
+        if p is None:
+            return None
+        if p.poll() is None and wait_first:
+            try:
+                p.wait(timeout=self.opts.terminate_timeout_s)
+            except subprocess.TimeoutExpired:
+                pass
+        if p.poll() is None:
+            _signal_group(p.pid, signal.SIGTERM)
+            try:
+                p.wait(timeout=self.opts.terminate_timeout_s)
+            except subprocess.TimeoutExpired:
+                _signal_group(p.pid, signal.SIGKILL)
+                p.wait()
+        return p.returncode
+
+    def _finish(self, run_dir: Path, sc, rate: float, wall: float, plant_rc: int | None) -> dict:
+        from hil_plant.truth_log import load_truth
+
+        r = self.runner
+        meta = {"scenario": sc.name, "controller": self.opts.controller, "rate_hz": rate,
+                "runner": r.summary(), "plant_returncode": plant_rc}
+        truth_path = run_dir / "truth.npz"
+        if not truth_path.exists():
+            self.recorder.finish(meta, None)
+            raise DemoError(f"the plant wrote no truth log (exit status {plant_rc}; see {run_dir / 'plant.log'})")
+        truth, truth_meta = load_truth(truth_path)
+        rs = r.summary()
+        s = summarize(r.log.arrays(), truth, scenario=sc.name, controller=self.opts.controller, rate_hz=rate,
+                      duration_s=self.opts.duration_s, wall_s=wall,
+                      weights_within_bounds=r.pipeline.law.weights_within_bounds(), loop=rs["loop"],
+                      messages_in=rs["messages_in"], messages_out=rs["messages_out"],
+                      diverged_at_s=r.diverged_at_s, run_dir=str(run_dir))
+        s["mode"] = "realtime" if self.opts.realtime else "lockstep"
+        s["plant_returncode"] = plant_rc
+        s["counters"] = rs["counters"]
+        if "can" in rs:  # --output can: our adapter's counters, and the plant ESCs' (hil_plant.link.can_bus)
+            plant_counters = (truth_meta or {}).get("counters", {})
+            s["can"] = {**rs["can"], "plant": {k: v for k, v in plant_counters.items()
+                                              if k.startswith(("can_", "esc_"))}}
+        self.recorder.finish(meta, s)
+        return s
+
+
+def _signal_group(pid: int, sig: int) -> None:
+    try:
+        os.killpg(pid, sig)  # the plant leads its own session (start_new_session=True)
+    except ProcessLookupError:
+        pass

@@ -1,0 +1,305 @@
+"""Vehicle and scenario configuration: TOML files → validated, typed dataclasses.
+
+Built-in files live beside this module (``vehicles/NAME.toml``,
+``scenarios/NAME.toml``) and are found by name; any other file by path.
+Every error is a :class:`ConfigError` naming the file, the field and the allowed
+range. Shared by the autopilot and the HIL plant (no controller code here).
+"""
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from auv.config.validate import ConfigError, Table
+
+HERE = Path(__file__).resolve().parent
+VEHICLE_DIR = HERE / "vehicles"
+SCENARIO_DIR = HERE / "scenarios"
+
+__all__ = [
+    "ConfigError", "Vehicle", "Scenario", "load_vehicle", "load_scenario",
+    "builtin_vehicles", "builtin_scenarios", "resolve",
+]
+
+
+def builtin_vehicles() -> list[str]:
+    return sorted(p.stem for p in VEHICLE_DIR.glob("*.toml"))
+
+
+def builtin_scenarios() -> list[str]:
+    return sorted(p.stem for p in SCENARIO_DIR.glob("*.toml"))
+
+
+def resolve(name_or_path: str, kind: str) -> Path:
+    """A built-in name (``paper``) or a path to a TOML file."""
+    directory = VEHICLE_DIR if kind == "vehicle" else SCENARIO_DIR
+    p = Path(name_or_path)
+    if p.suffix == ".toml" or p.exists():
+        if not p.is_file():
+            raise ConfigError(f"{p}: no such {kind} file")
+        return p
+    cand = directory / f"{name_or_path}.toml"
+    if cand.is_file():
+        return cand
+    known = builtin_vehicles() if kind == "vehicle" else builtin_scenarios()
+    raise ConfigError(f"{name_or_path}: unknown {kind} (built-in: {', '.join(known)}; or give a path to a .toml file)")
+
+
+def _read(path: Path) -> dict[str, Any]:
+    try:
+        with open(path, "rb") as f:
+            return tomllib.load(f)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{path}: not valid TOML: {exc}") from None
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot read: {exc.strerror}") from None
+
+
+# ---------------------------------------------------------------- vehicle
+
+
+@dataclass(frozen=True)
+class Vehicle:
+    """A vehicle: rigid body, hydrodynamics and thrusters (SI, body FRD).
+
+    ``M`` and ``I`` are the diagonals of the mass and inertia matrices including
+    added mass: ``M = diag(m − X_u̇, m − Y_v̇, m − Z_ẇ)``.
+    """
+
+    name: str
+    description: str
+    source: str
+    mass_kg: float
+    buoyancy_N: float
+    gravity_mps2: float
+    inertia_kgm2: tuple[float, float, float]
+    added_mass: tuple[float, float, float]
+    added_inertia: tuple[float, float, float]
+    linear_damping: tuple[float, ...]
+    quadratic_damping: tuple[float, ...]
+    cob_m: tuple[float, float, float]
+    thrusters: tuple = ()
+
+    @property
+    def M(self) -> tuple[float, float, float]:
+        return tuple(self.mass_kg - a for a in self.added_mass)  # type: ignore[return-value]
+
+    @property
+    def I(self) -> tuple[float, float, float]:  # noqa: E743 (the paper's symbol)
+        return tuple(i - a for i, a in zip(self.inertia_kgm2, self.added_inertia))  # type: ignore[return-value]
+
+    @property
+    def weight_N(self) -> float:
+        return self.mass_kg * self.gravity_mps2
+
+    @property
+    def net_weight_N(self) -> float:
+        """``m g − b`` (N): positive = heavy, sinks in NED without thrust."""
+        return self.weight_N - self.buoyancy_N
+
+
+def load_vehicle(name_or_path: str) -> Vehicle:
+    """Load and validate a vehicle file (by built-in name or path)."""
+    path = resolve(name_or_path, "vehicle")
+    src = str(path)
+    root = Table(_read(path), src)
+    v = root.sub("vehicle", required=True)
+    thr_tables = root.raw("thrusters", [])
+    root.check_unknown()
+    thrusters: tuple = ()
+    if thr_tables:
+        from mixers.geometry import ThrusterConfigError, parse_thrusters
+
+        try:
+            thrusters = parse_thrusters(thr_tables, source=src)
+        except ThrusterConfigError as exc:
+            raise ConfigError(str(exc)) from None
+    veh = Vehicle(
+        name=v.str("name"),
+        description=v.str("description", ""),
+        source=src,
+        mass_kg=v.float("mass_kg", lo=0.0, lo_open=True),
+        buoyancy_N=v.float("buoyancy_N", lo=0.0),
+        gravity_mps2=v.float("gravity_mps2", 9.81, lo=9.7, hi=9.9),
+        inertia_kgm2=v.vector("inertia_kgm2", 3, lo=1e-6),
+        added_mass=v.vector("added_mass", 3, (0.0, 0.0, 0.0), hi=0.0),
+        added_inertia=v.vector("added_inertia", 3, (0.0, 0.0, 0.0), hi=0.0),
+        linear_damping=v.vector("linear_damping", 6, (0.0,) * 6, lo=0.0),
+        quadratic_damping=v.vector("quadratic_damping", 6, (0.0,) * 6, lo=0.0),
+        cob_m=v.vector("cob_m", 3, (0.0, 0.0, 0.0), lo=-1.0, hi=1.0),
+        thrusters=thrusters,
+    )
+    v.check_unknown()
+    return veh
+
+
+# ---------------------------------------------------------------- scenario
+
+
+@dataclass(frozen=True)
+class HelixRef:
+    radius_m: float = 30.0
+    omega_radps: float = math.pi / 300.0
+    direction: int = -1
+    climb_mps: float = 0.02
+    centre_ned_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+
+@dataclass(frozen=True)
+class Initial:
+    """Initial state: ``position_ned_m`` None = on the reference; ``yaw_rad`` None = along the reference."""
+
+    position_ned_m: tuple[float, float, float] | None = None
+    yaw_rad: float | None = None
+    velocity: str = "reference"  # or "rest"
+    thrusters: str = "trim"  # "trim": thrusters already hold the net weight at t = 0; "off": start at zero
+
+
+@dataclass(frozen=True)
+class NoiseLevels:
+    position_m: float = 0.0
+    velocity_mps: float = 0.0
+    rate_radps: float = 0.0
+    attitude_rad: float = 0.0
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A run: reference, initial state, disturbances, noise, timing, seeds, controller and filter settings."""
+
+    name: str
+    description: str
+    source: str
+    vehicle: str
+    duration_s: float
+    rate_hz: float
+    plant_substeps: int
+    seed: int
+    reference: HelixRef
+    initial: Initial
+    disturbance: str  # "table2" | "none"
+    disturbance_scale: float
+    noise: NoiseLevels
+    plant_profile: str
+    plant_vehicle: str | None = None  # the plant's own vehicle file (None: the scenario's vehicle)
+    plant_mass_scale: float = 1.0  # plant mass and inertia = scale × the file's (model mismatch)
+    plant_thruster_gains: dict[str, float] = field(default_factory=dict)  # name → thrust gain (0.7 = 30 % weak)
+    plant_command_delay_s: float = 0.0  # transport delay of thruster commands (whole control periods; offline sim)
+    filter: dict[str, Any] = field(default_factory=dict)
+    controller: dict[str, dict[str, Any]] = field(default_factory=dict)
+    # [controller] delay_compensation_s: the command delay (s; whole periods plus a fraction) the
+    # pipeline predicts the state over (autopilot.core.predictor); 0 = off.
+    delay_compensation_s: float = 0.0
+    approach: bool = True  # guidance: blend onto the reference when engaging off it (autopilot.guidance.approach.ApproachBlend)
+    approach_speed_mps: float = 0.35
+    approach_min_m: float = 1.0
+
+
+def _gains(t: Table) -> dict[str, float]:
+    out = {k: t.float(k, lo=0.0, hi=2.0) for k in list(t.data)}
+    t.check_unknown()
+    return out
+
+
+_CONTROLLER_SCALARS = ("delay_compensation_s",)
+"""Plain settings of ``[controller]``; every other key is a ``[controller.NAME]`` table of gains."""
+
+_FILTER_KEYS = {
+    "kind": str, "k_eta1": float, "k_v1": float, "k_v2": float, "r_eta1": float, "r_v1": float,
+    "r_v2": float, "q_eta1": float, "q_v1": float, "q_v2": float,
+}
+
+
+def load_scenario(name_or_path: str) -> Scenario:
+    """Load and validate a scenario file (by built-in name or path)."""
+    path = resolve(name_or_path, "scenario")
+    src = str(path)
+    root = Table(_read(path), src)
+    s = root.sub("scenario", required=True)
+    r = root.sub("reference")
+    i = root.sub("initial")
+    d = root.sub("disturbance")
+    n = root.sub("noise")
+    p = root.sub("plant")
+    f = root.sub("filter")
+    c = root.sub("controller")
+    g = root.sub("guidance")
+    root.check_unknown()
+
+    rtype = r.str("type", "helix", choices=("helix",))
+    ref = HelixRef(
+        radius_m=r.float("radius_m", 30.0, lo=0.0),
+        omega_radps=r.float("omega_radps", math.pi / 300.0, lo=-10.0, hi=10.0),
+        direction=r.int("direction", -1, lo=-1, hi=1),
+        climb_mps=r.float("climb_mps", 0.02, lo=-5.0, hi=5.0),
+        centre_ned_m=r.vector("centre_ned_m", 3, (0.0, 0.0, 0.0)),
+    )
+    if ref.direction == 0:
+        raise r.error("direction", "must be +1 or -1")
+    del rtype
+    r.check_unknown()
+
+    pos = i.raw("position_ned_m", "reference")
+    yaw = i.raw("yaw_rad", "reference")
+    init = Initial(
+        position_ned_m=None if pos == "reference" else i.vector("position_ned_m", 3, lo=-1e5, hi=1e5),
+        yaw_rad=None if yaw == "reference" else i.float("yaw_rad", lo=-math.pi, hi=math.pi),
+        velocity=i.str("velocity", "reference", choices=("reference", "rest")),
+        thrusters=i.str("thrusters", "trim" if i.raw("velocity", "reference") == "reference" else "off",
+                        choices=("trim", "off")),
+    )
+    i.check_unknown()
+
+    filt: dict[str, Any] = {}
+    for key, typ in _FILTER_KEYS.items():
+        if f.has(key):
+            filt[key] = f.str(key, choices=("td", "kalman", "none")) if typ is str else f.float(key, lo=0.0, lo_open=True)
+    f.check_unknown()
+
+    delay_comp = c.float("delay_compensation_s", 0.0, lo=0.0, hi=2.0)
+    ctrl: dict[str, dict[str, Any]] = {}
+    for cname in [k for k in c.data if k not in _CONTROLLER_SCALARS]:
+        if cname not in ("mlnn", "slnn-s", "slnn-l", "pid", "all"):
+            raise c.error(cname, "unknown controller section (known: all, mlnn, slnn-s, slnn-l, pid) "
+                                 f"or setting (known: {', '.join(_CONTROLLER_SCALARS)})")
+        sub = c.sub(cname)
+        ctrl[cname] = dict(sub.data)
+    c.check_unknown()
+
+    sc = Scenario(
+        name=s.str("name"),
+        description=s.str("description", ""),
+        source=src,
+        vehicle=s.str("vehicle", "paper"),
+        duration_s=s.float("duration_s", lo=0.0, lo_open=True, hi=1e6),
+        rate_hz=s.float("rate_hz", 100.0, lo=1.0, hi=10000.0),
+        plant_substeps=s.int("plant_substeps", 1, lo=1, hi=1000),
+        seed=s.int("seed", 0, lo=0),
+        reference=ref,
+        initial=init,
+        disturbance=d.str("type", "table2", choices=("table2", "none")),
+        disturbance_scale=d.float("scale", 1.0, lo=0.0, hi=100.0),
+        noise=NoiseLevels(
+            position_m=n.float("position_m", 0.0, lo=0.0, hi=100.0),
+            velocity_mps=n.float("velocity_mps", 0.0, lo=0.0, hi=10.0),
+            rate_radps=n.float("rate_radps", 0.0, lo=0.0, hi=10.0),
+            attitude_rad=n.float("attitude_rad", 0.0, lo=0.0, hi=1.0),
+        ),
+        plant_profile=p.str("profile", "paper", choices=("paper", "realistic")),
+        plant_vehicle=p.str("vehicle", None) if p.has("vehicle") else None,
+        plant_mass_scale=p.float("mass_scale", 1.0, lo=0.1, hi=10.0),
+        plant_thruster_gains=_gains(p.sub("thruster_gains")),
+        plant_command_delay_s=p.float("command_delay_s", 0.0, lo=0.0, hi=2.0),
+        filter=filt,
+        controller=ctrl,
+        delay_compensation_s=delay_comp,
+        approach=g.bool("approach", True),
+        approach_speed_mps=g.float("approach_speed_mps", 0.35, lo=0.01, hi=10.0),
+        approach_min_m=g.float("approach_min_m", 1.0, lo=0.0, hi=1e4),
+    )
+    for t in (s, d, n, p, g):
+        t.check_unknown()
+    return sc
