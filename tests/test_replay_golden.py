@@ -25,6 +25,7 @@ import pytest
 from auv.wire import mavlink as codec
 from auv.wire.mavlink import new_codec, pack
 from autopilot.replay.link import Pacer
+from autopilot.logs.numerics import can_pin, fingerprint
 from autopilot.loop.clock import SimulatedClock
 from autopilot.replay.compare import Command, _payload, compare_commands
 from autopilot.replay.run import replay_run
@@ -41,16 +42,44 @@ def test_there_are_lockstep_and_realtime_fixtures_and_they_are_small():
         assert sum(p.stat().st_size for p in (GOLDEN / name).iterdir()) <= 300 * 1024, name
 
 
+CROSS_PLATFORM_TOL = 1e-8
+"""Rows and commands recorded on another numerical platform (``versions.numerics`` differs: another CPU family,
+numpy version or BLAS): the most a field may differ. Measured: 3.5e-11 N (a thrust) between an AVX-512 and an
+AVX2 machine over these runs (autopilot/logs/numerics.py); a change of behaviour moves fields by far more."""
+
+
+def _tolerance(name: str) -> float:
+    recorded = json.loads((GOLDEN / name / "config.json").read_text())["versions"].get("numerics")
+    return 0.0 if recorded == fingerprint() else CROSS_PLATFORM_TOL
+
+
 @pytest.mark.parametrize("name", FIXTURES)
 def test_golden_run_replays_identically(name):
-    r = replay_run(GOLDEN / name).result
+    tol = _tolerance(name)  # 0 on any x86-64 machine with AVX2 (tests/conftest.py pins the kernels)
+    r = replay_run(GOLDEN / name, tolerance=tol).result
     assert r["first_divergence"] is None, r["first_divergence"]
     assert r["identical"] == r["compared"] == r["recorded_commands"] == r["replayed_commands"] > 100
     assert r["first_row_divergence"] is None, r["first_row_divergence"]
     assert r["rows_identical"] == r["rows_compared"] == r["recorded_cycles"] == r["cycles"]
-    assert r["max_abs_diff"] == 0.0 and not r["truncated"] and r["undecodable"] == 0
+    assert r["max_abs_diff"] <= tol and not r["truncated"] and r["undecodable"] == 0
     cfg = json.loads((GOLDEN / name / "config.json").read_text())
     assert r["mode"] == ("realtime" if "--realtime" in cfg["golden"]["demo_options"] else "lockstep")
+
+
+def test_the_goldens_are_compared_bit_for_bit_where_the_kernels_are_pinned():
+    if can_pin():
+        assert all(_tolerance(n) == 0.0 for n in FIXTURES), (fingerprint(), "regenerate: python tools/make_golden.py")
+
+
+def test_a_run_replays_bit_for_bit_on_the_machine_that_recorded_it(tmp_path):
+    """Whatever the platform: record a short lockstep demo here and replay it with no tolerance."""
+    d = tmp_path / "here"
+    p = subprocess.run([sys.executable, "-m", "autopilot", "demo", "--scenario", "paper-helix", "--duration", "1",
+                        "--run-dir", str(d), "--json"], cwd=ROOT, env=ENV, capture_output=True, text=True, timeout=120)
+    assert p.returncode == 0, p.stderr[-2000:]
+    r = replay_run(d).result
+    assert r["first_divergence"] is None and r["identical"] == r["compared"] > 50
+    assert r["first_row_divergence"] is None and r["rows_identical"] == r["rows_compared"] == r["cycles"] >= 100
 
 
 def test_cli_replay_json_keys(tmp_path):

@@ -13,7 +13,8 @@ message encoding), regenerate and commit the fixtures with the change::
     python tools/make_golden.py            # all fixtures (about 10 s)
     python tools/make_golden.py --only lockstep-mlnn-helix
 
-and say in the commit why the outputs changed. Exit status 1 if a fixture is
+and say in the commit why the outputs changed. The kernels are pinned as in the tests
+(:mod:`autopilot.logs.numerics`), so the fixtures replay bit for bit on any x86-64 machine with AVX2. Exit status 1 if a fixture is
 larger than ``--max-kb`` (300) or does not replay identically.
 """
 from __future__ import annotations
@@ -30,6 +31,10 @@ import tempfile
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+from autopilot.logs.numerics import pin_kernels  # noqa: E402  (before numpy loads, here and in the demos)
+
+pin_kernels()
 GOLDEN = ROOT / "tests" / "data" / "golden"
 KEEP = ("config.json", "scenario.toml", "vehicle.toml", "mavlink.tlog", "autopilot.npz", "summary.json")
 

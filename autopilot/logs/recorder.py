@@ -275,7 +275,9 @@ def _versions() -> dict:
     import numpy as np
     import pymavlink
 
-    out = {"numpy": np.__version__, "pymavlink": getattr(pymavlink, "__version__", None)}
+    from autopilot.logs.numerics import fingerprint
+
+    out = {"numpy": np.__version__, "pymavlink": getattr(pymavlink, "__version__", None), "numerics": fingerprint()}
     try:
         import subprocess
 
