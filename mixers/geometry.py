@@ -1,6 +1,6 @@
 """Thruster geometry: validated thruster records and the effectiveness matrix.
 
-Frames and units (DESIGN.md §2): body frame FRD (x forward, y starboard, z down),
+Frames and units (docs/design.md §2): body frame FRD (x forward, y starboard, z down),
 origin at the centre of gravity; SI units (m, N, N·m). A thruster's ``axis`` is the
 body-frame direction of the force it produces for a *positive* thrust command.
 
@@ -10,7 +10,7 @@ x, y, z). It is derived from geometry only::
 
     column j = [ a_j ; r_j × a_j ]          (force per newton, moment per newton)
 
-so nothing in it is typed by hand (STYLE.md habit 5).
+so nothing in it is typed by hand (docs/design.md §7 habit 5).
 """
 
 from __future__ import annotations

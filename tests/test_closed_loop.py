@@ -20,7 +20,7 @@ def test_paper_helix_60s_bounded():
     s = simulate("paper-helix", "mlnn", duration_s=60.0, record=False).summary()
     assert s["diverged_at_s"] is None
     ub, rms = s["ub"], s["rmse"]
-    # e1 settles on the designed floor M ρ1 / λ1 = 54.55·0.048/32 ≈ 0.082 m (DESIGN §4).
+    # e1 settles on the designed floor M ρ1 / λ1 = 54.55·0.048/32 ≈ 0.082 m (docs/design.md §4).
     assert 0.07 < ub[0] < 0.09
     assert ub[1] < 0.005 and ub[2] < 0.02
     assert rms[0] < 0.09 and rms[1] < 0.01 and rms[2] < 0.01

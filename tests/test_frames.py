@@ -1,4 +1,4 @@
-"""Frames, rotations and skew identities (paper eqs. 2, 3; DESIGN §2)."""
+"""Frames, rotations and skew identities (paper eqs. 2, 3; docs/design.md §2)."""
 import math
 
 import numpy as np

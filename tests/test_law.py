@@ -70,7 +70,7 @@ def test_law_outputs_finite_wrench_and_holds_depth_with_zero_error():
 
 
 def test_sway_error_is_answered_with_yaw_rate_not_pitch_rate():
-    """Underactuated: a lateral error must go to the yaw-rate demand (weighted inverse, DESIGN §4)."""
+    """Underactuated: a lateral error must go to the yaw-rate demand (weighted inverse, docs/design.md §4)."""
     law = NNBacksteppingLaw(MODEL, default_law_config("mlnn"), 0.01)
     # Heading west (yaw −90°): body y (starboard) points north, so a +x (north) offset is a sway error.
     _, d = _one_step(law, [30.05, 0.0, 0.0], -math.pi / 2, [0.314, 0.0, 0.0], [0, 0, 0], t=0.0)

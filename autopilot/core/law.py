@@ -1,4 +1,4 @@
-"""Multilayer-NN adaptive backstepping law for the underactuated AUV (paper §3, DESIGN §4).
+"""Multilayer-NN adaptive backstepping law for the underactuated AUV (paper §3, docs/design.md §4).
 
 Frames: η in NED, v1/v2 in body FRD. Units: SI. Per step, with ``c = Rᵀ η̇_d``:
 
@@ -70,7 +70,7 @@ class VehicleModel:
 
 @dataclass(frozen=True)
 class LawConfig:
-    """Gains of the backstepping law (DESIGN §4).
+    """Gains of the backstepping law (docs/design.md §4).
 
     Attributes
     ----------

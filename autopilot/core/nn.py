@@ -1,6 +1,6 @@
 """Multilayer neural-network approximator with smooth switching and projection.
 
-Paper eqs. (24)–(34) for NN1 and (44)–(51) for NN2, in the form of DESIGN §4:
+Paper eqs. (24)–(34) for NN1 and (44)–(51) for NN2, in the form of docs/design.md §4:
 
 * network ``f̂ = Ŵᵀ σ̂(V̂ᵀ x)``, ``x = [1, …]`` (N1+1), ``V̂`` (N1+1, N2),
   ``σ̂ = [1, σ(z)ᵀ]ᵀ`` (N2+1, bias first), ``Ŵ`` (N2+1, N3);

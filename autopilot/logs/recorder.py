@@ -1,7 +1,7 @@
 """Recording a run: the stamping clock, the recording link, and the run directory's writer.
 
 What replay needs from a live run is what the loop saw and when it saw it
-(DESIGN §6): every message in, stamped with the loop-clock time the loop stamped
+(docs/design.md §6): every message in, stamped with the loop-clock time the loop stamped
 it with, every message out, and (realtime) when each cycle ran. The pieces:
 
 :class:`~autopilot.loop.clock.StampingClock` (in the loop, which owns the clocks)

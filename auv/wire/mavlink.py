@@ -1,6 +1,6 @@
 """MAVLink 2 codec: SI quantities ↔ messages, pure (no sockets, no clock).
 
-Frames and units (DESIGN §2): positions in the NED world frame (m), attitude as
+Frames and units (docs/design.md §2): positions in the NED world frame (m), attitude as
 the rotation ``R`` body(FRD)→NED, body velocity ``v1`` (m/s) and body rates
 ``v2`` (rad/s) in FRD. Wire units are converted here and nowhere else:
 

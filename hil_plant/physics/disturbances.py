@@ -2,7 +2,7 @@
 
 The paper's frames are z-up; its table is evaluated as
 ``d_ours(v, t) = F · d_paper(F v, t)`` with ``F = diag(1, −1, −1)`` applied to v1
-and v2 (DESIGN §2). ``scale`` multiplies every term (for smaller vehicles).
+and v2 (docs/design.md §2). ``scale`` multiplies every term (for smaller vehicles).
 """
 from __future__ import annotations
 
