@@ -1,10 +1,12 @@
-"""Named controllers with their default gains, and per-scenario overrides.
+"""Named controllers built from the default gains, and per-scenario overrides.
 
 ``mlnn`` is the paper's multilayer-NN law; ``slnn-s`` / ``slnn-l`` the
 single-layer baselines (fixed random V̂, only Ŵ adapted) with smaller / larger
 estimation gains; ``pid`` the cascaded PID. All four share λ1, λ2, λ3, ρ, the
 right-inverse weights and the ν differentiator, so the comparison isolates the
-approximators. The defaults are tuned for the paper vehicle (see README).
+approximators. The default gains are written once, as the defaults of
+:class:`autopilot.core.law.LawConfig` (the ``mlnn`` gains) and
+:class:`autopilot.core.pid.PIDConfig`; this module only states how the baselines differ.
 """
 from __future__ import annotations
 
@@ -17,19 +19,8 @@ from autopilot.core.pid import CascadedPID, PIDConfig
 
 CONTROLLERS = ("mlnn", "slnn-s", "slnn-l", "pid")
 
-# Command filter on v2d: roll/pitch rates within ±1 rad/s and ±3 rad/s², yaw rate within ±10 rad/s
-# and ±10 rad/s² (the paper vehicle's 150 N·m of yaw moment gives 11 rad/s²). They never engage on
-# paper-helix; on the far starts they stop the yaw bursts that diverged (README).
-_LAW = LawConfig(lambda1=32.0, lambda2=3.0e4, lambda3=2000.0, rho=(0.048, 0.0, 0.0), nu_k=100.0,
-                 command_filter=True, v2d_max=(1.0, 1.0, 10.0), v2d_rate_max=(3.0, 3.0, 10.0))
-# MLNN estimation gains Γ_W1 = 10, Γ_V1 = 1, Γ_W2 = 5, Γ_V2 = 0.5. Larger Γ_W (100–300) gave slightly
-# smaller ideal-actuator errors but adapted violently on the initial e2 = −ρ (f̂1 spikes of ±60 N in
-# the first second), which through lagged, limited thrusters diverged within seconds (README).
-_BASE = dataclasses.replace(
-    _LAW,
-    nn1=dataclasses.replace(_LAW.nn1, gamma_w=10.0, gamma_v=1.0),
-    nn2=dataclasses.replace(_LAW.nn2, gamma_w=5.0, gamma_v=0.5),
-)
+_BASE = LawConfig()
+"""The shipped MLNN gains (the class defaults); the baselines and the PID's λ1, ρ derive from it."""
 
 
 def default_law_config(name: str) -> LawConfig:
@@ -39,11 +30,11 @@ def default_law_config(name: str) -> LawConfig:
     if name in ("slnn-s", "slnn-l"):
         # SLNN-L: the MLNN's Γ_W with V̂ fixed (isolates the hidden layer's adaptation);
         # SLNN-S: 10x smaller Γ_W.
-        gw1, gw2 = (1.0, 0.5) if name == "slnn-s" else (10.0, 5.0)
+        div = 10.0 if name == "slnn-s" else 1.0
         return dataclasses.replace(
             _BASE,
-            nn1=dataclasses.replace(_BASE.nn1, gamma_w=gw1, gamma_v=0.0),
-            nn2=dataclasses.replace(_BASE.nn2, gamma_w=gw2, gamma_v=0.0),
+            nn1=dataclasses.replace(_BASE.nn1, gamma_w=_BASE.nn1.gamma_w / div, gamma_v=0.0),
+            nn2=dataclasses.replace(_BASE.nn2, gamma_w=_BASE.nn2.gamma_w / div, gamma_v=0.0),
         )
     raise ValueError(f"no NN law called {name!r}")
 

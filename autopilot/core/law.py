@@ -70,7 +70,12 @@ class VehicleModel:
 
 @dataclass(frozen=True)
 class LawConfig:
-    """Gains of the backstepping law (docs/design.md §4).
+    """Gains of the backstepping law (docs/design.md §4); the defaults are the shipped MLNN gains.
+
+    This class is the one home of the default gains: ``LawConfig()`` is what the ``mlnn``
+    controller flies (:func:`autopilot.core.controllers.default_law_config`), the baselines
+    change only their estimation gains, and a scenario's ``[controller.*]`` tables override
+    fields of it. The gains are tuned for the paper vehicle (README, "Gains").
 
     Attributes
     ----------
@@ -87,30 +92,36 @@ class LawConfig:
     v2d_max, v2d_rate_max : (3,) tuples
         Magnitude (rad/s) and rate (rad/s²) limits of the filtered ``v2d`` (body p, q, r).
     nn1, nn2 : NNConfig
+        The two networks; the values they share (``w_max``, ``v_max``, ``varsigma`` …) are
+        :class:`autopilot.core.nn.NNConfig`'s defaults.
     seed : int
         Seed of the random initial V̂.
     """
 
     lambda1: float = 32.0
     lambda2: float = 3.0e4
-    lambda3: float = 500.0
-    rho: tuple[float, float, float] = (0.05, 0.0, 0.0)
+    lambda3: float = 2000.0
+    rho: tuple[float, float, float] = (0.048, 0.0, 0.0)
     t_ref_N: float = 1000.0
     w_ref_radps: float = 0.1
-    nu_k: float = 40.0
-    command_filter: bool = False
-    v2d_max: tuple[float, float, float] = (math.inf, math.inf, math.inf)
-    v2d_rate_max: tuple[float, float, float] = (math.inf, math.inf, math.inf)
+    nu_k: float = 100.0
+    # Command filter on v2d: roll/pitch rates within ±1 rad/s and ±3 rad/s², yaw rate within ±10 rad/s
+    # and ±10 rad/s² (the paper vehicle's 150 N·m of yaw moment gives 11 rad/s²). They never engage on
+    # paper-helix; on the far starts they stop the yaw bursts that diverged (README).
+    command_filter: bool = True
+    v2d_max: tuple[float, float, float] = (1.0, 1.0, 10.0)
+    v2d_rate_max: tuple[float, float, float] = (3.0, 3.0, 10.0)
+    # Estimation gains Γ_W1 = 10, Γ_V1 = 1, Γ_W2 = 5, Γ_V2 = 0.5. Larger Γ_W (100–300) gave slightly
+    # smaller ideal-actuator errors but adapted violently on the initial e2 = −ρ (f̂1 spikes of ±60 N in
+    # the first second), which through lagged, limited thrusters diverged within seconds (README).
     nn1: NNConfig = field(
         default_factory=lambda: NNConfig(
-            n_in=3, n_hidden=3, gamma_w=100.0, gamma_v=1.0, a1=20.0, a2=30.0,
-            w_max=1e5, v_max=1e3, zeta=(100.0, 100.0, 100.0),
+            n_in=3, n_hidden=3, gamma_w=10.0, gamma_v=1.0, a1=20.0, a2=30.0, zeta=(100.0, 100.0, 100.0),
         )
     )
     nn2: NNConfig = field(
         default_factory=lambda: NNConfig(
-            n_in=24, n_hidden=10, gamma_w=50.0, gamma_v=0.5, a1=200.0, a2=300.0,
-            w_max=1e5, v_max=1e3, zeta=(50.0, 50.0, 50.0),
+            n_in=24, n_hidden=10, gamma_w=5.0, gamma_v=0.5, a1=200.0, a2=300.0, zeta=(50.0, 50.0, 50.0),
         )
     )
     seed: int = 0

@@ -115,9 +115,14 @@ def projected_rate(W: np.ndarray, Wdot: np.ndarray, W_m: float) -> np.ndarray:
     return Wdot
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class NNConfig:
     """Sizes, gains and bounds of one network (units follow the error it multiplies).
+
+    The fields that differ between the law's two networks (sizes, Γ_W, Γ_V, switching radii, ζ)
+    have no default here: their shipped values are the defaults of
+    :attr:`autopilot.core.law.LawConfig.nn1` / ``nn2``. The defaults below are the values both
+    shipped networks use, so a class default is always a shipped value.
 
     Attributes
     ----------
@@ -147,13 +152,13 @@ class NNConfig:
     n_hidden: int
     n_out: int = 3
     activation: str = "sigmoid"
-    gamma_w: float = 100.0
-    gamma_v: float = 1.0
-    w_max: float = 1e4
+    gamma_w: float
+    gamma_v: float
+    w_max: float = 1e5
     v_max: float = 1e3
-    a1: float = 20.0
-    a2: float = 30.0
-    zeta: tuple[float, ...] = (50.0, 50.0, 50.0)
+    a1: float
+    a2: float
+    zeta: tuple[float, ...]
     varsigma: float = 0.1
     v_init_scale: float = 0.5
 
