@@ -168,7 +168,14 @@ class NoiseLevels:
 
 @dataclass(frozen=True)
 class Scenario:
-    """A run: reference, initial state, disturbances, noise, timing, seeds, controller and filter settings."""
+    """A run: reference, initial state, disturbances, noise, timing, seeds, controller and filter settings.
+
+    A field's default here (and in :class:`HelixRef`, :class:`Initial`, :class:`NoiseLevels`) is the
+    value :func:`load_scenario` gives when the file leaves it out: the loader reads these defaults
+    rather than repeating them. ``filter`` and ``controller`` hold only what the file sets; the
+    defaults of the filter and of the gains are the controller's (``FilterConfig``, ``LawConfig``,
+    ``PIDConfig`` in ``autopilot.core``).
+    """
 
     name: str
     description: str
@@ -207,10 +214,18 @@ def _gains(t: Table) -> dict[str, float]:
 _CONTROLLER_SCALARS = ("delay_compensation_s",)
 """Plain settings of ``[controller]``; every other key is a ``[controller.NAME]`` table of gains."""
 
+_CONTROLLER_SECTIONS = ("all", "mlnn", "slnn-s", "slnn-l", "pid")
+"""``[controller.NAME]`` tables: ``all`` and the controllers of ``autopilot.core.controllers.CONTROLLERS``
+(this package imports no controller code; tests/test_defaults.py checks the two agree)."""
+
 _FILTER_KEYS = {
     "kind": str, "k_eta1": float, "k_v1": float, "k_v2": float, "r_eta1": float, "r_v1": float,
     "r_v2": float, "q_eta1": float, "q_v1": float, "q_v2": float,
 }
+"""``[filter]`` keys and types: the fields of ``autopilot.core.estimator.FilterConfig`` (checked as above)."""
+
+_FILTER_KINDS = ("td", "kalman", "none")
+"""``[filter] kind``: ``autopilot.core.estimator.FILTER_KINDS`` (checked as above)."""
 
 
 def load_scenario(name_or_path: str) -> Scenario:
@@ -231,11 +246,11 @@ def load_scenario(name_or_path: str) -> Scenario:
 
     rtype = r.str("type", "helix", choices=("helix",))
     ref = HelixRef(
-        radius_m=r.float("radius_m", 30.0, lo=0.0),
-        omega_radps=r.float("omega_radps", math.pi / 300.0, lo=-10.0, hi=10.0),
-        direction=r.int("direction", -1, lo=-1, hi=1),
-        climb_mps=r.float("climb_mps", 0.02, lo=-5.0, hi=5.0),
-        centre_ned_m=r.vector("centre_ned_m", 3, (0.0, 0.0, 0.0)),
+        radius_m=r.float("radius_m", HelixRef.radius_m, lo=0.0),
+        omega_radps=r.float("omega_radps", HelixRef.omega_radps, lo=-10.0, hi=10.0),
+        direction=r.int("direction", HelixRef.direction, lo=-1, hi=1),
+        climb_mps=r.float("climb_mps", HelixRef.climb_mps, lo=-5.0, hi=5.0),
+        centre_ned_m=r.vector("centre_ned_m", 3, HelixRef.centre_ned_m),
     )
     if ref.direction == 0:
         raise r.error("direction", "must be +1 or -1")
@@ -247,8 +262,8 @@ def load_scenario(name_or_path: str) -> Scenario:
     init = Initial(
         position_ned_m=None if pos == "reference" else i.vector("position_ned_m", 3, lo=-1e5, hi=1e5),
         yaw_rad=None if yaw == "reference" else i.float("yaw_rad", lo=-math.pi, hi=math.pi),
-        velocity=i.str("velocity", "reference", choices=("reference", "rest")),
-        thrusters=i.str("thrusters", "trim" if i.raw("velocity", "reference") == "reference" else "off",
+        velocity=i.str("velocity", Initial.velocity, choices=("reference", "rest")),
+        thrusters=i.str("thrusters", Initial.thrusters if i.raw("velocity", Initial.velocity) == "reference" else "off",
                         choices=("trim", "off")),
     )
     i.check_unknown()
@@ -256,14 +271,14 @@ def load_scenario(name_or_path: str) -> Scenario:
     filt: dict[str, Any] = {}
     for key, typ in _FILTER_KEYS.items():
         if f.has(key):
-            filt[key] = f.str(key, choices=("td", "kalman", "none")) if typ is str else f.float(key, lo=0.0, lo_open=True)
+            filt[key] = f.str(key, choices=_FILTER_KINDS) if typ is str else f.float(key, lo=0.0, lo_open=True)
     f.check_unknown()
 
-    delay_comp = c.float("delay_compensation_s", 0.0, lo=0.0, hi=2.0)
+    delay_comp = c.float("delay_compensation_s", Scenario.delay_compensation_s, lo=0.0, hi=2.0)
     ctrl: dict[str, dict[str, Any]] = {}
     for cname in [k for k in c.data if k not in _CONTROLLER_SCALARS]:
-        if cname not in ("mlnn", "slnn-s", "slnn-l", "pid", "all"):
-            raise c.error(cname, "unknown controller section (known: all, mlnn, slnn-s, slnn-l, pid) "
+        if cname not in _CONTROLLER_SECTIONS:
+            raise c.error(cname, f"unknown controller section (known: {', '.join(_CONTROLLER_SECTIONS)}) "
                                  f"or setting (known: {', '.join(_CONTROLLER_SCALARS)})")
         sub = c.sub(cname)
         ctrl[cname] = dict(sub.data)
@@ -283,22 +298,22 @@ def load_scenario(name_or_path: str) -> Scenario:
         disturbance=d.str("type", "table2", choices=("table2", "none")),
         disturbance_scale=d.float("scale", 1.0, lo=0.0, hi=100.0),
         noise=NoiseLevels(
-            position_m=n.float("position_m", 0.0, lo=0.0, hi=100.0),
-            velocity_mps=n.float("velocity_mps", 0.0, lo=0.0, hi=10.0),
-            rate_radps=n.float("rate_radps", 0.0, lo=0.0, hi=10.0),
-            attitude_rad=n.float("attitude_rad", 0.0, lo=0.0, hi=1.0),
+            position_m=n.float("position_m", NoiseLevels.position_m, lo=0.0, hi=100.0),
+            velocity_mps=n.float("velocity_mps", NoiseLevels.velocity_mps, lo=0.0, hi=10.0),
+            rate_radps=n.float("rate_radps", NoiseLevels.rate_radps, lo=0.0, hi=10.0),
+            attitude_rad=n.float("attitude_rad", NoiseLevels.attitude_rad, lo=0.0, hi=1.0),
         ),
         plant_profile=p.str("profile", "paper", choices=("paper", "realistic")),
         plant_vehicle=p.str("vehicle", None) if p.has("vehicle") else None,
-        plant_mass_scale=p.float("mass_scale", 1.0, lo=0.1, hi=10.0),
+        plant_mass_scale=p.float("mass_scale", Scenario.plant_mass_scale, lo=0.1, hi=10.0),
         plant_thruster_gains=_gains(p.sub("thruster_gains")),
-        plant_command_delay_s=p.float("command_delay_s", 0.0, lo=0.0, hi=2.0),
+        plant_command_delay_s=p.float("command_delay_s", Scenario.plant_command_delay_s, lo=0.0, hi=2.0),
         filter=filt,
         controller=ctrl,
         delay_compensation_s=delay_comp,
-        approach=g.bool("approach", True),
-        approach_speed_mps=g.float("approach_speed_mps", 0.35, lo=0.01, hi=10.0),
-        approach_min_m=g.float("approach_min_m", 1.0, lo=0.0, hi=1e4),
+        approach=g.bool("approach", Scenario.approach),
+        approach_speed_mps=g.float("approach_speed_mps", Scenario.approach_speed_mps, lo=0.01, hi=10.0),
+        approach_min_m=g.float("approach_min_m", Scenario.approach_min_m, lo=0.0, hi=1e4),
     )
     for t in (s, d, n, p, g):
         t.check_unknown()
