@@ -169,9 +169,7 @@ def _expected(base, over: dict):
     return dataclasses.replace(base, **changes)
 
 
-@pytest.mark.parametrize("name", builtin_scenarios())
-def test_scenario_files_keep_the_gains_they_set(name):
-    """Each built-in scenario's law = the class defaults with exactly the file's [controller.*] values written in."""
+def _check_keeps_its_gains(name: str) -> None:
     raw = tomllib.loads(resolve(name, "scenario").read_text()).get("controller", {})
     sc = load_scenario(name)
     for ctrl in ("mlnn", "slnn-s", "slnn-l"):
@@ -182,3 +180,20 @@ def test_scenario_files_keep_the_gains_they_set(name):
     assert pid.cfg == _expected(PIDConfig(), raw.get("pid", {}))
     law_all = _expected(LawConfig(), raw.get("all", {}))
     assert pid._lambda1 == law_all.lambda1 and tuple(pid._rho) == law_all.rho
+
+
+@pytest.mark.parametrize("name", builtin_scenarios())
+def test_scenario_files_keep_the_gains_they_set(name):
+    """Each built-in scenario's law = the class defaults with exactly the file's [controller.*] values written in."""
+    _check_keeps_its_gains(name)
+
+
+def test_every_kind_of_controller_table_is_kept(tmp_path):
+    """The built-ins set only [controller.all]: a file with per-controller tables too, nested and tuple values."""
+    p = tmp_path / "gains.toml"
+    p.write_text('[scenario]\nname = "gains"\nduration_s = 1.0\n'
+                 '[controller.all]\nlambda3 = 700\nrho = [0.1, 0, 0]\n[controller.all.nn2]\ngamma_w = 2.0\n'
+                 '[controller.mlnn]\nnu_k = 50.0\n[controller.mlnn.nn1]\nzeta = [1, 2, 3]\n'
+                 '[controller.slnn-s]\ncommand_filter = false\n[controller.pid]\nkp_pos = 0.5\n')
+    _check_keeps_its_gains(str(p))
+    assert make_controller("mlnn", MODEL, DT, load_scenario(str(p)).controller).cfg.nn1.zeta == (1.0, 2.0, 3.0)
