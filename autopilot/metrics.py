@@ -5,10 +5,18 @@
 * **RMSE**: root mean square over the whole run, ``sqrt(mean_t ‖e(t)‖²)``.
 
 Both are taken over the controller's samples (one per control period).
+
+* **Time to converge**: the first time after which the true position error stays below
+  :data:`CONVERGED_POS_ERR_M` to the end of the run.
+
+The run summaries built from these (and the divergence threshold) are in :mod:`autopilot.report`.
 """
 from __future__ import annotations
 
 import numpy as np
+
+CONVERGED_POS_ERR_M = 0.2
+"""A run has converged once its true position error (m) stays below this to the end."""
 
 
 def ultimate_bound(norms: np.ndarray) -> np.ndarray:
@@ -26,7 +34,7 @@ def rmse(norms: np.ndarray) -> np.ndarray:
     return np.sqrt(np.mean(norms**2, axis=0))
 
 
-def time_to_converge(t: np.ndarray, pos_err: np.ndarray, threshold_m: float = 0.2) -> float | None:
+def time_to_converge(t: np.ndarray, pos_err: np.ndarray, threshold_m: float = CONVERGED_POS_ERR_M) -> float | None:
     """First time after which ``pos_err`` stays below ``threshold_m`` to the end; None if never."""
     above = np.nonzero(pos_err >= threshold_m)[0]
     if above.size == 0:

@@ -1,63 +1,71 @@
-"""Run summaries and the metrics table, from the autopilot's and the plant's logs.
+"""Run summaries and the metrics table, from the offline simulator's arrays or the autopilot's and the plant's logs.
 
-The autopilot's per-cycle log (``CycleLog``, schema ``autopilot_cycles/1``) lives in
-:mod:`autopilot.logs.cycle_log`. The summary has the keys of ``tools/sim.py --json`` (same definitions, from
-:mod:`autopilot.metrics`): UB and RMSE of ‖e1‖, ‖e2‖, ‖e3‖ from the autopilot's
-per-cycle log (the cycles in which the law ran), position errors
-``‖η1_true − η_d‖`` and the time to converge from the plant's truth log, plus
-the HIL keys ``messages_in``, ``messages_out``, ``loop`` and ``run_dir``.
+One summary, :func:`run_summary`, gives the keys of ``tools/sim.py --json`` and ``autopilot demo --json``
+from per-period arrays, with the metrics of :mod:`autopilot.metrics`: UB and RMSE of ‖e1‖, ‖e2‖, ‖e3‖,
+the true position error ``‖η1_true − η_path‖`` (UB, time to converge), the largest wrench and thrust,
+the saturated fraction. Its two callers:
+
+* :meth:`autopilot.sim.offline.SimResult.summary`: the simulator's own per-period arrays;
+* :func:`summarize` (the demo): the autopilot's per-cycle log (``CycleLog``, schema
+  ``autopilot_cycles/1``, :mod:`autopilot.logs.cycle_log`; the cycles in which the law ran) and the
+  plant's truth log for the position errors and the thrust, plus the HIL keys ``messages_in``,
+  ``messages_out``, ``loop`` and ``run_dir``.
 """
 from __future__ import annotations
 
 import numpy as np
 
-from autopilot.metrics import rmse, time_to_converge, ultimate_bound
+from autopilot.metrics import CONVERGED_POS_ERR_M, rmse, time_to_converge, ultimate_bound
 
-__all__ = ["summarize", "format_table", "DIVERGE_POS_ERR_M"]
+__all__ = ["run_summary", "summarize", "format_table", "DIVERGE_POS_ERR_M"]
 
 DIVERGE_POS_ERR_M = 1e3
-"""A position error at or above this counts as divergence (as in :func:`autopilot.sim.offline.simulate`)."""
+"""A true position error (m) at or above this, or a non-finite one, counts as divergence: the offline
+simulator stops there (:func:`autopilot.sim.offline.simulate`), so does the demo's runner (its
+``diverge_limit_m``), and :func:`summarize` looks for it in the plant's truth log."""
 
 
 def _floats(a) -> list[float]:
     return [float(v) for v in a]
 
 
-def summarize(cycles: dict[str, np.ndarray], truth: dict[str, np.ndarray] | None, *, scenario: str,
-              controller: str, rate_hz: float, duration_s: float, wall_s: float, weights_within_bounds: bool,
-              loop: dict, messages_in: int, messages_out: int, diverged_at_s: float | None = None,
-              run_dir: str | None = None) -> dict:
-    """The run's summary dict (see the module docstring).
+def run_summary(*, scenario: str, controller: str, rate_hz: float, duration_s: float, wall_s: float,
+                weights_within_bounds: bool, actuators: str, e_norms: np.ndarray, wrench: np.ndarray,
+                t_s: np.ndarray, pos_err_m: np.ndarray, diverged_at_s: float | None,
+                saturated_any: np.ndarray | None = None, thrust_N: np.ndarray | None = None) -> dict:
+    """The summary dict of one run (the keys of ``tools/sim.py --json``).
 
     Parameters
     ----------
-    cycles : autopilot per-cycle arrays (:class:`autopilot.logs.cycle_log.CycleLog`).
-    truth : plant truth arrays (:mod:`hil_plant.truth_log`), or None when there is no plant log.
-    loop : the runner's loop statistics (``rate_hz``, ``overruns``, ``jitter_p50_us``, ``jitter_p99_us``…).
+    e_norms : (N, 3) array
+        ‖e1‖ (m), ‖e2‖ (m/s), ‖e3‖ (rad/s), one row per control period in which the law ran.
+    wrench : (N, 5) array
+        The law's command ``[T_x (N), T_z (N), τ (N·m, body FRD)]`` in the same periods.
+    t_s, pos_err_m : (K,) arrays
+        Times (s) and true position errors (m) for the position metrics (K may differ from N:
+        the plant's truth log has its own samples); empty when there is no truth.
+    diverged_at_s : float or None
+        When the run diverged (None: it did not).
+    saturated_any : (N,) bool array or None
+        Per period, whether any thruster saturated (None: no thrusters, the key is left out).
+    thrust_N : (K', n_thrusters) array or None
+        Per-thruster thrust (N) for ``max_abs_thrust_N`` (None or empty: the key is left out).
+
+    Returns
+    -------
+    dict
+        Lists of Python floats, None where a run has no samples (a run that diverged in its first period).
     """
-    stepped = cycles["stepped"] > 0.5
-    en = cycles["e_norms"][stepped]
-    wrench = cycles["wrench"][stepped]
-    n = en.shape[0]
-    pe = np.zeros(0)
-    t_truth = np.zeros(0)
-    if truth is not None and n:
-        t_last = float(cycles["t_ref"][stepped][-1])
-        keep = truth["t"] <= t_last + 0.5 / rate_hz
-        t_truth = truth["t"][keep]
-        pe = np.linalg.norm(truth["x"][keep, 0:3] - truth["eta_d"][keep], axis=1)
-        bad = np.nonzero(~(pe < DIVERGE_POS_ERR_M))[0]
-        if bad.size and diverged_at_s is None:
-            diverged_at_s = float(t_truth[bad[0]])
-    ttc = time_to_converge(t_truth, pe) if pe.size else None
+    n = e_norms.shape[0]
+    ttc = time_to_converge(t_s, pos_err_m) if pos_err_m.size else None
     out = {
         "scenario": scenario,
         "controller": controller,
         "duration_s": float(duration_s),
         "rate_hz": float(rate_hz),
-        "ub": _floats(ultimate_bound(en)) if n else [None] * 3,
-        "rmse": _floats(rmse(en)) if n else [None] * 3,
-        "max_pos_err_last_half_m": float(ultimate_bound(pe)) if pe.size else None,
+        "ub": _floats(ultimate_bound(e_norms)) if n else [None] * 3,
+        "rmse": _floats(rmse(e_norms)) if n else [None] * 3,
+        "max_pos_err_last_half_m": float(ultimate_bound(pos_err_m)) if pos_err_m.size else None,
         "max_abs_T_N": _floats(np.abs(wrench[:, :2]).max(axis=0)) if n else [None, None],
         "max_abs_tau_Nm": _floats(np.abs(wrench[:, 2:]).max(axis=0)) if n else [None] * 3,
         "weights_within_bounds": bool(weights_within_bounds),
@@ -65,13 +73,47 @@ def summarize(cycles: dict[str, np.ndarray], truth: dict[str, np.ndarray] | None
         "converged": bool(diverged_at_s is None and ttc is not None),
         "time_to_converge_s": ttc,
         "wall_s": float(wall_s),
-        "rtf": (duration_s / wall_s) if wall_s > 0 else None,
-        "actuators": "thrusters",
+        "rtf": (float(duration_s) / float(wall_s)) if wall_s > 0 else None,
+        "actuators": actuators,
     }
-    if n:
-        out["thruster_saturation_fraction"] = float(np.mean(cycles["saturated_any"][stepped] > 0.5))
-    if truth is not None and truth["thrust_N"].shape[0]:
-        out["max_abs_thrust_N"] = _floats(np.abs(truth["thrust_N"]).max(axis=0))
+    if saturated_any is not None and n:
+        out["thruster_saturation_fraction"] = float(np.mean(saturated_any))
+    if thrust_N is not None and thrust_N.shape[0]:
+        out["max_abs_thrust_N"] = _floats(np.abs(thrust_N).max(axis=0))
+    return out
+
+
+def summarize(cycles: dict[str, np.ndarray], truth: dict[str, np.ndarray] | None, *, scenario: str,
+              controller: str, rate_hz: float, duration_s: float, wall_s: float, weights_within_bounds: bool,
+              loop: dict, messages_in: int, messages_out: int, diverged_at_s: float | None = None,
+              run_dir: str | None = None) -> dict:
+    """The demo's summary: :func:`run_summary` of its logs, plus the HIL keys (see the module docstring).
+
+    Parameters
+    ----------
+    cycles : autopilot per-cycle arrays (:class:`autopilot.logs.cycle_log.CycleLog`).
+    truth : plant truth arrays (:mod:`hil_plant.truth_log`), or None when there is no plant log.
+        The position errors are taken from it up to the last cycle in which the law ran; the first
+        one at or above :data:`DIVERGE_POS_ERR_M` dates the divergence if the runner did not.
+    loop : the runner's loop statistics (``rate_hz``, ``overruns``, ``jitter_p50_us``, ``jitter_p99_us``…).
+    """
+    stepped = cycles["stepped"] > 0.5
+    en = cycles["e_norms"][stepped]
+    pe = np.zeros(0)
+    t_truth = np.zeros(0)
+    if truth is not None and en.shape[0]:
+        t_last = float(cycles["t_ref"][stepped][-1])
+        keep = truth["t"] <= t_last + 0.5 / rate_hz
+        t_truth = truth["t"][keep]
+        pe = np.linalg.norm(truth["x"][keep, 0:3] - truth["eta_d"][keep], axis=1)
+        bad = np.nonzero(~(pe < DIVERGE_POS_ERR_M))[0]
+        if bad.size and diverged_at_s is None:
+            diverged_at_s = float(t_truth[bad[0]])
+    out = run_summary(scenario=scenario, controller=controller, rate_hz=rate_hz, duration_s=duration_s,
+                      wall_s=wall_s, weights_within_bounds=weights_within_bounds, actuators="thrusters",
+                      e_norms=en, wrench=cycles["wrench"][stepped], t_s=t_truth, pos_err_m=pe,
+                      diverged_at_s=diverged_at_s, saturated_any=cycles["saturated_any"][stepped] > 0.5,
+                      thrust_N=truth["thrust_N"] if truth is not None else None)
     out["messages_in"] = int(messages_in)
     out["messages_out"] = int(messages_out)
     out["loop"] = {k: loop[k] for k in ("rate_hz", "overruns", "jitter_p50_us", "jitter_p99_us")}
@@ -103,7 +145,8 @@ def format_table(s: dict) -> str:
         lines.append(f"thrusters: saturated in {100 * s['thruster_saturation_fraction']:.2f} % of periods; "
                      f"max |thrust| (N): {_fmt(s['max_abs_thrust_N'], '.0f')}")
     if s.get("time_to_converge_s") is not None:
-        lines.append(f"converged (true position error < 0.2 m for good) at t = {s['time_to_converge_s']:.1f} s")
+        lines.append(f"converged (true position error < {CONVERGED_POS_ERR_M:g} m for good) "
+                     f"at t = {s['time_to_converge_s']:.1f} s")
     if s.get("diverged_at_s") is not None:
         lines.append(f"DIVERGED at t = {s['diverged_at_s']:.2f} s")
     if "messages_in" in s:

@@ -14,8 +14,8 @@ from typing import Callable
 import numpy as np
 
 from auv.config import Scenario, Vehicle, load_scenario, load_vehicle
-from autopilot.metrics import rmse, time_to_converge, ultimate_bound
 from autopilot.pipeline import ControlPipeline, model_of
+from autopilot.report import DIVERGE_POS_ERR_M, run_summary
 from auv.path import reference_of
 from hil_plant.physics.build import build_plant, initial_state, plant_params_of
 from hil_plant.physics.dynamics import rk4_step
@@ -43,34 +43,14 @@ class SimResult:
     extra: dict = field(default_factory=dict)
 
     def summary(self) -> dict:
+        """The run's summary (:func:`autopilot.report.run_summary` of the arrays), plus ``extra``."""
         a = self.arrays
-        en = a["e_norms"]
-        pe = a["pos_err"]
-        n = en.shape[0]
-        T = np.abs(a["wrench"][:, :2]) if n else np.zeros((0, 2))
-        tau = np.abs(a["wrench"][:, 2:]) if n else np.zeros((0, 3))
-        ttc = time_to_converge(a["t"], pe)
-        out = {
-            "scenario": self.scenario,
-            "controller": self.controller,
-            "duration_s": self.duration_s,
-            "rate_hz": self.rate_hz,
-            "ub": [float(v) for v in ultimate_bound(en)],
-            "rmse": [float(v) for v in rmse(en)],
-            "max_pos_err_last_half_m": float(ultimate_bound(pe)) if n else None,
-            "max_abs_T_N": [float(v) for v in T.max(axis=0)] if n else [None, None],
-            "max_abs_tau_Nm": [float(v) for v in tau.max(axis=0)] if n else [None] * 3,
-            "weights_within_bounds": bool(self.weights_within_bounds),
-            "diverged_at_s": self.diverged_at_s,
-            "converged": bool(self.diverged_at_s is None and ttc is not None),
-            "time_to_converge_s": ttc,
-            "wall_s": self.wall_s,
-            "rtf": (self.duration_s / self.wall_s) if self.wall_s > 0 else None,
-            "actuators": self.actuators,
-        }
-        if "thrust" in a and n:
-            out["thruster_saturation_fraction"] = float(np.mean(a["saturated_any"]))
-            out["max_abs_thrust_N"] = [float(v) for v in np.abs(a["thrust"]).max(axis=0)]
+        out = run_summary(
+            scenario=self.scenario, controller=self.controller, rate_hz=self.rate_hz, duration_s=self.duration_s,
+            wall_s=self.wall_s, weights_within_bounds=self.weights_within_bounds, actuators=self.actuators,
+            e_norms=a["e_norms"], wrench=a["wrench"], t_s=a["t"], pos_err_m=a["pos_err"],
+            diverged_at_s=self.diverged_at_s, saturated_any=a.get("saturated_any"), thrust_N=a.get("thrust"),
+        )
         out.update(self.extra)
         return out
 
@@ -136,6 +116,7 @@ def simulate(
     diverged = None
     every = max(1, n_steps // 100)
     isfinite = math.isfinite
+    diverge_m = DIVERGE_POS_ERR_M
     t0 = time.perf_counter()
     filled = 0  # rows of the log written
     for k in range(n_steps):
@@ -176,7 +157,7 @@ def simulate(
         filled = k + 1
         # Plain floats (the plant takes any 6-sequence): cheaper than numpy on 5 elements.
         wl = wrench.tolist()
-        if not (all(map(isfinite, wl)) and pe < 1e3):
+        if not (all(map(isfinite, wl)) and pe < diverge_m):
             diverged = t
             break
         try:
