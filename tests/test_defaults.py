@@ -114,10 +114,12 @@ def test_pid_uses_the_law_error_definitions_and_its_class_defaults():
     pid = make_controller("pid", MODEL, DT)
     assert pid.cfg == PIDConfig()
     assert pid._lambda1 == LawConfig().lambda1 and tuple(pid._rho) == LawConfig().rho
-    # CascadedPID's own keyword defaults repeat λ1 and ρ (autopilot/core/pid.py): they must not drift.
-    sig = inspect.signature(CascadedPID)
-    assert sig.parameters["lambda1"].default == LawConfig().lambda1
-    assert tuple(sig.parameters["rho"].default) == LawConfig().rho
+    # CascadedPID's own keyword defaults repeat λ1 and ρ (autopilot/core/pid.py): while they exist they must
+    # not drift (make_controller always passes them, so dropping the defaults would end the repetition).
+    params = inspect.signature(CascadedPID).parameters
+    for key, want in (("lambda1", LawConfig().lambda1), ("rho", LawConfig().rho)):
+        default = params[key].default
+        assert default is inspect.Parameter.empty or (tuple(default) if key == "rho" else default) == want, key
 
 
 def test_loader_tables_match_the_controller_config_classes():
