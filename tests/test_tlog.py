@@ -169,3 +169,73 @@ def test_one_corrupt_timestamp_does_not_hide_the_rest():
     first_bad = [2**63, T0_US + 1, T0_US + 2, T0_US + 3, T0_US + 4]
     recs, _ = read_tlog_bytes(b"".join(struct.pack(">Q", t) + p for t, p in zip(first_bad, packets)))
     assert [r.data for r in recs] == packets
+
+
+# ----------------------------------------------------------------- packet headers
+
+
+def _signed_codec(system: int, component: int):
+    mav = new_codec(system, component)
+    mav.signing.secret_key = bytes(range(32))
+    mav.signing.link_id = 3
+    mav.signing.timestamp = 1
+    mav.signing.sign_outgoing = True
+    return mav
+
+
+def _packets_v1_v2_signed() -> list[bytes]:
+    """Real packets of three framings, senders and sequence numbers varied, message ids above 255 included."""
+    from pymavlink.dialects.v10 import ardupilotmega as mavlink1
+
+    out = []
+    v2 = new_codec(7, 42)
+    v2.seq = 250  # wraps to 0 within the loop
+    signed = _signed_codec(1, 1)
+    v1 = mavlink1.MAVLink(None, srcSystem=255, srcComponent=190)
+    v1.seq = 17
+    for k in range(8):
+        out.append(pack(v2, codec.heartbeat(18, 3)))
+        out.append(pack(v2, codec.mavlink2.MAVLink_button_change_message(10 * k, 5 * k, k)))  # id 257
+        out.append(pack(signed, codec.mavlink2.MAVLink_attitude_message(10 * k, 0.1, -0.2, 0.3 * k, 0, 0, 0)))
+        out.append(bytes(mavlink1.MAVLink_heartbeat_message(6, 8, 0, 0, 4, 3).pack(v1)))
+        v1.seq = (v1.seq + 1) % 256  # as MAVLink.send does after pack
+    return out
+
+
+def test_packet_header_reads_what_pymavlinks_decoder_reads():
+    """Oracle: pymavlink's own header (``MAVLink.decode``), and the payload as the frame layout fixes it from the
+    packet's end (header | payload | CRC 2 | signature 13 when signed)."""
+    from autopilot.logs.tlog import packet_header
+
+    packets = _packets_v1_v2_signed()
+    seen = set()
+    for p in packets:
+        h = packet_header(p)
+        m = new_codec(0, 0).decode(bytearray(p))
+        ref = m.get_header()
+        assert (h.src_system, h.src_component, h.seq, h.msgid, h.length, h.incompat_flags) == (
+            ref.srcSystem, ref.srcComponent, ref.seq, ref.msgId, ref.mlen, ref.incompat_flags)
+        assert h.version == (1 if p[0] == 0xFE else 2)
+        signature = 13 if h.incompat_flags & 1 else 0
+        assert h.payload(p) == p[len(p) - 2 - signature - h.length: len(p) - 2 - signature]
+        seen.add((h.version, bool(signature), h.msgid > 255))
+    assert seen == {(2, False, False), (2, False, True), (2, True, False), (1, False, False)}
+    v2_unsigned = [p for i, p in enumerate(packets) if i % 4 < 2]  # the first sender's, in the order sent
+    assert [packet_header(p).seq for p in v2_unsigned] == [(250 + j) % 256 for j in range(16)]
+    assert [packet_header(p).seq for p in packets[3::4]] == list(range(17, 25))  # the v1 sender
+
+
+def test_packet_header_of_a_24_bit_message_id_and_errors():
+    """pymavlink packs the header (msgid 0x123456 splits into 16 + 8 bits); what is not a packet raises."""
+    import pytest
+
+    from autopilot.logs.tlog import packet_header
+
+    hdr = codec.mavlink2.MAVLink_header(0x123456, incompat_flags=0, mlen=3, seq=9, srcSystem=200, srcComponent=17)
+    p = hdr.pack() + b"abc" + b"\0\0"
+    h = packet_header(p)
+    assert (h.msgid, h.seq, h.src_system, h.src_component, h.length) == (0x123456, 9, 200, 17, 3)
+    assert h.payload(p) == b"abc"
+    for bad in (b"", b"\x00" * 20, b"\xfd\x03\x00\x00", b"\xfe\x01"):
+        with pytest.raises(ValueError):
+            packet_header(bad)

@@ -21,6 +21,13 @@ truncated tail is counted and dropped) and resynchronises after garbage much as
 pymavlink does: it scans byte by byte for a MAVLink start byte after a timestamp
 within three days of the last good one, or of the record that follows (so a
 single corrupt timestamp cannot hide the rest of the file).
+
+:func:`packet_header` reads the header of one raw packet (sender, sequence
+number, message id, payload) without decoding it: pymavlink reads the header only
+inside ``MAVLink.decode``, which also checks the CRC and unpacks the payload.
+Replay compares our own recorded commands by their payload bytes
+(:mod:`autopilot.replay.compare`) and keeps them undecoded until a difference
+needs explaining; everything that needs a header field of a raw packet reads it here.
 """
 from __future__ import annotations
 
@@ -28,16 +35,18 @@ import os
 import struct
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterator
+from typing import Iterator, NamedTuple
 
 from auv.wire.mavlink import mavlink2, new_codec
 
 __all__ = ["TlogRecord", "TlogStats", "TlogWriter", "read_tlog", "iter_records", "decode_record",
-           "MAX_TS_JUMP_US"]
+           "MAX_TS_JUMP_US", "PacketHeader", "packet_header"]
 
 _TS = struct.Struct(">Q")
-MAGIC_V1 = 0xFE
-MAGIC_V2 = 0xFD
+MAGIC_V1 = mavlink2.PROTOCOL_MARKER_V1  # 0xFE
+MAGIC_V2 = mavlink2.PROTOCOL_MARKER_V2  # 0xFD
+_HEADER_V1 = struct.Struct("<6B")  # magic, len, seq, sysid, compid, msgid (pymavlink's mav10_unpacker)
+_HEADER_V2 = struct.Struct("<7BHB")  # magic, len, incompat, compat, seq, sysid, compid, msgid 0..15, 16..23
 MAX_TS_JUMP_US = 3 * 24 * 3600 * 1_000_000
 """A timestamp further than this from the previous good one means the reader lost the framing (as pymavlink)."""
 
@@ -72,19 +81,81 @@ class TlogStats:
         return dict(vars(self))
 
 
+class PacketHeader(NamedTuple):
+    """The header of one raw MAVLink packet, the fields pymavlink's ``MAVLink.decode`` reads.
+
+    Attributes
+    ----------
+    magic : start byte, :data:`MAGIC_V1` (0xFE) or :data:`MAGIC_V2` (0xFD).
+    length : payload length, bytes (MAVLink 2 trims the payload's trailing zero bytes).
+    incompat_flags : MAVLink 2 incompatibility flags (``MAVLINK_IFLAG_SIGNED``: a signature follows); 0 in MAVLink 1.
+    seq : sequence number (0..255, per sender).
+    src_system, src_component : the sender's ids.
+    msgid : message id (24 bits in MAVLink 2, 8 in MAVLink 1).
+    """
+
+    magic: int
+    length: int
+    incompat_flags: int
+    seq: int
+    src_system: int
+    src_component: int
+    msgid: int
+
+    @property
+    def version(self) -> int:
+        """MAVLink version of the packet: 1 or 2."""
+        return 1 if self.magic == MAGIC_V1 else 2
+
+    @property
+    def header_len(self) -> int:
+        """Bytes before the payload: 6 (MAVLink 1) or 10 (MAVLink 2)."""
+        return mavlink2.HEADER_LEN_V1 if self.magic == MAGIC_V1 else mavlink2.HEADER_LEN_V2
+
+    def payload(self, packet: bytes) -> bytes:
+        """The payload bytes of ``packet`` (the packet this header was read from), as on the wire."""
+        return bytes(packet[self.header_len: self.header_len + self.length])
+
+
+def packet_header(packet: bytes) -> PacketHeader:
+    """The header of the raw MAVLink packet ``packet`` (v1 or v2); nothing else is checked (no CRC).
+
+    Raises
+    ------
+    ValueError
+        ``packet`` does not start with a MAVLink start byte, or is shorter than its header.
+    """
+    magic = packet[0] if packet else None
+    if magic not in (MAGIC_V1, MAGIC_V2):
+        raise ValueError(f"not a MAVLink packet (starts with {bytes(packet[:1]).hex() or 'nothing'})")
+    layout = _HEADER_V1 if magic == MAGIC_V1 else _HEADER_V2
+    if len(packet) < layout.size:
+        raise ValueError(f"{len(packet)} bytes: shorter than a MAVLink header ({layout.size} bytes)")
+    if magic == MAGIC_V1:
+        _, n, seq, system, component, msgid = _HEADER_V1.unpack_from(packet)
+        return PacketHeader(magic, n, 0, seq, system, component, msgid)
+    _, n, incompat, _, seq, system, component, lo, hi = _HEADER_V2.unpack_from(packet)
+    return PacketHeader(magic, n, incompat, seq, system, component, lo | hi << 16)
+
+
 def _packet_len(buf, p: int, n: int) -> int | None:
-    """Length of the MAVLink packet starting at ``buf[p]`` (0 if not a start byte; None if cut off)."""
+    """Length of the MAVLink packet starting at ``buf[p]`` (0 if not a start byte; None if cut off).
+
+    Reads only the bytes that fix the length (start byte, payload length, MAVLink 2's signed flag), so that a
+    record cut inside its header is told from one that is not a record.
+    """
     if p >= n:
         return None
     magic = buf[p]
     if magic == MAGIC_V1:
         if p + 2 > n:
             return None
-        return 6 + buf[p + 1] + 2
+        return mavlink2.HEADER_LEN_V1 + buf[p + 1] + 2
     if magic == MAGIC_V2:
         if p + 3 > n:
             return None
-        return 10 + buf[p + 1] + 2 + (13 if buf[p + 2] & mavlink2.MAVLINK_IFLAG_SIGNED else 0)
+        signature = mavlink2.MAVLINK_SIGNATURE_BLOCK_LEN if buf[p + 2] & mavlink2.MAVLINK_IFLAG_SIGNED else 0
+        return mavlink2.HEADER_LEN_V2 + buf[p + 1] + 2 + signature
     return 0
 
 

@@ -19,7 +19,7 @@ import numpy as np
 
 from auv.wire.mavlink import mavlink2
 from autopilot.logs.cycle_log import ESC_FIELDS
-from autopilot.logs.tlog import decode_record
+from autopilot.logs.tlog import decode_record, packet_header
 
 __all__ = ["HOUSEKEEPING", "ROW_FIELDS_SKIPPED", "is_command", "Command", "compare_commands", "compare_rows"]
 
@@ -77,11 +77,9 @@ class Command:
 
 
 def _payload(packet: bytes) -> tuple[int, bytes]:
-    if packet[0] == 0xFD:
-        n = packet[1]
-        return packet[7] | (packet[8] << 8) | (packet[9] << 16), bytes(packet[10:10 + n])
-    n = packet[1]
-    return packet[5], bytes(packet[6:6 + n])
+    """``(msgid, payload bytes)`` of a raw packet: what a :class:`Command` is compared by."""
+    h = packet_header(packet)
+    return h.msgid, h.payload(packet)
 
 
 def _fields(msg) -> list[tuple[str, object]]:

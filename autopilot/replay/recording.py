@@ -17,9 +17,9 @@ from pathlib import Path
 from auv.config import load_scenario, load_vehicle
 from autopilot.logs.cycle_log import load_cycles
 from autopilot.logs.recorder import CONFIG_NAME, SUMMARY_NAME, TLOG_NAME
-from autopilot.logs.tlog import decode_record, read_tlog
+from autopilot.logs.tlog import decode_record, packet_header, read_tlog
 from autopilot.pipeline import ControlPipeline
-from autopilot.replay.compare import Command, _is_command_packet, _payload
+from autopilot.replay.compare import Command, _is_command_packet
 
 __all__ = ["is_run_dir"]
 
@@ -29,10 +29,6 @@ def is_run_dir(path: str | Path) -> Path | None:
     p = Path(path)
     d = p if p.is_dir() else p.parent
     return d if (d / CONFIG_NAME).is_file() and (d / TLOG_NAME).is_file() else None
-
-
-def _source(packet: bytes) -> tuple[int, int]:
-    return (packet[5], packet[6]) if packet[0] == 0xFD else (packet[3], packet[4])
 
 
 def _known_fields(cls, d: dict) -> dict:
@@ -109,10 +105,11 @@ def _load_recording(rd: Path) -> _Recording:
         if not 0 <= stamp < 1 << 62:  # a corrupt timestamp (the loop clock is monotonic since boot)
             rec.bad_timestamps += 1
             continue
-        if _source(r.data) == ours:  # ours: compared as bytes, decoded only to explain a difference
-            mid, pay = _payload(r.data)
-            if _is_command_packet(mid, pay):
-                rec.recorded.append(Command(mid, pay, r.data, stamp))
+        h = packet_header(r.data)
+        if (h.src_system, h.src_component) == ours:  # ours: compared as bytes, decoded only to explain a difference
+            pay = h.payload(r.data)
+            if _is_command_packet(h.msgid, pay):
+                rec.recorded.append(Command(h.msgid, pay, r.data, stamp))
             continue
         m = decode_record(r)
         if m is None:
