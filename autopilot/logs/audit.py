@@ -3,7 +3,10 @@
 Used on foreign logs (someone else's vehicle) before replaying them open-loop
 (:mod:`autopilot.replay.run`). Pure: decoded messages and their log times in, an
 :class:`InputAudit` out. The input groups are the runner's
-(:data:`autopilot.loop.runner.GROUPS`: attitude, position, rates, depth).
+(:data:`autopilot.loop.settings.GROUPS`: attitude, position, rates, depth). Rates,
+gaps, all-zero sensors and lost sequence numbers are judged by
+:mod:`autopilot.logs.streams` (as ``autopilot check`` judges a live vehicle's
+streams); what they mean for a replay is decided here.
 
 Findings (``code``, human ``text``):
 
@@ -23,22 +26,10 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-import numpy as np
+from autopilot.logs.streams import SENSOR_FIELDS, StreamMonitor, silences
+from autopilot.logs.tlog import packet_header
 
-__all__ = ["InputAudit", "KindStats", "audit_inputs", "SENSOR_FIELDS"]
-
-SENSOR_FIELDS = {
-    "ATTITUDE": ("roll", "pitch", "yaw", "rollspeed", "pitchspeed", "yawspeed"),
-    "ATTITUDE_QUATERNION": ("q1", "q2", "q3", "q4"),
-    "LOCAL_POSITION_NED": ("x", "y", "z", "vx", "vy", "vz"),
-    "HIGHRES_IMU": ("xgyro", "ygyro", "zgyro"),
-    "RAW_IMU": ("xgyro", "ygyro", "zgyro"),
-    "SCALED_IMU": ("xgyro", "ygyro", "zgyro"),
-    "SCALED_IMU2": ("xgyro", "ygyro", "zgyro"),
-    "SCALED_IMU3": ("xgyro", "ygyro", "zgyro"),
-    "SCALED_PRESSURE": ("press_abs",),
-}
-"""The fields that must not all be zero for a message kind to count as a live sensor."""
+__all__ = ["InputAudit", "audit_inputs"]
 
 LOG_GAP_S = 2.0  #: a silence this long in the whole log is a finding
 PARTIAL_GAP_PERIODS = 10.0  #: a gap this many median intervals long makes an input partial
@@ -46,30 +37,9 @@ PARTIAL_COVERAGE = 0.9  #: fraction of the log span an input must cover
 
 
 @dataclass
-class KindStats:
-    """One message kind from the vehicle: count, median interval, longest gap, span, all-zero."""
-
-    kind: str
-    count: int = 0
-    first_s: float = math.nan
-    last_s: float = math.nan
-    median_dt_s: float = math.nan
-    max_gap_s: float = math.nan
-    all_zero: bool = False
-
-    @property
-    def rate_hz(self) -> float:
-        return 1.0 / self.median_dt_s if self.median_dt_s > 0 else math.nan
-
-    def as_dict(self) -> dict:
-        d = dict(vars(self))
-        d["rate_hz"] = self.rate_hz
-        return {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in d.items()}
-
-
-@dataclass
 class InputAudit:
-    """The audit of one log (see the module docstring)."""
+    """The audit of one log (see the module docstring); ``kinds``: message kind →
+    :class:`autopilot.logs.streams.KindStats` of the vehicle's inputs."""
 
     span_s: float
     packets: int
@@ -91,24 +61,6 @@ class InputAudit:
                 "findings": self.findings}
 
 
-def _stats(kind: str, times: list[float], zero_flags: list[bool]) -> KindStats:
-    t = np.asarray(times, float)
-    s = KindStats(kind, count=int(t.size))
-    if t.size:
-        s.first_s, s.last_s = float(t[0]), float(t[-1])
-        s.all_zero = bool(all(zero_flags))
-    if t.size >= 2:
-        d = np.diff(t)
-        s.median_dt_s = float(np.median(d))
-        s.max_gap_s = float(d.max())
-    return s
-
-
-def _zero(msg, kind: str) -> bool:
-    names = SENSOR_FIELDS.get(kind)
-    return names is not None and all(getattr(msg, n, 0) == 0 for n in names)
-
-
 def audit_inputs(entries, *, groups: dict, required: tuple, vehicle: tuple[int, int] = (1, 1),
                  rate_hz: float = 100.0, stale_periods: float = 1.5) -> InputAudit:
     """Audit decoded log entries.
@@ -122,48 +74,36 @@ def audit_inputs(entries, *, groups: dict, required: tuple, vehicle: tuple[int, 
     rate_hz, stale_periods : the loop's rate and default staleness (for the staleness limits).
     """
     wanted = {k for kinds in groups.values() for k in kinds}
-    times: dict[str, list[float]] = {}
-    zeros: dict[str, list[bool]] = {}
+    streams = StreamMonitor()  # the vehicle's messages (rates, gaps, all-zero sensors, lost sequence numbers)
+    arrivals: list[float] = []  # every packet's time, decoded or not (silences of the whole log)
     by_source: dict[str, int] = {}
     packets = undecodable = v1 = 0
-    last_seq: int | None = None
-    lost = 0
     boot_prev: float | None = None
     reboots: list[float] = []
-    gaps: list[tuple[float, float]] = []
-    t_first = t_last = None
     for t, m, packet in entries:
         packets += 1
-        if t_last is not None and t - t_last > LOG_GAP_S:
-            gaps.append((t_last, t))
-        t_first = t if t_first is None else t_first
-        t_last = t if t_last is None else max(t_last, t)
+        arrivals.append(t)
         if m is None:
             undecodable += 1
             continue
         src = (m.get_srcSystem(), m.get_srcComponent())
         key = f"{src[0]}/{src[1]}"
         by_source[key] = by_source.get(key, 0) + 1
-        if packet[:1] == b"\xfe":
+        if packet_header(packet).version == 1:
             v1 += 1
         if src != vehicle:
             continue
-        seq = m.get_seq()
-        if last_seq is not None:
-            lost += (seq - last_seq - 1) % 256
-        last_seq = seq
-        kind = m.get_type()
-        if kind == "ATTITUDE":
+        streams.take(t, m)
+        if m.get_type() == "ATTITUDE":
             boot = m.time_boot_ms * 1e-3
             if boot_prev is not None and boot < boot_prev - 1.0:
                 reboots.append(t)
             boot_prev = boot
-        if kind in wanted:
-            times.setdefault(kind, []).append(t)
-            zeros.setdefault(kind, []).append(_zero(m, kind))
-    t0 = t_first if t_first is not None else 0.0
-    span = (t_last - t0) if t_last is not None else 0.0
-    kinds = {k: _stats(k, [x - t0 for x in ts], zeros[k]) for k, ts in times.items()}
+    t0 = arrivals[0] if arrivals else 0.0
+    span = (max(arrivals) - t0) if arrivals else 0.0
+    gaps = silences(arrivals, LOG_GAP_S)
+    lost = streams.lost.get(vehicle, 0)
+    kinds = {k: streams.stats(k, t0) for k in streams.times if k in wanted}
     dead = sorted(k for k, s in kinds.items() if s.all_zero)
     findings: list[dict] = []
     group_info: dict = {}

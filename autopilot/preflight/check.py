@@ -24,12 +24,12 @@ import json
 import math
 import struct
 import time
-from collections import defaultdict
 from dataclasses import dataclass, field
 from typing import Callable
 
 from auv.wire import mavlink as codec
 from auv.wire.mavlink import MSG_ID, mavlink2
+from autopilot.logs.streams import StreamMonitor
 from autopilot.loop.settings import GROUPS, REQUIRED, STREAMS
 from autopilot.routes.registry import make_route
 from autopilot.routes.base import ERROR, INFO, OK, UNSAFE, WARN, CheckContext, Finding
@@ -45,6 +45,8 @@ _AUTOPILOT = {mavlink2.MAV_AUTOPILOT_ARDUPILOTMEGA: "ArduPilot", mavlink2.MAV_AU
 _TYPES = {mavlink2.MAV_TYPE_SUBMARINE: "submarine", mavlink2.MAV_TYPE_GCS: "ground station",
           mavlink2.MAV_TYPE_ONBOARD_CONTROLLER: "onboard controller"}
 _FW_TYPE = {0: "dev", 64: "alpha", 128: "beta", 192: "rc", 255: "official"}
+_REPLIES = ("PARAM_VALUE", "COMMAND_ACK", "AUTOPILOT_VERSION", "STATUSTEXT")
+"""Messages the vehicle sends in answer to our requests (or once), not as streams: no rate is reported for them."""
 
 
 def firmware_version(flight_sw_version: int) -> str:
@@ -134,11 +136,12 @@ def _fmt(v) -> str:
 
 
 class _Listener:
-    """Message times per type from the vehicle, heartbeats, other systems, parameters."""
+    """What the vehicle's system sends (its streams: :class:`~autopilot.logs.streams.StreamMonitor`, any
+    component), its heartbeats, version, parameters and status texts, and the other systems on the link."""
 
     def __init__(self, vehicle_system: int, vehicle_component: int):
         self.vs, self.vc = vehicle_system, vehicle_component
-        self.times: dict[str, list[float]] = defaultdict(list)
+        self.streams = StreamMonitor()
         self.heartbeats: list[float] = []
         self.hb = None
         self.others: dict[int, str] = {}
@@ -153,7 +156,7 @@ class _Listener:
             if kind == "HEARTBEAT":
                 self.others[src] = _TYPES.get(m.type, f"type {m.type}")
             return
-        self.times[kind].append(t)
+        self.streams.take(t, m)
         if kind == "HEARTBEAT" and m.get_srcComponent() == self.vc:
             self.heartbeats.append(t)
             self.hb = m
@@ -166,10 +169,8 @@ class _Listener:
             self.statustext.append(m.text if isinstance(m.text, str) else m.text.decode(errors="replace"))
 
     def rates(self, t0: float, t1: float) -> dict[str, float]:
-        span = max(t1 - t0, 1e-6)
-        return {k: sum(t0 <= x <= t1 for x in ts) / span for k, ts in self.times.items()
-                if k not in ("PARAM_VALUE", "COMMAND_ACK", "AUTOPILOT_VERSION", "STATUSTEXT")
-                and any(t0 <= x <= t1 for x in ts)}
+        """Stream → rate (Hz) in the window ``[t0, t1]`` (s), replies left out."""
+        return self.streams.rates(t0, t1, exclude=_REPLIES)
 
 
 def _param_value(value: float, ptype: int, bytewise: bool) -> float:
@@ -285,7 +286,7 @@ def run_check(link, route, rate_hz: float, listen_s: float = 2.0, request: bool 
                                                   "--rate / higher --stale-periods)"))
         else:
             F.append(Finding(OK, f"input {g}", f"{best[0]} at {best[1]:.1f} Hz"))
-    rep.local_position = "LOCAL_POSITION_NED" in L.times
+    rep.local_position = "LOCAL_POSITION_NED" in L.streams.times
     if not rep.local_position:
         F.append(Finding(ERROR, "LOCAL_POSITION_NED", "never received: the vehicle needs a position source "
                                                       "(DVL, USBL, visual odometry) and an EKF origin"))
