@@ -10,8 +10,12 @@ notes in :mod:`autopilot.routes` (the full list: :mod:`hil_plant.firmware.person
 * the outputs by ``SERVOn_FUNCTION`` (RC passthrough 51–66 and 1, DO_SET_SERVO
   values on 0, neutral motors 33–40) and MAV_CMD_DO_SET_SERVO;
 * thrusters.lua (``SCR_ENABLE = 1``): MAV_CMD_USER_1 of route ``ardusub-lua``
-  with the script's checks, clamp and per-output ``NNT_TIMEOUT``, and its
-  NAMED_VALUE_FLOAT NNT_RX at 1 Hz.
+  with the script's checks, clamp and per-output ``NNT_TIMEOUT``, its release of
+  the outputs on a disarm (``NNT_ARMREQ = 1``), and its NAMED_VALUE_FLOAT NNT_RX
+  at 1 Hz. The script itself runs against this emulation in
+  ``tests/test_lua_script.py``; what the emulation leaves out: the script handles
+  a command at its next run (every 5 ms), not when it arrives, and its receive
+  queue holds 10 messages (a burst of more within one run loses the newest).
 
 Also ArduSub's version (AUTOPILOT_VERSION) and default stream rates, which
 :class:`~hil_plant.firmware.personalities.PersonalityLink` uses.
@@ -24,11 +28,13 @@ from auv.wire import mavlink as codec
 from auv.wire.mavlink import mavlink2
 from hil_plant.firmware.base import PWM_NEUTRAL, _Firmware
 
-__all__ = ["ArduSubFirmware", "UINT16_MAX", "LUA_COMMAND", "RCIN_DEADZONE_US", "ARDUSUB_VERSION",
-           "ARDUSUB_STREAM_HZ"]
+__all__ = ["ArduSubFirmware", "UINT16_MAX", "LUA_COMMAND", "LUA_CHMASK_MAX", "LUA_LAYOUT_MAX", "RCIN_DEADZONE_US",
+           "ARDUSUB_VERSION", "ARDUSUB_STREAM_HZ"]
 
 UINT16_MAX = 65535
 LUA_COMMAND = mavlink2.MAV_CMD_USER_1
+LUA_CHMASK_MAX = 0xFFFF  #: NNT_CHMASK: 16 outputs
+LUA_LAYOUT_MAX = 0xFFFFFF  #: param7: six 4-bit slots
 RCIN_DEADZONE_US = 10  #: RC change that releases a DO_SET_SERVO value on a passthrough output
 ARDUSUB_VERSION = (4, 5, 7)
 ARDUSUB_STREAM_HZ = {"ATTITUDE": 10.0, "LOCAL_POSITION_NED": 3.0, "RAW_IMU": 2.0, "SCALED_PRESSURE": 2.0,
@@ -47,7 +53,7 @@ class ArduSubFirmware(_Firmware):
         self.pilot_failsafe = False
         self.servo_value: dict[int, int] = {}  # DO_SET_SERVO values by output channel
         self.ign_small: dict[int, int] = {}  # output → RC value when DO_SET_SERVO took it over
-        self.lua: dict[int, tuple[int, float]] = {}  # output → (pwm, expiry s)
+        self.lua: dict[int, tuple[int, float, int]] = {}  # output → (pwm µs, set at s, NNT_TIMEOUT ms)
         self.lua_applied = 0
         self._next_report_s = self.boot_s + 1.0
 
@@ -142,25 +148,44 @@ class ArduSubFirmware(_Firmware):
 
     def _lua(self, m, now_s: float) -> None:
         p = self.p
-        if p("NNT_ENABLE") != 1 or m.get_srcSystem() != int(p("NNT_SYSID", 255)):
+        if p("NNT_ENABLE") != 1 or m.get_srcSystem() != p("NNT_SYSID", 255):
             self.count("lua_ignored")
             return
         if p("NNT_ARMREQ") == 1 and not self.armed:
             self.count("lua_ignored_disarmed")
             return
-        timeout_ms = math.floor(p("NNT_TIMEOUT", 0))
-        if timeout_ms <= 0 or not math.isfinite(m.param7):
+        timeout, mask, layout = p("NNT_TIMEOUT", 0), p("NNT_CHMASK", 0), m.param7
+        if not (1 <= timeout < UINT16_MAX + 1 and 0 <= mask < LUA_CHMASK_MAX + 1):
             self.count("lua_ignored")
             return
-        packed, mask = int(math.floor(m.param7 + 0.5)), int(math.floor(p("NNT_CHMASK", 0)))
+        if not (math.isfinite(layout) and layout == int(layout) and 0 <= layout <= LUA_LAYOUT_MAX):
+            self.count("lua_ignored")
+            return
+        timeout_ms, mask, packed = math.floor(timeout), math.floor(mask), int(layout)
         for i, pwm in enumerate((m.param1, m.param2, m.param3, m.param4, m.param5, m.param6)):
-            if not math.isfinite(pwm):
+            if not math.isfinite(pwm):  # NaN: slot unused; ±inf: not a PWM, unused too
                 continue
             ch = ((packed >> (4 * i)) & 0xF) + 1
             if (mask >> (ch - 1)) & 1:
-                self.lua[ch] = (int(math.floor(max(1100.0, min(1900.0, pwm)) + 0.5)), now_s + timeout_ms / 1000.0)
+                self.lua[ch] = (int(math.floor(max(1100.0, min(1900.0, pwm)) + 0.5)), now_s, timeout_ms)
                 self.driven = True
         self.lua_applied += 1
+
+    def _lua_pwm(self, ch: int, now_s: float) -> int | None:
+        """thrusters.lua's PWM on output ``ch`` at ``now_s``, None once its override has ended.
+
+        The override holds while less than NNT_TIMEOUT has passed (elapsed time rounded to the µs, so that
+        a clock in float seconds ends it on the same loop as the vehicle's loop count does), and ends at
+        once on a disarm when NNT_ARMREQ = 1.
+        """
+        lua = self.lua.get(ch)
+        if lua is None:
+            return None
+        if self.p("NNT_ARMREQ") == 1 and not self.armed:
+            self.lua.clear()  # the script releases every output it drives
+            return None
+        pwm, set_s, timeout_ms = lua
+        return pwm if round((now_s - set_s) * 1e6) < timeout_ms * 1000 else None
 
     # ------------------------------------------------------------ time and outputs
 
@@ -195,9 +220,9 @@ class ArduSubFirmware(_Firmware):
         return None
 
     def pwm_of(self, ch: int, now_s: float) -> int:
-        lua = self.lua.get(ch)
-        if lua is not None and now_s < lua[1]:
-            return lua[0]
+        lua = self._lua_pwm(ch, now_s)
+        if lua is not None:
+            return lua
         rc = self._rc_of_output(ch)
         if rc is not None:
             v = self.rc_in[rc]

@@ -17,9 +17,16 @@
 -- Each accepted slot drives its output with set_output_pwm_chan_timeout(ch - 1, pwm,
 -- NNT_TIMEOUT): when the commands stop, the output returns to its own function
 -- (SERVOn_FUNCTION) after NNT_TIMEOUT ms. A command is used only if it comes from
--- system NNT_SYSID, NNT_ENABLE = 1, the vehicle is armed (when NNT_ARMREQ = 1), and
--- only for outputs in NNT_CHMASK; PWM is clamped to 1100..1900 us.
+-- system NNT_SYSID, NNT_ENABLE = 1, the vehicle is armed (when NNT_ARMREQ = 1),
+-- NNT_TIMEOUT is 1..65535 ms, NNT_CHMASK 0..65535 and param7 an integer 0..16^6 - 1;
+-- a slot is used only if its PWM is finite (NaN or +-inf: unused) and its output is
+-- in NNT_CHMASK; PWM is clamped to 1100..1900 us. With NNT_ARMREQ = 1 a disarm
+-- releases every output at once (back to its function), not after NNT_TIMEOUT.
 -- Once a second the script sends NAMED_VALUE_FLOAT "NNT_RX" = commands applied.
+--
+-- Every check comes before the arithmetic it guards: in Lua a number without an
+-- integer representation in a shift, or an argument outside the binding's uint16,
+-- is an error, and an error stops the script until the next reboot.
 --
 -- The same semantics are emulated by hil_plant/firmware/ardusub.py (personality ardusub)
 -- and checked by autopilot check --output ardusub-lua.
@@ -33,6 +40,10 @@ msg_map[COMMAND_LONG_ID] = "COMMAND_LONG"
 local MAV_CMD_USER_1 = 31010
 local PWM_MIN = 1100
 local PWM_MAX = 1900
+local PWM_NEUTRAL = 1500
+local UINT16_MAX = 65535 -- the binding's limit for the timeout (ms)
+local CHMASK_MAX = 0xFFFF -- 16 outputs
+local LAYOUT_MAX = 0xFFFFFF -- six 4-bit slots
 local RUN_INTERVAL_MS = 5
 local MAX_PER_RUN = 10
 
@@ -51,12 +62,17 @@ local NNT_SYSID = Parameter("NNT_SYSID")
 local NNT_CHMASK = Parameter("NNT_CHMASK")
 local NNT_ARMREQ = Parameter("NNT_ARMREQ")
 
-mavlink:init(1, MAX_PER_RUN)
+mavlink:init(MAX_PER_RUN, 1) -- (queue length, number of message ids): the binding's order
 mavlink:register_rx_msgid(COMMAND_LONG_ID)
 mavlink:block_command(MAV_CMD_USER_1) -- ours: no "unsupported" ack from the firmware
 
 local applied = 0
 local last_report_ms = 0
+local held = {} -- outputs driven since the last release (channel, 1-based)
+
+local function finite(x)
+  return x == x and x ~= math.huge and x ~= -math.huge
+end
 
 local function apply(cmd)
   if NNT_ENABLE:get() ~= 1 then
@@ -68,27 +84,44 @@ local function apply(cmd)
   if NNT_ARMREQ:get() == 1 and not arming:is_armed() then
     return
   end
-  local timeout_ms = math.floor(NNT_TIMEOUT:get())
-  if timeout_ms <= 0 or cmd.param7 ~= cmd.param7 then
+  local timeout = NNT_TIMEOUT:get()
+  local mask = NNT_CHMASK:get()
+  local packed = math.tointeger(cmd.param7) -- nil for NaN, +-inf and a fraction
+  if not (timeout >= 1 and timeout < UINT16_MAX + 1 and mask >= 0 and mask < CHMASK_MAX + 1) then
     return
   end
-  local packed = math.floor(cmd.param7 + 0.5)
-  local mask = math.floor(NNT_CHMASK:get())
+  if packed == nil or packed < 0 or packed > LAYOUT_MAX then
+    return
+  end
+  local timeout_ms = math.floor(timeout)
+  mask = math.floor(mask)
   local pwms = {cmd.param1, cmd.param2, cmd.param3, cmd.param4, cmd.param5, cmd.param6}
   for i = 1, 6 do
     local pwm = pwms[i]
-    if pwm == pwm then -- NaN: slot unused
+    if finite(pwm) then -- NaN: slot unused; +-inf: not a PWM, unused too
       local ch = ((packed >> (4 * (i - 1))) & 0xF) + 1
       if ((mask >> (ch - 1)) & 1) == 1 then
         pwm = math.floor(math.max(PWM_MIN, math.min(PWM_MAX, pwm)) + 0.5)
         SRV_Channels:set_output_pwm_chan_timeout(ch - 1, pwm, timeout_ms)
+        held[ch] = true
       end
     end
   end
   applied = applied + 1
 end
 
+-- a timeout of 0 ends the override at the next main loop; neutral for the one loop in between
+local function release()
+  for ch in pairs(held) do
+    SRV_Channels:set_output_pwm_chan_timeout(ch - 1, PWM_NEUTRAL, 0)
+  end
+  held = {}
+end
+
 function update()
+  if NNT_ARMREQ:get() == 1 and not arming:is_armed() and next(held) ~= nil then
+    release()
+  end
   for _ = 1, MAX_PER_RUN do -- drain the queue in arrival order: the newest command wins
     local msg, _chan = mavlink:receive_chan()
     if msg == nil then
