@@ -21,14 +21,16 @@
 -- NNT_TIMEOUT is 1..65535 ms, NNT_CHMASK 0..65535 and param7 an integer 0..16^6 - 1;
 -- a slot is used only if its PWM is finite (NaN or +-inf: unused) and its output is
 -- in NNT_CHMASK; PWM is clamped to 1100..1900 us. With NNT_ARMREQ = 1 a disarm
--- releases every output at once (back to its function), not after NNT_TIMEOUT.
+-- releases every output at the next run (5 ms; back to its function), not after
+-- NNT_TIMEOUT.
 -- Once a second the script sends NAMED_VALUE_FLOAT "NNT_RX" = commands applied.
 --
 -- Every check comes before the arithmetic it guards: in Lua a number without an
 -- integer representation in a shift, or an argument outside the binding's uint16,
 -- is an error, and an error stops the script until the next reboot.
 --
--- The same semantics are emulated by hil_plant/firmware/ardusub.py (personality ardusub)
+-- The same semantics are emulated by hil_plant/firmware/ardusub.py (personality ardusub),
+-- tests/test_lua_script.py runs this script against it,
 -- and checked by autopilot check --output ardusub-lua.
 
 local mavlink_msgs = require("MAVLink/mavlink_msgs")
