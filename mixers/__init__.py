@@ -6,5 +6,7 @@ Depends on numpy and the standard library only. Frames: body FRD, SI units.
   ``[[thrusters]]`` tables, and the effectiveness matrix derived from geometry.
 * :mod:`mixers.allocation`: :class:`Allocator`, controlled wrench [X, Z, K, M, N]
   → thrust per thruster within asymmetric limits, with depth/attitude priority.
-* :mod:`mixers.curves`: thrust ↔ normalised / PWM µs / DroneCAN raw conversions.
+* :mod:`mixers.curves`: thrust ↔ normalised / PWM µs / DroneCAN raw conversions, and
+  the wire conventions themselves (normalised ↔ PWM µs ↔ DroneCAN raw), which the
+  routes, the CAN output and the plant's ESC ends call.
 """

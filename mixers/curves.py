@@ -1,11 +1,19 @@
 """Thrust curves: newtons ↔ wire units (normalised, PWM µs, DroneCAN raw).
 
-Wire conventions (shared by every curve):
+Wire conventions (shared by every curve, and by the routes, the CAN output and the
+plant's ESC ends: each is a function here, written once):
 
 * normalised command ``u`` in [-1, 1], 0 = stop;
-* PWM ``pwm_us = 1500 + 400 u`` (1100–1900 µs, 1500 µs = stop);
+* PWM ``pwm_us = 1500 + 400 u`` (1100–1900 µs, 1500 µs = stop):
+  :func:`normalised_to_pwm_us`, :func:`pwm_us_to_normalised`, and
+  :func:`rounded_pwm_us` for the integer microseconds a PWM wire carries;
 * DroneCAN ``esc.RawCommand`` value ``raw = rint(8191 u)`` in [-8191, 8191]
-  (reversible ESC, 0 = stop). ``numpy.rint`` rounds halves to even.
+  (reversible ESC, 0 = stop): :func:`normalised_to_dronecan_raw`,
+  :func:`dronecan_raw_to_normalised`. ``numpy.rint`` rounds halves to even.
+
+Per thruster: :func:`curve_of` builds a thruster's curve from its record, and
+:func:`curve_groups` groups the thrusters that share a curve and limits, so that a
+vehicle's command is converted with one call per group.
 
 Curves:
 
@@ -41,6 +49,9 @@ table's range, ``u`` to [-1, 1], raw to [-8191, 8191]. Non-finite inputs map to 
 
 All conversions accept a scalar (returning a Python ``float``/``int``) or an array
 (returning an array of the same shape).
+
+The shipped tables are found through :func:`table_path` (the plant's ESC emulation
+reads their rpm and current columns from there too).
 """
 
 from __future__ import annotations
@@ -48,8 +59,9 @@ from __future__ import annotations
 import csv
 import math
 from abc import ABC, abstractmethod
+from collections.abc import Callable, Iterable
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -63,11 +75,21 @@ __all__ = [
     "PWM_MAX_US",
     "PWM_MIN_US",
     "PWM_NEUTRAL_US",
+    "TABLE_CURVE_NAMES",
     "CurveError",
+    "CurveGroup",
     "LinearCurve",
     "TableCurve",
     "ThrustCurve",
+    "curve_groups",
+    "curve_of",
+    "dronecan_raw_to_normalised",
     "get_curve",
+    "normalised_to_dronecan_raw",
+    "normalised_to_pwm_us",
+    "pwm_us_to_normalised",
+    "rounded_pwm_us",
+    "table_path",
 ]
 
 PWM_NEUTRAL_US: float = 1500.0  #: stop, µs
@@ -88,8 +110,10 @@ POOLED_SLOPE_N: float = 1e-6
 _DATA_DIR = Path(__file__).resolve().parent / "data"
 _TABLE_FILES: dict[str, str] = {"t200_12v": "t200_12V.csv", "t200_16v": "t200_16V.csv"}
 
+#: The measured curves (a table in ``mixers/data/`` each, see :func:`table_path`).
+TABLE_CURVE_NAMES: tuple[str, ...] = tuple(_TABLE_FILES)
 #: Every name :func:`get_curve` knows.
-CURVE_NAMES: tuple[str, ...] = ("linear", *_TABLE_FILES)
+CURVE_NAMES: tuple[str, ...] = ("linear", *TABLE_CURVE_NAMES)
 
 
 class CurveError(ValueError):
@@ -102,6 +126,52 @@ def _finite_or(values: np.ndarray, fill: float) -> np.ndarray:
 
 def _shape_like(result: np.ndarray, scalar: bool, kind: type = float) -> Any:
     return kind(result) if scalar else result
+
+
+# ------------------------------------------------------------------------------ wire conventions
+
+def normalised_to_pwm_us(u: ArrayLike) -> Any:
+    """Normalised command → PWM pulse width, µs (float, not rounded): ``1500 + 400 u``.
+
+    Not clamped: ``u`` outside [-1, 1] gives a width outside 1100–1900 µs
+    (:func:`rounded_pwm_us` clamps what goes on a wire). Non-finite → 1500 µs (stop).
+    """
+    value = np.asarray(u, dtype=float)
+    return _shape_like(PWM_NEUTRAL_US + PWM_HALF_RANGE_US * _finite_or(value, 0.0), value.ndim == 0)
+
+
+def pwm_us_to_normalised(pwm_us: ArrayLike) -> Any:
+    """PWM pulse width (µs) → normalised command ``(pwm_us − 1500) / 400``.
+
+    Not clamped: a firmware output beyond 1100–1900 µs gives ``|u| > 1`` (every curve
+    clamps ``u`` to [-1, 1] when it turns it into thrust). Non-finite → 0 (stop).
+    """
+    value = np.asarray(pwm_us, dtype=float)
+    return _shape_like((_finite_or(value, PWM_NEUTRAL_US) - PWM_NEUTRAL_US) / PWM_HALF_RANGE_US,
+                       value.ndim == 0)
+
+
+def rounded_pwm_us(pwm_us: ArrayLike) -> Any:
+    """PWM pulse width (µs) → the integer µs a PWM wire carries: rounded (halves to even),
+    clamped to [1100, 1900]; non-finite → 1500 (stop)."""
+    value = np.asarray(pwm_us, dtype=float)
+    pwm = np.clip(np.rint(_finite_or(value, PWM_NEUTRAL_US)), PWM_MIN_US, PWM_MAX_US).astype(int)
+    return _shape_like(pwm, value.ndim == 0, int)
+
+
+def normalised_to_dronecan_raw(u: ArrayLike) -> Any:
+    """Normalised command → DroneCAN ``esc.RawCommand`` value ``rint(8191 u)``, int in
+    [-8191, 8191] (clamped; int32 for an array); non-finite → 0 (stop)."""
+    value = np.asarray(u, dtype=float)
+    raw = np.clip(np.rint(DRONECAN_RAW_MAX * _finite_or(value, 0.0)), -DRONECAN_RAW_MAX, DRONECAN_RAW_MAX)
+    return _shape_like(raw.astype(np.int32), value.ndim == 0, int)
+
+
+def dronecan_raw_to_normalised(raw: ArrayLike) -> Any:
+    """DroneCAN ``esc.RawCommand`` value → normalised command ``raw / 8191``, clamped to
+    [-1, 1] (the DSDL admits −8192); non-finite → 0."""
+    value = np.asarray(raw, dtype=float)
+    return _shape_like(np.clip(_finite_or(value, 0.0) / DRONECAN_RAW_MAX, -1.0, 1.0), value.ndim == 0)
 
 
 class ThrustCurve(ABC):
@@ -138,30 +208,37 @@ class ThrustCurve(ABC):
 
     def thrust_to_pwm_us(self, thrust_N: ArrayLike) -> Any:
         """Thrust (N) → PWM pulse width, µs in [1100, 1900] (float; rounding is the adapter's)."""
-        u = np.asarray(self.thrust_to_normalised(thrust_N), dtype=float)
-        return _shape_like(PWM_NEUTRAL_US + PWM_HALF_RANGE_US * u, u.ndim == 0)
+        return normalised_to_pwm_us(self.thrust_to_normalised(thrust_N))
 
     def pwm_us_to_thrust(self, pwm_us: ArrayLike) -> Any:
         """PWM pulse width (µs, clamped to [1100, 1900]) → thrust, N."""
-        pwm = np.asarray(pwm_us, dtype=float)
-        u = (_finite_or(pwm, PWM_NEUTRAL_US) - PWM_NEUTRAL_US) / PWM_HALF_RANGE_US
-        return self.normalised_to_thrust(u if pwm.ndim else float(u))
+        return self.normalised_to_thrust(pwm_us_to_normalised(pwm_us))
 
     def thrust_to_dronecan_raw(self, thrust_N: ArrayLike) -> Any:
         """Thrust (N) → DroneCAN ``esc.RawCommand`` value, int in [-8191, 8191], 0 = stop."""
-        u = np.asarray(self.thrust_to_normalised(thrust_N), dtype=float)
-        raw = np.clip(np.rint(DRONECAN_RAW_MAX * u), -DRONECAN_RAW_MAX, DRONECAN_RAW_MAX).astype(np.int32)
-        return _shape_like(raw, u.ndim == 0, int)
+        return normalised_to_dronecan_raw(self.thrust_to_normalised(thrust_N))
 
     def dronecan_raw_to_thrust(self, raw: ArrayLike) -> Any:
         """DroneCAN raw value (clamped to [-8191, 8191]) → thrust, N."""
-        value = np.asarray(raw, dtype=float)
-        u = _finite_or(value, 0.0) / DRONECAN_RAW_MAX
-        return self.normalised_to_thrust(u if value.ndim else float(u))
+        return self.normalised_to_thrust(dronecan_raw_to_normalised(raw))
+
+
+def _elementwise(convert: Callable[[float], float], values: ArrayLike) -> Any:
+    """``convert`` applied to each element of ``values`` (a float for a scalar, else an array of its shape)."""
+    if type(values) is float:  # the common scalar, without numpy
+        return convert(values)
+    value = np.asarray(values, dtype=float)
+    if value.ndim == 0:
+        return convert(float(value))
+    return np.array([convert(v) for v in value.ravel().tolist()], dtype=float).reshape(value.shape)
 
 
 class LinearCurve(ThrustCurve):
     """Normalised command proportional to thrust, with asymmetric limits.
+
+    The conversions run on Python floats, element by element: the loop and the plant
+    convert a handful of thrusters every period, where numpy's per-call overhead costs
+    several times the arithmetic.
 
     Parameters
     ----------
@@ -175,16 +252,24 @@ class LinearCurve(ThrustCurve):
         self.max_forward_N = float(max_forward_N)
         self.max_reverse_N = float(max_reverse_N)
 
+    def _normalised_of(self, thrust_N: float) -> float:
+        """One thrust (N): non-finite → 0, clamped to the limits, divided by the limit on its side."""
+        fwd, rev = self.max_forward_N, self.max_reverse_N
+        c = thrust_N if math.isfinite(thrust_N) else 0.0
+        c = -rev if c < -rev else (fwd if c > fwd else c)
+        return c / fwd if c >= 0.0 else c / rev
+
+    def _thrust_of(self, u: float) -> float:
+        """One normalised command: non-finite → 0, clamped to [-1, 1], times the limit on its side (N)."""
+        c = u if math.isfinite(u) else 0.0
+        c = -1.0 if c < -1.0 else (1.0 if c > 1.0 else c)
+        return c * self.max_forward_N if c >= 0.0 else c * self.max_reverse_N
+
     def thrust_to_normalised(self, thrust_N: ArrayLike) -> Any:
-        thrust, scalar = self._clamp_thrust(thrust_N)
-        u = np.where(thrust >= 0.0, thrust / self.max_forward_N, thrust / self.max_reverse_N)
-        return _shape_like(u, scalar)
+        return _elementwise(self._normalised_of, thrust_N)
 
     def normalised_to_thrust(self, u: ArrayLike) -> Any:
-        value = np.asarray(u, dtype=float)
-        clipped = np.clip(_finite_or(value, 0.0), -1.0, 1.0)
-        thrust = np.where(clipped >= 0.0, clipped * self.max_forward_N, clipped * self.max_reverse_N)
-        return _shape_like(thrust, value.ndim == 0)
+        return _elementwise(self._thrust_of, u)
 
 
 class TableCurve(ThrustCurve):
@@ -248,15 +333,12 @@ class TableCurve(ThrustCurve):
         return _shape_like(np.interp(pwm, self.fit_pwm_us, self.fit_thrust_N), value.ndim == 0)
 
     def thrust_to_normalised(self, thrust_N: ArrayLike) -> Any:
-        pwm = np.asarray(self.thrust_to_pwm_us(thrust_N), dtype=float)
-        u = np.clip((pwm - PWM_NEUTRAL_US) / PWM_HALF_RANGE_US, -1.0, 1.0)
-        return _shape_like(u, pwm.ndim == 0)
+        u = np.asarray(pwm_us_to_normalised(self.thrust_to_pwm_us(thrust_N)), dtype=float)
+        return _shape_like(np.clip(u, -1.0, 1.0), u.ndim == 0)
 
     def normalised_to_thrust(self, u: ArrayLike) -> Any:
-        value = np.asarray(u, dtype=float)
-        clipped = np.clip(_finite_or(value, 0.0), -1.0, 1.0)
-        return self.pwm_us_to_thrust(PWM_NEUTRAL_US + PWM_HALF_RANGE_US * clipped if value.ndim
-                                     else float(PWM_NEUTRAL_US + PWM_HALF_RANGE_US * clipped))
+        clipped = np.clip(_finite_or(np.asarray(u, dtype=float), 0.0), -1.0, 1.0)
+        return self.pwm_us_to_thrust(normalised_to_pwm_us(clipped))
 
     @classmethod
     def from_csv(cls, name: str, path: Path, **limits: float | None) -> TableCurve:
@@ -327,6 +409,14 @@ def _monotone_fit(name: str, pwm: np.ndarray, thrust: np.ndarray) -> tuple[np.nd
     return pwm.copy(), fit, lo, hi
 
 
+def table_path(name: str) -> Path:
+    """The shipped table of measured curve ``name`` (one of :data:`TABLE_CURVE_NAMES`):
+    a CSV in ``mixers/data/``, columns described in its README."""
+    if name not in _TABLE_FILES:
+        raise CurveError(f"{name!r} is not a measured curve; measured curves: {', '.join(TABLE_CURVE_NAMES)}")
+    return _DATA_DIR / _TABLE_FILES[name]
+
+
 def get_curve(name: str, *, max_forward_N: float | None = None,
               max_reverse_N: float | None = None) -> ThrustCurve:
     """Build the thrust curve called ``name``.
@@ -348,6 +438,38 @@ def get_curve(name: str, *, max_forward_N: float | None = None,
     if name == "linear":
         return LinearCurve(max_forward_N, max_reverse_N)  # type: ignore[arg-type]
     if name in _TABLE_FILES:
-        return TableCurve.from_csv(name, _DATA_DIR / _TABLE_FILES[name],
-                                   max_forward_N=max_forward_N, max_reverse_N=max_reverse_N)
+        return TableCurve.from_csv(name, table_path(name), max_forward_N=max_forward_N, max_reverse_N=max_reverse_N)
     raise CurveError(f"unknown thrust curve {name!r}; known curves: {', '.join(CURVE_NAMES)}")
+
+
+def curve_of(thruster: Any) -> ThrustCurve:
+    """The curve of one thruster record (:class:`mixers.geometry.Thruster`: its ``curve`` name and limits)."""
+    return get_curve(thruster.curve, max_forward_N=thruster.max_forward_N, max_reverse_N=thruster.max_reverse_N)
+
+
+class CurveGroup(NamedTuple):
+    """Thrusters that share a curve and limits.
+
+    Attributes
+    ----------
+    curve : ThrustCurve
+    index : numpy.ndarray of int, shape (k,)
+        Their positions in the vehicle's thruster order.
+    """
+
+    curve: ThrustCurve
+    index: np.ndarray
+
+
+def curve_groups(thrusters: Iterable[Any]) -> list[CurveGroup]:
+    """The thrusters (:class:`mixers.geometry.Thruster` records) grouped by curve and limits, in
+    order of first appearance: a vehicle's command is converted with one call per group
+    (``u[g.index] = g.curve.thrust_to_normalised(thrust_N[g.index])``; the conversions are
+    element-wise, so the numbers are those of one call per thruster)."""
+    groups: dict[tuple, list[int]] = {}
+    first: dict[tuple, Any] = {}
+    for i, t in enumerate(thrusters):
+        key = (t.curve, t.max_forward_N, t.max_reverse_N)
+        groups.setdefault(key, []).append(i)
+        first.setdefault(key, t)
+    return [CurveGroup(curve_of(first[key]), np.array(index)) for key, index in groups.items()]
