@@ -62,9 +62,8 @@ from auv.wire.dronecan_esc import (
     parse_can_id,
 )
 from auv.wire.can_transport import CanLinkError, open_bus
+from mixers.curves import curve_groups, normalised_to_dronecan_raw
 from mixers.geometry import Thruster
-from mixers.curves import get_curve
-from mixers.curves import DRONECAN_RAW_MAX
 
 __all__ = ["DEFAULT_ESC_NODES", "CanOutputStats", "CanThrusterOutput", "EscTelemetry", "NodeTelemetry"]
 
@@ -115,18 +114,6 @@ class NodeTelemetry:
 
     status: NodeStatus
     rx_s: float
-
-
-def _curve_groups(thrusters: Sequence[Thruster]) -> list[tuple[object, np.ndarray, np.ndarray]]:
-    """Thrusters sharing a curve and limits: (curve, their positions in thruster order, their ESC indices)."""
-    groups: dict[tuple, list[int]] = {}
-    for j, t in enumerate(thrusters):
-        groups.setdefault((t.curve, t.max_forward_N, t.max_reverse_N), []).append(j)
-    out = []
-    for (name, fwd, rev), idx in groups.items():
-        curve = get_curve(name, max_forward_N=fwd, max_reverse_N=rev)
-        out.append((curve, np.array(idx), np.array([thrusters[j].esc_index for j in idx])))
-    return out
 
 
 def _transient(exc: BaseException) -> bool:
@@ -195,7 +182,8 @@ class CanThrusterOutput:
         self.esc_nodes: dict[int, NodeTelemetry] = {}  #: node id → newest NodeStatus
         self.last_raw = np.zeros(self.n_esc, dtype=np.int32)  #: the last RawCommand sent (ESC order)
         self._reopen = reopen
-        self._groups = _curve_groups(self.thrusters)
+        # Thrusters sharing a curve and limits: (curve, their positions in thruster order, their ESC indices).
+        self._groups = [(g.curve, g.index, self.esc_indices[g.index]) for g in curve_groups(self.thrusters)]
         self._tids = TransferIdCounter()
         self._rx = Reassembler([ESC_STATUS_DTID, NODE_STATUS_DTID])
         self._t0_s: float | None = None
@@ -267,19 +255,18 @@ class CanThrusterOutput:
 
     def send_normalised(self, u: ArrayLike, now_s: float) -> np.ndarray:
         """Send one RawCommand for normalised commands ``u`` (thruster order, [-1, 1]; the loop's wire
-        units, already through each thruster's curve): ``raw = rint(8191 u)``, non-finite → 0.
+        units, already through each thruster's curve): ``raw = rint(8191 u)``, non-finite → 0
+        (:func:`mixers.curves.normalised_to_dronecan_raw`).
 
         Same result as :meth:`send` with the thrust that ``u`` stands for. Raises as :meth:`send`.
         """
         a = np.asarray(u, dtype=float)
         if a.shape != (len(self.thrusters),):
             raise ValueError(f"u must have shape ({len(self.thrusters)},), got {a.shape}")
-        finite = np.isfinite(a)
-        if not finite.all():
+        if not np.isfinite(a).all():
             self.stats.nonfinite += 1
         raw = np.zeros(self.n_esc, dtype=np.int32)
-        raw[self.esc_indices] = np.clip(np.rint(DRONECAN_RAW_MAX * np.where(finite, a, 0.0)),
-                                        -DRONECAN_RAW_MAX, DRONECAN_RAW_MAX).astype(np.int32)
+        raw[self.esc_indices] = normalised_to_dronecan_raw(a)
         self._command(raw, now_s)
         return raw
 

@@ -1,21 +1,17 @@
-"""Thrust helpers of the loop: thrust (N) → wire units per curve group, and the thrust at a flying start."""
+"""Thrust helpers of the loop: the thrust at a flying start, and the curve groups the loop converts with."""
 from __future__ import annotations
 
 import numpy as np
 
+from mixers.curves import CurveGroup, curve_groups
 from mixers.geometry import effectiveness_matrix
-from mixers.curves import get_curve
 
 __all__ = ["hover_trim_N", "initial_thrust_of"]
 
 
-def _curve_groups(thrusters) -> list[tuple[object, np.ndarray]]:
-    """Thrusters that share a curve and limits, as ``(curve, indices)`` (one array call per group)."""
-    groups: dict[tuple, list[int]] = {}
-    for i, t in enumerate(thrusters):
-        groups.setdefault((t.curve, t.max_forward_N, t.max_reverse_N), []).append(i)
-    return [(get_curve(name, max_forward_N=fwd, max_reverse_N=rev), np.array(idx))
-            for (name, fwd, rev), idx in groups.items()]
+def _curve_groups(thrusters) -> list[CurveGroup]:
+    """:func:`mixers.curves.curve_groups`, under the name :mod:`autopilot.loop.runner` imports."""
+    return curve_groups(thrusters)
 
 
 def hover_trim_N(vehicle) -> np.ndarray:

@@ -39,10 +39,9 @@ from typing import ClassVar, Sequence
 import numpy as np
 
 from auv.wire.mavlink import encode_lockstep_sync
-from mixers.curves import get_curve
-from mixers.curves import PWM_HALF_RANGE_US, PWM_MAX_US, PWM_MIN_US, PWM_NEUTRAL_US
+from mixers.curves import curve_of, normalised_to_pwm_us, rounded_pwm_us
 
-__all__ = ["Route", "Finding", "CheckContext", "pwm_us_of", "ERROR", "UNSAFE", "WARN", "OK", "INFO"]
+__all__ = ["Route", "Finding", "CheckContext", "ERROR", "UNSAFE", "WARN", "OK", "INFO"]
 
 ERROR = "error"  #: the route cannot work: ``autopilot check`` exits non-zero
 UNSAFE = "unsafe"  #: it works, but a fault (link loss, a second pilot) is not bounded
@@ -75,12 +74,6 @@ class CheckContext:
 
     system_id: int
     autopilot: int | None = None
-
-
-def pwm_us_of(u: np.ndarray) -> np.ndarray:
-    """Normalised command → integer PWM (µs), ``1500 + 400 u`` rounded, clamped to 1100–1900."""
-    pwm = np.rint(PWM_NEUTRAL_US + PWM_HALF_RANGE_US * np.asarray(u, float))
-    return np.clip(pwm, PWM_MIN_US, PWM_MAX_US).astype(int)
 
 
 class Route(ABC):
@@ -118,7 +111,7 @@ class Route(ABC):
         self.thrust_scale = float(thrust_scale)
         lo, hi = [], []
         for t in thrusters:
-            c = get_curve(t.curve, max_forward_N=t.max_forward_N, max_reverse_N=t.max_reverse_N)
+            c = curve_of(t)
             hi.append(float(c.thrust_to_normalised(thrust_scale * t.max_forward_N)) if thrust_scale < 1 else 1.0)
             lo.append(float(c.thrust_to_normalised(-thrust_scale * t.max_reverse_N)) if thrust_scale < 1 else -1.0)
         self.u_lo, self.u_hi = np.array(lo), np.array(hi)
@@ -154,17 +147,19 @@ class Route(ABC):
         sigma-delta). Measured: the peak velocity error of paper-helix through ``ardusub-rc`` in
         lockstep goes from 1.4× the unquantised ``hil`` route to within 3 % of it. The residual
         stays within ±½ µs (it is not carried through a clamp), and neutral (``armed`` False)
-        resets it and sends exactly 1500.
+        resets it and sends exactly 1500. The conversions are :mod:`mixers.curves`'
+        (:func:`~mixers.curves.normalised_to_pwm_us`, :func:`~mixers.curves.rounded_pwm_us`);
+        the residual is the route's state.
         """
-        exact = PWM_NEUTRAL_US + PWM_HALF_RANGE_US * np.asarray(u, float)
+        exact = np.asarray(normalised_to_pwm_us(u), float)
         if not armed or self._pwm_residual is None:
             self._pwm_residual = np.zeros_like(exact)
         if not armed:
-            return pwm_us_of(u)
+            return rounded_pwm_us(exact)
         target = exact + self._pwm_residual
-        pwm = np.clip(np.rint(target), PWM_MIN_US, PWM_MAX_US)
+        pwm = rounded_pwm_us(target)
         self._pwm_residual = np.clip(target - pwm, -0.5, 0.5)
-        return pwm.astype(int)
+        return pwm
 
     def sync_count(self) -> int:
         """What the lockstep sync token carries (CAN: RawCommand transfers issued; else 0)."""

@@ -13,19 +13,21 @@ from typing import Callable
 import numpy as np
 
 from hil_plant.firmware.params import ParamTable
+from mixers.curves import PWM_NEUTRAL_US, pwm_us_to_normalised
 
 __all__ = ["PwmOutputs", "PWM_NEUTRAL"]
 
-PWM_NEUTRAL = 1500
+PWM_NEUTRAL = int(PWM_NEUTRAL_US)  #: stop, as the firmware's integer outputs carry it (µs)
 
 
 class PwmOutputs:
     """What the plant's ESCs see from a PWM personality: ``target()`` like :class:`~hil_plant.link.vehicle_link.EscInput`.
 
     ``pwm_of(channel, now_s)`` is the firmware's output; the normalised ESC command
-    is ``(pwm − 1500) / 400``. None until a thruster output first leaves neutral:
-    the realtime plant holds its start until then (a flying start, as for the HIL
-    route, whose plant waits for an armed command; a real vehicle does not wait).
+    is ``(pwm − 1500) / 400`` (:func:`mixers.curves.pwm_us_to_normalised`). None
+    until a thruster output first leaves neutral: the realtime plant holds its start
+    until then (a flying start, as for the HIL route, whose plant waits for an armed
+    command; a real vehicle does not wait).
     """
 
     def __init__(self, firmware, channels, now: Callable[[], float]):
@@ -51,7 +53,7 @@ class PwmOutputs:
             if not (pwm != PWM_NEUTRAL).any():
                 return None
             self.started = True
-        return (pwm - PWM_NEUTRAL) / 400.0
+        return pwm_us_to_normalised(pwm)
 
 
 class _Firmware:

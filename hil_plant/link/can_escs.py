@@ -5,8 +5,9 @@ layout). Each ESC is its own node (default id ``20 + esc_index``) and behaves
 like an AP_Periph ESC in reversible mode:
 
 * it obeys ``cmd[esc_index]`` of every valid ``uavcan.equipment.esc.RawCommand``
-  from the autopilot (default node 10): ``u = cmd / 8191`` in [-1, 1], 0 = stop,
-  which is what :meth:`hil_plant.physics.thrusters.ThrusterBank.set_normalised` takes;
+  from the autopilot (default node 10): ``u = cmd / 8191`` in [-1, 1], 0 = stop
+  (:func:`mixers.curves.dronecan_raw_to_normalised`), which is what
+  :meth:`hil_plant.physics.thrusters.ThrusterBank.set_normalised` takes;
 * it stops (u = 0) when no valid command has arrived for ``timeout_s`` = 200 ms of
   plant time (``now_s − last command >= timeout_s``), and counts the event in its
   ``error_count``;
@@ -17,9 +18,9 @@ The status comes from a simple thruster model: the operating point follows the
 command with the thruster's first-order lag (``time_constant_s`` from the vehicle
 file, as :class:`~hil_plant.physics.thrusters.ThrusterBank` does for thrust), and rpm,
 current and voltage are interpolated from the Blue Robotics T200 table at that
-point's PWM (``1500 + 400 u`` µs; ``mixers/data/t200_16V.csv``, or the 12 V table
-for a ``t200_12v`` thruster; the ``linear`` curve of the paper's vehicle uses the
-16 V table as a stand-in). rpm is negative in reverse (the table lists magnitudes);
+point's PWM (``1500 + 400 u`` µs, :func:`mixers.curves.normalised_to_pwm_us`; the
+thruster's table, :func:`mixers.curves.table_path`, the ``linear`` curve of the
+paper's vehicle using the 16 V table as a stand-in). rpm is negative in reverse (the table lists magnitudes);
 temperature is the water's (``temperature_K``); ``power_rating_pct`` is the
 current as a percentage of the table's maximum.
 
@@ -62,7 +63,6 @@ from typing import Collection, Sequence
 import can
 import numpy as np
 
-import mixers
 from auv.wire.dronecan_esc import (
     DEFAULT_AUTOPILOT_NODE_ID,
     DEFAULT_ESC_NODE_ID_BASE,
@@ -81,14 +81,14 @@ from auv.wire.dronecan_esc import (
     encode_node_status,
     parse_can_id,
 )
+from mixers.curves import TABLE_CURVE_NAMES, dronecan_raw_to_normalised, normalised_to_pwm_us, table_path
 from mixers.geometry import Thruster
 
 __all__ = ["EmulatedEscBank", "EscBankStats", "EscTable", "esc_table_for"]
 
-RAW_FULL_SCALE = 8191  #: |cmd| giving |u| = 1 (mixers.curves: raw = rint(8191 u))
-PWM_NEUTRAL_US, PWM_HALF_RANGE_US = 1500.0, 400.0  #: u ↔ PWM, as mixers.curves
 _IGNORED = frozenset({"not_extended", "service", "anonymous", "unknown_type", "unknown_node"})
-_TABLES = {"t200_12v": "t200_12V.csv", "t200_16v": "t200_16V.csv", "linear": "t200_16V.csv"}
+#: The measured table standing in for a curve that has none (``linear``).
+_STAND_IN_TABLE = "t200_16v"
 
 
 @dataclass(frozen=True)
@@ -113,7 +113,7 @@ class EscTable:
 
     def at(self, u: float) -> tuple[float, float, float]:
         """(rpm signed, current A, voltage V) at normalised command ``u`` in [-1, 1]."""
-        pwm = PWM_NEUTRAL_US + PWM_HALF_RANGE_US * min(1.0, max(-1.0, u))
+        pwm = normalised_to_pwm_us(min(1.0, max(-1.0, u)))
         rpm = float(np.interp(pwm, self.pwm_us, self.rpm))
         return (math.copysign(rpm, u) if rpm else 0.0, float(np.interp(pwm, self.pwm_us, self.current_A)),
                 float(np.interp(pwm, self.pwm_us, self.voltage_V)))
@@ -124,9 +124,9 @@ _table_cache: dict[str, EscTable] = {}
 
 def esc_table_for(curve: str) -> EscTable:
     """The T200 table for a thruster curve name (16 V for ``linear``: a stand-in)."""
-    name = _TABLES.get(curve, "t200_16V.csv")
+    name = curve if curve in TABLE_CURVE_NAMES else _STAND_IN_TABLE
     if name not in _table_cache:
-        _table_cache[name] = EscTable.from_csv(Path(mixers.__file__).resolve().parent / "data" / name)
+        _table_cache[name] = EscTable.from_csv(table_path(name))
     return _table_cache[name]
 
 
@@ -287,7 +287,7 @@ class EmulatedEscBank:
             self.stats.timeouts += int(newly.sum())
         self.timed_out = stale
         self.raw[stale] = 0
-        self.normalised = np.clip(self.raw / RAW_FULL_SCALE, -1.0, 1.0)
+        self.normalised = dronecan_raw_to_normalised(self.raw)
         dt = 0.0 if self._last_update_s is None else max(0.0, now_s - self._last_update_s)
         self._last_update_s = now_s
         with np.errstate(divide="ignore"):
