@@ -40,6 +40,21 @@ the problem separates and the priority is exact (lexicographic); with shared
 Non-finite input: zero thrust, ``feasible = False``, ``finite_input = False``,
 ``achieved = 0`` and ``unallocated`` = the request with non-finite entries set to 0
 (so no NaN leaves the mixer).
+
+Trim
+----
+:func:`trim_thrust_N` is the one definition of a trim (the thrust that holds a
+constant body wrench, e.g. :func:`hover_wrench` at a flying start): the
+minimum-norm least-squares thrust ``E⁺ τ`` over all six rows of the effectiveness
+matrix (columns scaled by per-thruster gains, for a plant whose thrusters differ
+from their nominal), clipped to the limits. The controller's flying start
+(:mod:`autopilot.loop.thrust`) and the plant's thrusters
+(:mod:`hil_plant.physics.thrusters`) both call it. Without saturation and with a
+sway row that no thruster reaches (both shipped layouts) it is the allocator's
+unsaturated solution ``P w`` of the same wrench, up to rounding (≈ 2e-13 N on the
+paper's 120 N hover trim); ``tests/test_thrust_trim.py`` checks that. It is not the
+box-constrained optimum when a limit is reached: clipping does not redistribute the
+residual (no shipped vehicle saturates at trim).
 """
 
 from __future__ import annotations
@@ -51,7 +66,7 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import ArrayLike
 
-from mixers.geometry import CONTROLLED_LABELS, Thruster, controlled_matrix
+from mixers.geometry import CONTROLLED_LABELS, Thruster, controlled_matrix, effectiveness_matrix
 
 __all__ = [
     "DEFAULT_PRIMARY",
@@ -60,6 +75,8 @@ __all__ = [
     "SATURATION_RTOL",
     "AllocationResult",
     "Allocator",
+    "hover_wrench",
+    "trim_thrust_N",
 ]
 
 #: Primary (first-served) DOFs: depth holding and attitude.
@@ -268,3 +285,35 @@ class Allocator:
                 break
             side[j] = 0.0
         return f
+
+
+def hover_wrench(net_weight_N: float) -> np.ndarray:
+    """The body wrench [X, Y, Z, K, M, N] (N, N·m, body FRD) that holds the net weight at
+    level attitude: ``Z = −net_weight_N`` (weight minus buoyancy, N; FRD z is down), the rest 0."""
+    return np.array([0.0, 0.0, -net_weight_N, 0.0, 0.0, 0.0])
+
+
+def trim_thrust_N(thrusters: Sequence[Thruster], body_wrench: ArrayLike,
+                  gains: ArrayLike | None = None) -> np.ndarray:
+    """Thrust per thruster (N, along each axis) that produces ``body_wrench``: least squares, within limits.
+
+    Parameters
+    ----------
+    thrusters : sequence of Thruster, length n
+    body_wrench : array_like, shape (6,)
+        [X N, Y N, Z N, K N·m, M N·m, N N·m], body FRD (e.g. :func:`hover_wrench`).
+    gains : array_like, shape (n,), optional
+        Per-thruster factor on the force produced (the plant's weak thruster); default 1.
+
+    Returns
+    -------
+    numpy.ndarray, shape (n,)
+        ``clip(pinv(E · diag(gains)) @ body_wrench, −max_reverse_N, max_forward_N)`` with
+        ``E`` = :func:`mixers.geometry.effectiveness_matrix` (see the module docstring, Trim).
+    """
+    thrusters = tuple(thrusters)
+    scale = np.ones(len(thrusters)) if gains is None else np.asarray(gains, dtype=float)
+    f = np.linalg.pinv(effectiveness_matrix(thrusters) * scale) @ np.asarray(body_wrench, dtype=float)
+    lower = -np.array([t.max_reverse_N for t in thrusters])
+    upper = np.array([t.max_forward_N for t in thrusters])
+    return np.clip(f, lower, upper)

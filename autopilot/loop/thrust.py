@@ -3,8 +3,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from mixers.allocation import hover_wrench, trim_thrust_N
 from mixers.curves import CurveGroup, curve_groups
-from mixers.geometry import effectiveness_matrix
 
 __all__ = ["hover_trim_N", "initial_thrust_of"]
 
@@ -15,16 +15,12 @@ def _curve_groups(thrusters) -> list[CurveGroup]:
 
 
 def hover_trim_N(vehicle) -> np.ndarray:
-    """Least-squares thrust (N, per thruster) holding the net weight at level attitude, within limits.
+    """Thrust (N, per thruster) holding the net weight at level attitude, from the autopilot's vehicle model.
 
-    The same computation as the plant's ``ThrusterBank.trim([0, 0, −(m g − b), 0, 0, 0])``
-    (nominal thruster gains), from the autopilot's own vehicle model.
+    :func:`mixers.allocation.trim_thrust_N` of :func:`mixers.allocation.hover_wrench` with nominal
+    thruster gains: what the plant's ``ThrusterBank.trim`` starts from for the same vehicle.
     """
-    E = effectiveness_matrix(vehicle.thrusters)
-    f = np.linalg.pinv(E) @ np.array([0.0, 0.0, -vehicle.net_weight_N, 0.0, 0.0, 0.0])
-    lower = -np.array([t.max_reverse_N for t in vehicle.thrusters])
-    upper = np.array([t.max_forward_N for t in vehicle.thrusters])
-    return np.clip(f, lower, upper)
+    return trim_thrust_N(vehicle.thrusters, hover_wrench(vehicle.net_weight_N))
 
 
 def initial_thrust_of(scenario, vehicle) -> np.ndarray | None:

@@ -6,8 +6,9 @@ T200 tables include their dead band), saturates it at its asymmetric limits, and
 follows it with a first-order lag (time constant from the vehicle file; exact
 discretisation). The body wrench comes from the plant's own copy of the geometry
 (:func:`mixers.geometry.effectiveness_matrix`), so the plant may differ from what the
-controller believes (for example a weak thruster via ``gains``). The curves are the
-mixer's, the same the controller uses (:func:`mixers.curves.curve_groups`).
+controller believes (for example a weak thruster via ``gains``). The curves and the
+trim are the mixer's, the same functions the controller uses
+(:func:`mixers.curves.curve_groups`, :func:`mixers.allocation.trim_thrust_N`).
 """
 from __future__ import annotations
 
@@ -16,6 +17,7 @@ from typing import Sequence
 
 import numpy as np
 
+from mixers.allocation import trim_thrust_N
 from mixers.curves import curve_groups
 from mixers.geometry import Thruster, effectiveness_matrix
 
@@ -65,9 +67,9 @@ class ThrusterBank:
         self.set_normalised(u)
 
     def trim(self, body_wrench: np.ndarray) -> np.ndarray:
-        """Least-squares thrust (N) giving ``body_wrench`` (6,); sets it as the current thrust and target."""
-        f = np.linalg.pinv(self.E * self.gains) @ np.asarray(body_wrench, float)
-        f = np.clip(f, self.lower, self.upper)
+        """Least-squares thrust (N) giving ``body_wrench`` (6,) with this plant's gains
+        (:func:`mixers.allocation.trim_thrust_N`); sets it as the current thrust and target."""
+        f = trim_thrust_N(self.thrusters, body_wrench, self.gains)
         self.thrust_N = f.copy()
         self.target_N = f.copy()
         return f
