@@ -6,16 +6,40 @@ u = (pwm − 1500) / 400; DroneCAN raw = rint(8191 u).
 
 from __future__ import annotations
 
+import csv
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 from mixers import curves
-from mixers.curves import CURVE_NAMES, CurveError, TableCurve, get_curve
+from mixers.curves import CURVE_NAMES, TABLE_CURVE_NAMES, CurveError, TableCurve, get_curve, table_path
 
 T200 = ["t200_12v", "t200_16v"]
-SHARED_T200 = Path(__file__).resolve().parents[2] / "shared/data/t200"
+KGF_N = 9.80665  #: standard gravity, N per kgf (the workbook gives force in kgf)
+
+# Oracle for the shipped tables: Blue Robotics' published T200 values at 100 µs steps (and the
+# first point outside each dead-band edge), rounded and typed by hand: the values of their
+# performance workbook "T200-Public-Performance-Data-10-20V-September-2019.xlsx" (sheets "12 V"
+# and "16 V", the source mixers/data/README.md names), PWM µs → (force kgf to 4 decimals, rpm to 1,
+# current A to 2). The test holds them, not the file, so a replaced or corrupted table fails here.
+PUBLISHED_T200 = {
+    "t200_12v": {
+        1100: (-2.9037, 2976, 17.03), 1200: (-1.9459, 2457, 8.90), 1300: (-1.0206, 1815, 3.30),
+        1400: (-0.3175, 1023, 0.50), 1452: (-0.0590, 448, 0.05), 1500: (0.0, 0, 0.00),
+        1552: (0.0953, 494, 0.10), 1600: (0.3946, 1009, 0.50), 1700: (1.2791, 1796, 3.30),
+        1800: (2.4630, 2456, 8.90), 1900: (3.7142, 2995, 16.91),
+    },
+    "t200_16v": {
+        1100: (-4.0695, 3465, 24.30), 1200: (-2.7079, 2865, 11.93), 1300: (-1.4379, 2140, 4.40),
+        1400: (-0.4808, 1246, 0.70), 1452: (-0.1043, 578, 0.10), 1500: (0.0, 0, 0.00),
+        1552: (0.1542, 630, 0.10), 1600: (0.6033, 1237, 0.80), 1700: (1.8234, 2129, 4.58),
+        1800: (3.4201, 2888, 11.93), 1900: (5.2450, 3533, 23.83),
+    },
+}
+#: Where the monotone fit differs from the measurement (12 V, 1100 µs pooled with 1104 µs, see
+#: test_t200_table_values): the curve is checked against the published force elsewhere only.
+POOLED = {("t200_12v", 1100)}
 
 
 def test_unknown_curve_lists_known_names():
@@ -166,12 +190,41 @@ def test_thruster_limits_on_measured_curve():
     assert limited.pwm_us_to_thrust(limited.thrust_to_pwm_us(-100.0)) == pytest.approx(-10.0)
 
 
+def _shipped_rows(name: str) -> dict[int, dict[str, float]]:
+    with open(table_path(name), newline="", encoding="utf-8") as handle:
+        return {int(float(r["pwm_us"])): {k: float(v) for k, v in r.items()} for r in csv.DictReader(handle)}
+
+
+@pytest.mark.parametrize("name", T200)
+def test_shipped_tables_hold_the_published_values(name):
+    # Every column the project reads (thrust for the curve, rpm and current for the plant's ESC
+    # telemetry) against the typed published values, to their rounding; thrust_n = kgf × 9.80665.
+    rows = _shipped_rows(name)
+    assert len(rows) == 201 and min(rows) == 1100 and max(rows) == 1900  # 4 µs steps
+    for pwm, (kgf, rpm, current_A) in PUBLISHED_T200[name].items():
+        row = rows[pwm]
+        assert row["thrust_kgf"] == pytest.approx(kgf, abs=0.5e-4), pwm
+        assert row["thrust_n"] == pytest.approx(row["thrust_kgf"] * KGF_N, rel=1e-12), pwm
+        assert row["rpm"] == pytest.approx(rpm, abs=0.5) and row["current_a"] == pytest.approx(current_A, abs=0.005)
+
+
+@pytest.mark.parametrize("name", T200)
+def test_curve_reproduces_the_published_thrust(name):
+    # The curve (loader, monotone fit, interpolation) gives the published force at the published
+    # PWM, to the typed rounding (0.5e-4 kgf = 0.49 mN) plus the fit's POOLED_SLOPE_N steps.
+    curve = get_curve(name)
+    for pwm, (kgf, _, _) in PUBLISHED_T200[name].items():
+        if (name, pwm) in POOLED:
+            continue
+        assert curve.pwm_us_to_thrust(float(pwm)) == pytest.approx(kgf * KGF_N, abs=0.5e-4 * KGF_N + 1e-5), pwm
+        if kgf != 0.0:  # outside the dead band the inverse lands back on the published PWM
+            assert curve.thrust_to_pwm_us(curve.pwm_us_to_thrust(float(pwm))) == pytest.approx(pwm, abs=1e-6)
+
+
 def test_tables_are_shipped_in_the_package():
-    # The installed package reads its own copies, never ../shared at run time.
+    # The installed package reads its own copies (package data), nothing outside it.
     package_dir = Path(curves.__file__).resolve().parent
-    assert curves._DATA_DIR == package_dir / "data"
-    for file_name in ("t200_12V.csv", "t200_16V.csv"):
-        shipped = package_dir / "data" / file_name
-        assert shipped.is_file()
-        if SHARED_T200.is_dir():  # the copies match their source where the source is present
-            assert shipped.read_bytes() == (SHARED_T200 / file_name).read_bytes()
+    for name in TABLE_CURVE_NAMES:
+        assert table_path(name).parent == package_dir / "data" and table_path(name).is_file()
+    with pytest.raises(CurveError, match="not a measured curve"):
+        table_path("linear")
