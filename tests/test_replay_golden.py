@@ -27,7 +27,8 @@ from auv.wire.mavlink import new_codec, pack
 from autopilot.replay.link import Pacer
 from autopilot.logs.numerics import can_pin, fingerprint
 from autopilot.loop.clock import SimulatedClock
-from autopilot.replay.compare import Command, _payload, compare_commands
+from autopilot.logs.tlog import packet_header
+from autopilot.replay.compare import Command, compare_commands
 from autopilot.replay.run import replay_run
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -96,7 +97,8 @@ def test_cli_replay_json_keys(tmp_path):
 
     def commands(path):
         recs, _ = read_tlog(path)
-        return [_payload(x.data) for x in recs if x.data[5] == 255 and _payload(x.data)[0] == 93]
+        heads = [(packet_header(x.data), x.data) for x in recs]
+        return [(h.msgid, h.payload(d)) for h, d in heads if h.src_system == 255 and h.msgid == 93]
 
     assert commands(out / "mavlink.tlog") == commands(GOLDEN / "lockstep-pid-far" / "mavlink.tlog")
 
@@ -123,7 +125,8 @@ def _cmd(controls, t_s=1.0) -> Command:
     mav = new_codec(255, 191)
     m = codec.encode_actuator_controls(t_s, controls, True, True)
     buf = pack(mav, m)
-    return Command(*_payload(buf), buf, 0, 3)
+    h = packet_header(buf)
+    return Command(h.msgid, h.payload(buf), buf, 0, 3)
 
 
 def test_tolerance_accepts_small_float_differences_only():

@@ -55,8 +55,8 @@ class CascadedPID:
 
     name = "pid"
 
-    def __init__(self, model: VehicleModel, cfg: PIDConfig, dt: float, lambda1: float = 32.0,
-                 rho: tuple[float, float, float] = (0.048, 0.0, 0.0)):
+    def __init__(self, model: VehicleModel, cfg: PIDConfig, dt: float, lambda1: float,
+                 rho: tuple[float, float, float]):
         self.model, self.cfg, self.dt = model, cfg, dt
         self._M = np.asarray(model.M, float)
         self._I = np.asarray(model.I, float)

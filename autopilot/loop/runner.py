@@ -53,9 +53,10 @@ from autopilot.loop.hold import SampleHold
 from autopilot.loop.scheduler import LoopStats, Scheduler, phase_shift_ns
 from autopilot.loop.settings import DATA_STREAMS, GROUPS, REQUIRED, STREAMS, RunnerConfig
 from autopilot.loop.state import Mode, StateMachine, Transition
-from autopilot.loop.thrust import _curve_groups, hover_trim_N, initial_thrust_of
+from autopilot.loop.thrust import hover_trim_N, initial_thrust_of
 from autopilot.logs.cycle_log import CycleLog
 from autopilot.routes.hil import HilRoute
+from mixers.curves import curve_groups
 
 __all__ = ["RunnerConfig", "Runner", "GROUPS", "REQUIRED", "STREAMS", "hover_trim_N", "initial_thrust_of"]
 
@@ -91,7 +92,7 @@ class Runner:
         self.watchdog = watchdog or MonotonicClock()
         self.console = console
         thr = vehicle.thrusters
-        self.curves = _curve_groups(thr)
+        self.curves = curve_groups(thr)
         self.channels = [t.channel for t in thr]
         self.route = route if route is not None else HilRoute(thr)
         self.safety, self.operator = safety, operator

@@ -1,17 +1,11 @@
-"""Thrust helpers of the loop: the thrust at a flying start, and the curve groups the loop converts with."""
+"""Thrust helpers of the loop: the thrust at a flying start."""
 from __future__ import annotations
 
 import numpy as np
 
 from mixers.allocation import hover_wrench, trim_thrust_N
-from mixers.curves import CurveGroup, curve_groups
 
 __all__ = ["hover_trim_N", "initial_thrust_of"]
-
-
-def _curve_groups(thrusters) -> list[CurveGroup]:
-    """:func:`mixers.curves.curve_groups`, under the name :mod:`autopilot.loop.runner` imports."""
-    return curve_groups(thrusters)
 
 
 def hover_trim_N(vehicle) -> np.ndarray:

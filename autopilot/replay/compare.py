@@ -19,7 +19,7 @@ import numpy as np
 
 from auv.wire.mavlink import mavlink2
 from autopilot.logs.cycle_log import ESC_FIELDS
-from autopilot.logs.tlog import decode_record, packet_header
+from autopilot.logs.tlog import decode_record
 
 __all__ = ["HOUSEKEEPING", "ROW_FIELDS_SKIPPED", "is_command", "Command", "compare_commands", "compare_rows"]
 
@@ -74,12 +74,6 @@ class Command:
         if self._msg is None:
             self._msg = decode_record(self.packet)
         return self._msg
-
-
-def _payload(packet: bytes) -> tuple[int, bytes]:
-    """``(msgid, payload bytes)`` of a raw packet: what a :class:`Command` is compared by."""
-    h = packet_header(packet)
-    return h.msgid, h.payload(packet)
 
 
 def _fields(msg) -> list[tuple[str, object]]:

@@ -59,11 +59,11 @@ from pathlib import Path
 
 import numpy as np
 
+from autopilot.logs.tlog import packet_header
 from autopilot.replay.link import Pacer, ReplayClock, ReplayLink, SentMessage
 from autopilot.replay.compare import (
     ROW_FIELDS_SKIPPED,
     Command,
-    _payload,
     compare_commands,
     compare_rows,
     is_command,
@@ -108,8 +108,8 @@ def replay_run(run_dir: str | Path, tolerance: float = 0.0, speed: float | None 
         if writer is not None:
             writer.write(s.stamp_ns, s.packet)
         if is_command(s.msg):
-            mid, pay = _payload(s.packet)
-            replayed.append(Command(mid, pay, s.packet, s.stamp_ns, s.cycle, s.msg))
+            h = packet_header(s.packet)
+            replayed.append(Command(h.msgid, h.payload(s.packet), s.packet, s.stamp_ns, s.cycle, s.msg))
 
     if rcfg.lockstep:
         loop_clock = ReplayClock(0, pace=pacer)

@@ -105,12 +105,16 @@ class ArduSubLuaRoute(Route):
         if param_or_none(params, "NNT_ENABLE") != 1:
             out.append(Finding(ERROR, "NNT_ENABLE", "is 0: the script ignores our commands"))
         sysid = param_or_none(params, "NNT_SYSID")
-        if sysid is None or int(sysid) != ctx.system_id:
+        if sysid is None or sysid != ctx.system_id:  # the script compares the value as it is (255.5 is nobody)
             out.append(Finding(ERROR, "NNT_SYSID", f"is {sysid}, our system id is {ctx.system_id}: "
                                                    "the script ignores our commands"))
         else:
             out.append(Finding(OK, "NNT_SYSID", f"{int(sysid)} (us)"))
-        mask = int(param_or_none(params, "NNT_CHMASK") or 0)
+        mask_raw = param_or_none(params, "NNT_CHMASK") or 0
+        if not (0 <= mask_raw <= 65535 and mask_raw == int(mask_raw)):
+            out.append(Finding(ERROR, "NNT_CHMASK", f"{mask_raw}: the script rejects every command (a whole "
+                                                    f"number 0-65535; set {self.chmask()})"))
+        mask = int(mask_raw) if 0 <= mask_raw <= 65535 else 0
         missing = [c for c in self.channels if not mask >> (c - 1) & 1]
         if missing:
             out.append(Finding(ERROR, "NNT_CHMASK", f"{mask} excludes thruster outputs {missing} "
@@ -118,7 +122,10 @@ class ArduSubLuaRoute(Route):
         else:
             out.append(Finding(OK, "NNT_CHMASK", f"{mask} covers outputs {self.channels}"))
         tmo = param_or_none(params, "NNT_TIMEOUT")
-        if tmo is None or tmo <= 0 or tmo > 1000:
+        if tmo is not None and not 1 <= tmo <= 65535:
+            out.append(Finding(ERROR, "NNT_TIMEOUT", f"{tmo:g} ms: the script rejects every command outside "
+                                                     "1-65535 ms (keep it in 50-1000 ms)"))
+        elif tmo is None or tmo > 1000:
             out.append(Finding(UNSAFE, "NNT_TIMEOUT", f"{tmo} ms: keep it in 50-1000 ms"))
         else:
             out.append(Finding(OK, "NNT_TIMEOUT", f"{tmo:g} ms: outputs return to their function after it"))

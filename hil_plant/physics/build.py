@@ -17,6 +17,7 @@ from hil_plant.physics.disturbances import Table2Disturbance
 from hil_plant.physics.dynamics import PlantParams, make_state
 from hil_plant.physics.sensors import NoiseModel
 from hil_plant.physics.thrusters import ThrusterBank
+from mixers.allocation import hover_wrench
 
 __all__ = ["Plant", "build_plant", "initial_state", "plant_params_of", "thruster_gains_of"]
 
@@ -80,7 +81,7 @@ def build_plant(sc: Scenario, vehicle: Vehicle | None = None, rate_hz: float | N
         bank = ThrusterBank(pveh.thrusters, thruster_gains_of(sc, pveh))
     if bank is not None and sc.initial.thrusters == "trim":
         # Already flying: the heave thrusters hold the net weight (level attitude at t = 0).
-        bank.trim(np.array([0.0, 0.0, -params.net_weight_N, 0.0, 0.0, 0.0]))
+        bank.trim(hover_wrench(params.net_weight_N))
     return Plant(sc=sc, veh=pveh, params=params, bank=bank,
                  dist=Table2Disturbance(sc.disturbance_scale) if sc.disturbance == "table2" else None,
                  noise=NoiseModel(**vars(sc.noise)), rng=np.random.default_rng(sc.seed), ref=ref,
