@@ -96,20 +96,24 @@ def quat_from_rot(R: np.ndarray) -> np.ndarray:
     return qa if qa[0] >= 0.0 else -qa
 
 
+def rot_entries_from_unit_quat(w: float, x: float, y: float, z: float) -> tuple[float, ...]:
+    """The nine entries of ``R`` (body→NED, row-major) of a unit quaternion ``[w, x, y, z]``, on floats.
+
+    The one formula for quaternion → rotation; the caller normalises. Plain floats because the
+    rigid-body model (:mod:`auv.rigid_body`) evaluates it four times per integration step.
+    """
+    return (1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y - z * w), 2.0 * (x * z + y * w),
+            2.0 * (x * y + z * w), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z - x * w),
+            2.0 * (x * z - y * w), 2.0 * (y * z + x * w), 1.0 - 2.0 * (x * x + y * y))
+
+
 def rot_from_quat(q: np.ndarray) -> np.ndarray:
-    """Rotation body→NED from a quaternion ``[w, x, y, z]`` (normalised here)."""
+    """Rotation body→NED, (3, 3), from a quaternion ``[w, x, y, z]`` (normalised here)."""
     w, x, y, z = (float(v) for v in q)
     n = math.sqrt(w * w + x * x + y * y + z * z)
     if not n > 0.0:
         raise ValueError("quaternion has zero norm")
-    w, x, y, z = w / n, x / n, y / n, z / n
-    return np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-        ]
-    )
+    return np.array(rot_entries_from_unit_quat(w / n, x / n, y / n, z / n)).reshape(3, 3)
 
 
 def orthonormalize(R: np.ndarray) -> np.ndarray:
@@ -134,11 +138,6 @@ def quat_multiply(p: np.ndarray, q: np.ndarray) -> np.ndarray:
             pw * qz + px * qy - py * qx + pz * qw,
         ]
     )
-
-
-def quat_derivative(q: np.ndarray, omega_body: np.ndarray) -> np.ndarray:
-    """``q̇ = ½ q ⊗ [0, ω]`` for body angular rate ω (rad/s), the quaternion form of ``Ṙ = R S(ω)``."""
-    return 0.5 * quat_multiply(q, np.array([0.0, omega_body[0], omega_body[1], omega_body[2]]))
 
 
 def wrap_pi(a: float) -> float:

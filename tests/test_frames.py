@@ -4,7 +4,8 @@ import math
 import numpy as np
 import pytest
 
-from auv.frames import F_ZUP, euler_from_rot, orthonormalize, quat_from_rot, rot_from_quat, rot_zyx, skew, wrap_pi
+from auv.frames import (F_ZUP, euler_from_rot, orthonormalize, quat_from_rot, quat_multiply, rot_from_quat, rot_zyx,
+                        skew, wrap_pi)
 
 rng = np.random.default_rng(42)
 
@@ -48,6 +49,18 @@ def test_quaternion_known_value():
     # 90° about NED z (yaw right): q = [cos 45°, 0, 0, sin 45°]
     q = np.array([math.cos(math.pi / 4), 0, 0, math.sin(math.pi / 4)])
     np.testing.assert_allclose(rot_from_quat(q), rot_zyx(0, 0, math.pi / 2), atol=1e-12)
+
+
+def test_hamilton_product_composes_rotations_and_rot_from_quat_normalises():
+    """R(p ⊗ q) = R(p) R(q) (rotations from Euler angles, the product by quat_multiply); a scaled quaternion
+    gives the rotation of the unit one, a zero one is refused."""
+    for _ in range(100):
+        Ra, Rb = rot_zyx(*rng.uniform(-3.0, 3.0, 3)), rot_zyx(*rng.uniform(-3.0, 3.0, 3))
+        pq = quat_multiply(quat_from_rot(Ra), quat_from_rot(Rb))
+        np.testing.assert_allclose(rot_from_quat(pq), Ra @ Rb, rtol=0, atol=1e-14)  # measured 8.9e-16 (2000 draws)
+        np.testing.assert_allclose(rot_from_quat(3.7 * quat_from_rot(Ra)), Ra, rtol=0, atol=1e-14)
+    with pytest.raises(ValueError, match="zero norm"):
+        rot_from_quat(np.zeros(4))
 
 
 def test_frame_map_is_proper_rotation():
