@@ -111,8 +111,8 @@ def forbidden(importer: str, imported: str) -> str | None:
     if importer.startswith("autopilot.core."):
         if top_b in PURE_BANNED:
             return "autopilot.core is pure (no clock, socket, logging or wire library)"
-        if top_b in PROJECT and not imported.startswith(("autopilot.core", "auv.frames")):
-            return "autopilot.core may import only itself and auv.frames"
+        if top_b in PROJECT and not imported.startswith(("autopilot.core", "auv.frames", "auv.rigid_body")):
+            return "autopilot.core may import only itself, auv.frames and auv.rigid_body"
     return None
 
 

@@ -70,6 +70,29 @@ def test_exact_model_predicts_the_plant_n_steps_ahead(n):
     np.testing.assert_allclose(pred.R @ pred.R.T, np.eye(3), atol=1e-12)
 
 
+@pytest.mark.parametrize("n", [1, 10, 30])
+def test_nominal_model_equal_to_the_plant_predicts_it_to_the_last_bit(n):
+    """The predictor runs the plant's equations (auv/rigid_body.py) with the law's parameters: when those are
+    the plant's (paper profile, no disturbances) and both start from the same quaternion (the predictor sees
+    R, and R → q does not return the plant's q to the bit), the prediction is the plant's state exactly."""
+    pp = plant_params_of(VEH, "paper")
+    est = _est(_x0())
+    x = make_state(est.eta1, est.R, est.v1, est.v2)  # q = quat_from_rot(R), as the predictor takes it
+    rng = np.random.default_rng(4)
+    p = StatePredictor(model_of(VEH), DT, n)
+    wrenches = [np.array([50.0, -481.0, 0.0, 0.0, 0.0]) + rng.normal(0.0, [40.0, 40.0, 5.0, 5.0, 5.0])
+                for _ in range(n)]
+    for w in wrenches:
+        p.push(w)
+    pred = p.predict(est)
+    for w in wrenches:
+        x = rk4_step(x, np.array([w[0], 0.0, w[1], w[2], w[3], w[4]]), 0.0, DT, pp, None)
+    true = _est(x)
+    for a, b in ((pred.eta1, true.eta1), (pred.R, true.R), (pred.v1, true.v1), (pred.v2, true.v2)):
+        np.testing.assert_array_equal(a, b)
+    assert np.max(np.abs(true.v2 - est.v2)) > 1e-3  # the state did move
+
+
 def test_a_command_acts_once_it_reaches_the_front_of_the_queue():
     """Pushed at period k, a command acts over [k + n, k + n + 1]: in the last period of the next prediction."""
     trim = np.array([0.0, -VEH.net_weight_N, 0.0, 0.0, 0.0])

@@ -15,7 +15,9 @@ Remedy: the command computed at period ``k`` reaches the plant at ``k + n``, so
 the law should act on the state the vehicle *will* have then. The commands that
 act before it, ``w_{k−n} … w_{k−1}``, are already known (sent, not applied): keep
 them in a FIFO and integrate the nominal rigid-body model (what the law knows:
-``M``, ``I``, net weight) from the filtered measurement over those ``n`` periods::
+``M``, ``I``, net weight) from the filtered measurement over those ``n`` periods. It is
+:mod:`auv.rigid_body`, the plant's equations, run with the law's parameters and without the
+hydrodynamic terms::
 
     η̇1 = R v1
     Ṙ  = R S(v2)                       (unit quaternion, renormalised)
@@ -27,8 +29,8 @@ moments, disturbances), held constant over the horizon; the pipeline passes zero
 Measured alternatives that did worse (tools/delay_sweep.py, bluerov-helix, 50 ms):
 the law's NN estimates ``f̂_n1, f̂_n2`` as ``f1, f2`` (0.67 m instead of 0.07 m, the
 thrusters saturated 96 % of the time), and a low-passed n-step prediction error
-added back as a bias (1.9 m, saturated). Classical RK4, one step per period,
-with the wrench of that period held.
+added back as a bias (1.9 m, saturated). Classical RK4 (:func:`auv.rigid_body.rk4_step`),
+one step per period, with the wrench of that period held.
 
 A delay that is not a whole number of periods, ``d = n dt + δ`` (0 < δ < dt; a
 realtime link: measured 2–4 ms through the HIL plant on loopback), is predicted
@@ -49,37 +51,7 @@ import numpy as np
 from autopilot.core.law import VehicleModel
 from autopilot.core.types import StateEstimate
 from auv.frames import quat_from_rot, rot_from_quat
-
-
-
-def _derivative(s: list[float], w: tuple, M, I, W: float, f1, f2) -> list[float]:
-    """``ṡ`` of ``s = [x, y, z, qw, qx, qy, qz, u, v, w, p, q, r]`` under wrench ``w = (T_x, T_z, K, M, N)``."""
-    _, _, _, qw, qx, qy, qz, u, v, ww, p, q, r = s
-    n = math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
-    qw, qx, qy, qz = qw / n, qx / n, qy / n, qz / n
-    r00 = 1 - 2 * (qy * qy + qz * qz); r01 = 2 * (qx * qy - qz * qw); r02 = 2 * (qx * qz + qy * qw)
-    r10 = 2 * (qx * qy + qz * qw); r11 = 1 - 2 * (qx * qx + qz * qz); r12 = 2 * (qy * qz - qx * qw)
-    r20 = 2 * (qx * qz - qy * qw); r21 = 2 * (qy * qz + qx * qw); r22 = 1 - 2 * (qx * qx + qy * qy)
-    m1, m2, m3 = M
-    mu, mv, mw = m1 * u, m2 * v, m3 * ww
-    fx = -(q * mw - r * mv) + w[0] + W * r20 + f1[0]
-    fy = -(r * mu - p * mw) + W * r21 + f1[1]
-    fz = -(p * mv - q * mu) + w[1] + W * r22 + f1[2]
-    return [
-        r00 * u + r01 * v + r02 * ww,
-        r10 * u + r11 * v + r12 * ww,
-        r20 * u + r21 * v + r22 * ww,
-        0.5 * (-qx * p - qy * q - qz * r),
-        0.5 * (qw * p + qy * r - qz * q),
-        0.5 * (qw * q - qx * r + qz * p),
-        0.5 * (qw * r + qx * q - qy * p),
-        fx / m1, fy / m2, fz / m3,
-        (w[2] + f2[0]) / I[0], (w[3] + f2[1]) / I[1], (w[4] + f2[2]) / I[2],
-    ]
-
-
-def _axpy(s: list[float], h: float, k: list[float]) -> list[float]:
-    return [a + h * b for a, b in zip(s, k)]
+from auv.rigid_body import body_constants, rk4_step
 
 
 class StatePredictor:
@@ -114,9 +86,7 @@ class StatePredictor:
         self.n = n_steps + (1 if partial_s > 0.0 else 0)  #: FIFO length (commands in flight)
         # step lengths, oldest command first: δ with the one sent n + 1 periods ago, then whole periods
         self._steps = ([self.partial_s] if partial_s > 0.0 else []) + [self.dt] * n_steps
-        self._M = tuple(float(m) for m in model.M)
-        self._I = tuple(float(i) for i in model.I)
-        self._W = float(model.net_weight_N)
+        self._body = body_constants(model.M, model.I, model.net_weight_N)  # nominal: the law's, not the plant's
         self.queue: deque[tuple[float, ...]] = deque()
         self.reset()
 
@@ -158,18 +128,18 @@ class StatePredictor:
         """
         if self.n == 0:
             return est
-        a = (0.0, 0.0, 0.0) if f1 is None else tuple(float(v) for v in f1)
-        b = (0.0, 0.0, 0.0) if f2 is None else tuple(float(v) for v in f2)
-        M, I, W = self._M, self._I, self._W
+        d = (*((0.0, 0.0, 0.0) if f1 is None else (float(v) for v in f1)),
+             *((0.0, 0.0, 0.0) if f2 is None else (float(v) for v in f2)))
+
+        def held(u, v, w, p, q, r, t):  # f1, f2: constant over the horizon
+            return d
+
+        body = self._body
         s = [*(float(v) for v in est.eta1), *(float(v) for v in quat_from_rot(est.R)),
              *(float(v) for v in est.v1), *(float(v) for v in est.v2)]
-        for w, h in zip(self.queue, self._steps):
-            k1 = _derivative(s, w, M, I, W, a, b)
-            k2 = _derivative(_axpy(s, 0.5 * h, k1), w, M, I, W, a, b)
-            k3 = _derivative(_axpy(s, 0.5 * h, k2), w, M, I, W, a, b)
-            k4 = _derivative(_axpy(s, h, k3), w, M, I, W, a, b)
-            s = [x + (h / 6.0) * (d1 + 2.0 * d2 + 2.0 * d3 + d4) for x, d1, d2, d3, d4 in zip(s, k1, k2, k3, k4)]
-            qn = math.sqrt(s[3] * s[3] + s[4] * s[4] + s[5] * s[5] + s[6] * s[6])
-            s[3:7] = [c / qn for c in s[3:7]]
+        for (T_x, T_z, K, M, N), h in zip(self.queue, self._steps):
+            # No sway force: -0.0, because x + (-0.0) is x for every x (signed zeros included), so the
+            # term adds nothing at all. The time is unused (f1, f2 are constant).
+            s = rk4_step(s, T_x, -0.0, T_z, K, M, N, 0.0, h, body, None, held)
         return StateEstimate(eta1=np.array(s[0:3]), R=rot_from_quat(np.array(s[3:7])),
                              v1=np.array(s[7:10]), v2=np.array(s[10:13]))
