@@ -9,7 +9,8 @@ top-level module (``autopilot.pipeline``). The rules:
 * ``hil_plant`` never imports ``autopilot``;
 * in ``autopilot`` only ``autopilot.sim`` (the offline simulator and the demo, which join the two) imports
   ``hil_plant``;
-* ``autopilot.core`` is pure: no clock, socket or wire library, and of the project only itself and ``auv.frames``;
+* ``autopilot.core`` is pure: no clock, socket or wire library, and of the project only itself, ``auv.frames`` and
+  ``auv.rigid_body`` (the law's nominal model runs the shared rigid-body code with its own parameters);
 * nothing imports ``tools`` or ``tests``;
 * every ``from M import name`` names the module that defines ``name`` (no re-exports that hide where it lives).
 
