@@ -9,7 +9,8 @@ top-level module (``autopilot.pipeline``). The rules:
 * ``hil_plant`` never imports ``autopilot``;
 * in ``autopilot`` only ``autopilot.sim`` (the offline simulator and the demo, which join the two) imports
   ``hil_plant``;
-* ``autopilot.core`` is pure: no clock, socket or wire library, and of the project only itself and ``auv.frames``;
+* ``autopilot.core`` is pure: no clock, socket or wire library, and of the project only itself, ``auv.frames`` and
+  ``auv.rigid_body`` (the law's nominal model runs the shared rigid-body code with its own parameters);
 * nothing imports ``tools`` or ``tests``;
 * every ``from M import name`` names the module that defines ``name`` (no re-exports that hide where it lives).
 
@@ -111,8 +112,8 @@ def forbidden(importer: str, imported: str) -> str | None:
     if importer.startswith("autopilot.core."):
         if top_b in PURE_BANNED:
             return "autopilot.core is pure (no clock, socket, logging or wire library)"
-        if top_b in PROJECT and not imported.startswith(("autopilot.core", "auv.frames")):
-            return "autopilot.core may import only itself and auv.frames"
+        if top_b in PROJECT and not imported.startswith(("autopilot.core", "auv.frames", "auv.rigid_body")):
+            return "autopilot.core may import only itself, auv.frames and auv.rigid_body"
     return None
 
 

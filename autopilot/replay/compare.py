@@ -76,14 +76,6 @@ class Command:
         return self._msg
 
 
-def _payload(packet: bytes) -> tuple[int, bytes]:
-    if packet[0] == 0xFD:
-        n = packet[1]
-        return packet[7] | (packet[8] << 8) | (packet[9] << 16), bytes(packet[10:10 + n])
-    n = packet[1]
-    return packet[5], bytes(packet[6:6 + n])
-
-
 def _fields(msg) -> list[tuple[str, object]]:
     out = []
     for name in msg.get_fieldnames():
