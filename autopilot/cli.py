@@ -200,7 +200,7 @@ def _run(ap, args) -> int:
 
     sc = load_scenario(args.scenario)
     if args.delay_compensation is not None:
-        sc = dataclasses.replace(sc, delay_compensation_s=args.delay_compensation)
+        sc = sc.with_delay_compensation(args.delay_compensation)
     veh = load_vehicle(args.vehicle or sc.vehicle)
     rate = float(args.rate or sc.rate_hz)
     try:

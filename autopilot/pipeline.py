@@ -19,14 +19,21 @@ Thruster lag: with ``lag_compensation`` (default on) the per-thruster thrust goe
 through :class:`~autopilot.core.actuator.LagCompensator` (deadbeat inverse of the
 first-order lag declared in the vehicle file) before it is sent.
 
-Command delay (``[controller] delay_compensation_s`` = ``d``, default 0 = off):
-the filtered state goes through :class:`~autopilot.core.predictor.StatePredictor`
-(the state ``d`` ahead, integrated over the wrenches already sent; ``d`` need not be
-a whole number of periods) and the reference is taken at ``t + d``, so the law
-computes the command for the moment it will act. The FIFO gets ``achieved``, the wrench the thrusters deliver at the end
-of the period (the lag model's thrust; the allocation's with ideal actuators or
-without lag compensation; zeros for a neutral output), held over the period.
-``est`` in the output is then the predicted state. Off, nothing changes.
+Loop delay (``[controller] delay_compensation_s``: a number ``d``, or ``auto``, the default): the filtered
+state goes through :class:`~autopilot.core.predictor.StatePredictor` (the state ``d`` ahead, integrated over
+the wrenches already sent; ``d`` need not be a whole number of periods) and the reference is taken at
+``t + d``, so the law computes the command for the moment it will act. ``auto``: ``d`` is the loop delay the
+caller knows (``loop_delay_s``: the offline simulator's plant delay; the runner's measurement,
+:meth:`ControlPipeline.set_loop_delay`). The FIFO gets, per command, the wrench the lag model says it delivers
+on average over its period and over the last fraction of one (the thrust ramps behind the lag; the
+allocation's with ideal actuators or without lag compensation; zeros for a neutral output). ``est`` in the
+output is then the predicted state. With ``d = 0`` nothing changes.
+
+Gain schedule (``[controller] gain_schedule``, ``auto`` by default, NN laws only): λ2 and λ3 are flown at the
+largest fraction of their configured values that keeps a gain margin of 2 in every loop at the loop delay and
+its spread (:mod:`autopilot.core.schedule`), computed at construction for ``loop_delay_s`` and changed by the
+runner as its measurement changes (:meth:`ControlPipeline.set_gain_target`: lower at once, higher at 10 % of
+the configured gain per second). ``off``: the configured gains as they are (the paper's, for Table 3).
 """
 from __future__ import annotations
 
@@ -42,6 +49,8 @@ from autopilot.core.estimator import FilterConfig, StateFilter
 from autopilot.core.law import VehicleModel
 from autopilot.core.predictor import StatePredictor
 from autopilot.core.types import RefSample, StateEstimate
+from autopilot.core.schedule import ScheduleRequest
+from autopilot.core.stability import FilterModel, LoopGains, LoopTiming
 from autopilot.guidance.approach import ApproachBlend
 from auv.path import reference_of
 from mixers.allocation import Allocator
@@ -94,7 +103,7 @@ class ControlPipeline:
 
     def __init__(self, vehicle: Vehicle, scenario: Scenario, controller: str, dt: float,
                  actuators: str = "thrusters", thrust_scale: float = 1.0, lag_compensation: bool = True,
-                 anti_windup: str = "compensate"):
+                 anti_windup: str = "compensate", loop_delay_s: float = 0.0, loop_delay_spread_s: float = 0.0):
         if anti_windup not in ("compensate", "freeze", "none"):
             raise ValueError(f"anti_windup must be compensate, freeze or none (got {anti_windup!r})")
         self.anti_windup = anti_windup
@@ -122,13 +131,84 @@ class ControlPipeline:
             self.lag = LagCompensator(np.array([t.time_constant_s for t in th]), dt,
                                       -thrust_scale * np.array([t.max_reverse_N for t in th]),
                                       thrust_scale * np.array([t.max_forward_N for t in th]))
+        self.scenario = scenario
+        self.delay_auto = scenario.delay_compensation_auto
         self.predictor = None
         self._lead = 0.0
-        if scenario.delay_compensation_s > 0.0:
-            self.predictor = StatePredictor.for_delay(model_of(vehicle), dt, scenario.delay_compensation_s)
-            self._lead = self.predictor.delay_s
-            if self.predictor.n == 0:
-                self.predictor = None
+        self._sent: list = []  # (f0, f̂) of the last commands (the lag model's thrust before and after), newest last
+        self.set_delay_compensation(loop_delay_s if self.delay_auto else scenario.delay_compensation_s)
+        self.schedule_mode = scenario.gain_schedule if hasattr(self.law, "set_gain_scale") else "off"
+        self.gain_target = (1.0, 1.0)
+        self.schedule_result = None
+        if self.schedule_mode == "auto":
+            from autopilot.timing.gains import cached_schedule  # disk cache: not in the pure path
+
+            res = cached_schedule(self.schedule_request(loop_delay_s, loop_delay_spread_s))
+            self.schedule_result = res
+            self.set_gain_target(res.k2, res.k3, ramp=False)
+
+    # ------------------------------------------------------------------ timing and gains
+
+    def set_delay_compensation(self, delay_s: float) -> None:
+        """Predict the state over ``delay_s`` (s; 0 = off) from the next period on, from the commands already
+        in flight (the predictor's FIFO is refilled from the last ones sent)."""
+        delay_s = max(0.0, float(delay_s))
+        self.delay_compensation_s = delay_s
+        pred = StatePredictor.for_delay(model_of(self.vehicle), self.dt, delay_s) if delay_s > 0.0 else None
+        if pred is not None and pred.n == 0:
+            pred = None
+        self.predictor = pred
+        self._lead = 0.0 if pred is None else pred.delay_s
+        if pred is None:
+            return
+        if self.lag is not None:  # what each command delivers behind the lag, over a period and its tail
+            self._m_full = self.lag.mean_factors(self.dt)
+            self._m_tail = self.lag.mean_factors(pred.partial_s or self.dt)
+        if self.allocator is not None and self._sent:
+            pred.reset(self.allocator.B @ self._sent[-1][1])
+            for f0, f1 in self._sent[-pred.n:]:
+                self._push(f0, f1)
+
+    def _push(self, f0: np.ndarray, f1: np.ndarray) -> None:
+        df = f1 - f0
+        B = self.allocator.B
+        self.predictor.push(B @ (f0 + df * self._m_full), B @ (f0 + df * self._m_tail))
+
+    def loop_gains(self) -> LoopGains:
+        """What the stability analysis needs of the vehicle and the law (the configured gains)."""
+        c = self.law.cfg
+        U = float(self.path.speed_mps()) if hasattr(self.path, "speed_mps") else 0.0
+        lin = tuple(self.vehicle.linear_damping)
+        quad = tuple(self.vehicle.quadratic_damping)
+        damping = tuple(l + (q * U if i == 0 else 0.0) for i, (l, q) in enumerate(zip(lin, quad)))
+        return LoopGains(M=tuple(self.vehicle.M), I=tuple(self.vehicle.I), lambda1=c.lambda1, lambda2=c.lambda2,
+                         lambda3=c.lambda3, rho1=c.rho[0], nu_k=c.nu_k, speed_mps=U, damping=damping)
+
+    def schedule_request(self, delay_s: float, spread_s: float = 0.0,
+                         predictor_s: float | None = None) -> ScheduleRequest:
+        """The schedule for a loop delay of ``delay_s`` ± ``spread_s`` (s), with the predictor at ``predictor_s``
+        (default: what ``delay_compensation_s = auto`` would set, ``delay_s``; else the fixed horizon)."""
+        if predictor_s is None:
+            predictor_s = delay_s if self.delay_auto else self.scenario.delay_compensation_s
+        lag = max((t.time_constant_s for t in self.vehicle.thrusters), default=0.0) if self.allocator else 0.0
+        timing = LoopTiming(dt=self.dt, delay_s=float(delay_s), lag_s=lag, predictor_s=float(predictor_s),
+                            lag_compensation=self.lag is not None)
+        return ScheduleRequest(self.loop_gains(), timing, FilterModel.of(self.filter.cfg), spread_s=float(spread_s),
+                               command_filter=bool(self.law.cfg.command_filter))
+
+    def set_gain_target(self, k2: float, k3: float, ramp: bool = True) -> None:
+        """Fly λ2·k2, λ3·k3: at once when lower (or ``ramp`` is False), else at 10 % of the gain per second."""
+        self.gain_target = (float(k2), float(k3))
+        if not ramp:
+            self.law.set_gain_scale(k2, k3)
+
+    def _ramp_gains(self) -> None:
+        now = getattr(self.law, "gain_scale", None)
+        if now is None or now == self.gain_target:
+            return
+        up = 0.1 * self.dt
+        k = tuple(t if t <= n else min(t, n + up) for n, t in zip(now, self.gain_target))
+        self.law.set_gain_scale(*k)
 
     def set_thrust_state(self, thrust_N: np.ndarray) -> None:
         """Tell the lag model what the thrusters produce now (0 after disarm/failsafe, trim at a flying start)."""
@@ -154,6 +234,7 @@ class ControlPipeline:
         ref = RefSample(eta_d, deta_d, ddeta_d)
         if not _all_finite(eta1, R, v1, v2):
             return self._neutral_output(ref, "nonfinite_input")
+        self._ramp_gains()
         try:
             est = self.filter.step(eta1, R, v1, v2)
             if self.predictor is not None:
@@ -177,14 +258,21 @@ class ControlPipeline:
         res = self.allocator.allocate(wrench)
         sat = _max_abs(res.unallocated.tolist()) > SATURATION_TOL
         if self.lag is not None:
+            f0 = self.lag.f_hat
             thrust, limited = self.lag.step(res.thrust_N)
+            self._sent.append((f0, self.lag.f_hat))
+            if len(self._sent) > 64:
+                del self._sent[:-32]
             saturated = res.saturated | limited
             sat = sat or any(limited.tolist())
             achieved = self.allocator.B @ self.lag.f_hat  # what the modelled thrusters deliver
         else:  # writable copies of the allocator's read-only arrays
             thrust, saturated, achieved = np.array(res.thrust_N), np.array(res.saturated), np.array(res.achieved)
         if self.predictor is not None:
-            self.predictor.push(achieved)
+            if self.lag is not None:  # the thrust ramps from f0 to f̂ over the period: its mean, not its end
+                self._push(f0, self.lag.f_hat)
+            else:
+                self.predictor.push(achieved)
         self.saturated_prev = sat
         self.wrench_error_prev = achieved - wrench
         return PipelineOutput(wrench, achieved, thrust, saturated, adapt, ref, est, diag)

@@ -78,6 +78,7 @@ from hil_plant.physics.dynamics import rk4_step
 from hil_plant.physics.sensors import measure
 from hil_plant.truth_log import TruthLog
 from hil_plant.firmware import personalities
+from mixers.curves import normalised_to_pwm_us
 from hil_plant.link.vehicle_link import EscInput, VehicleLink
 
 __all__ = ["PlantConfig", "PlantServer", "build_plant", "Plant", "EXIT_DIVERGED", "EXIT_PEER_LOST"]
@@ -177,6 +178,12 @@ class PlantServer:
         self._cmd_queue: deque = deque()
         self._last_delayed = _HOLD  # realtime: the delayed command now acting (_HOLD before the first)
         self._row: tuple | None = None
+        # TIMESYNC answers and output reports are on plant time: the frame's in lockstep, the running clock
+        # realtime (none while holding at t = 0, when the vehicle's clock does not run)
+        self._rt_t0: int | None = None
+        self.link.clock_ns = ((lambda: round(self._plant_t * 1e9)) if cfg.mode == "lockstep"
+                              else (lambda: None if self._rt_t0 is None else time.monotonic_ns() - self._rt_t0))
+        self._reported: tuple | None = None
 
     def request_stop(self) -> None:
         self._stop = True
@@ -247,6 +254,17 @@ class PlantServer:
         """The truth row of the frame just sent (off the lockstep critical path)."""
         self.truth.append(*self._row, sent_ns)
 
+    def _report_outputs(self, t: float, u) -> None:
+        """SERVO_OUTPUT_RAW at plant time ``t`` when the thrusters take a new command (``u`` normalised; None:
+        stopped, 1500 µs): what ArduSub and PX4 report of their outputs, here stamped when they change, so the
+        autopilot can measure its command-to-output delay (autopilot/timing/delays.py)."""
+        key = None if u is None else tuple(float(v) for v in u)
+        if key == self._reported:
+            return
+        self._reported = key
+        pwm = normalised_to_pwm_us(np.zeros(len(self.channels)) if u is None else np.asarray(u, float))
+        self.link.send_now(codec.servo_output_raw(t, dict(zip(self.channels, np.asarray(pwm, float).tolist()))))
+
     def _take(self, cmds) -> None:
         for _, _, rx in cmds:
             self.truth.cmd_rx_ns.append(rx)
@@ -288,12 +306,13 @@ class PlantServer:
                 p.bank.stop()
             elif u is not _HOLD:
                 p.bank.set_normalised(u)
+            if u is not _HOLD:
+                self._report_outputs(t, u)
             self.truth.set_command(None if u is _HOLD else u, armed)
             x = p.x
             try:
                 for j in range(sub):
-                    p.bank.step(hdt)
-                    x = rk4_step(x, p.bank.wrench(), t + j * hdt, hdt, p.params, p.dist)
+                    x = rk4_step(x, p.bank.step(hdt), t + j * hdt, hdt, p.params, p.dist)
             except ARITHMETIC_FAULTS as exc:
                 return self._diverged(t, exc)
             p.x = x
@@ -346,6 +365,7 @@ class PlantServer:
             if t0 is None:
                 return EXIT_OK
         i = 0  # sub-step index since t = 0
+        self._rt_t0 = t0
         u_now = None
         while not self._stop:
             k, j = divmod(i, sub)
@@ -360,6 +380,7 @@ class PlantServer:
             elif now - deadline > 100_000_000:
                 self.counters["overruns"] += 1
                 t0 += now - deadline
+                self._rt_t0 = t0
             if j == 0:
                 if k > 0:
                     self.truth.set_command(u_now, self.link.armed)
@@ -383,10 +404,12 @@ class PlantServer:
                 p.bank.stop()
             elif u is not _HOLD:
                 p.bank.set_normalised(u)
+            if u is not _HOLD:
+                self._report_outputs(t, u)
             u_now = None if u is _HOLD else u
-            p.bank.step(h)
+            w = p.bank.step(h)
             try:
-                p.x = rk4_step(p.x, p.bank.wrench(), t, h, p.params, p.dist)
+                p.x = rk4_step(p.x, w, t, h, p.params, p.dist)
             except ARITHMETIC_FAULTS as exc:
                 return self._diverged(t, exc)
             i += 1

@@ -72,9 +72,9 @@ def test_lag_compensation_is_what_makes_it_fly():
                 return np.inf
             worst = max(worst, float(np.linalg.norm(x[0:3] - out.ref.eta_d)))
             bank.set_thrust(out.thrust_N)
-            bank.step(0.01)
+            w = bank.step(0.01)
             try:
-                x = rk4_step(x, bank.wrench(), k * 0.01, 0.01, pp, d)
+                x = rk4_step(x, w, k * 0.01, 0.01, pp, d)
             except (ValueError, ZeroDivisionError, OverflowError, FloatingPointError):
                 return np.inf  # the state ran away far enough to break the integrator (a zero quaternion)
         return worst

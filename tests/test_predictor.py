@@ -143,10 +143,10 @@ def test_config_reads_and_validates_delay_compensation(tmp_path):
 def test_pipeline_predictor_only_when_asked():
     sc = load_scenario("paper-helix")
     assert ControlPipeline(VEH, sc, "mlnn", DT, actuators="thrusters").predictor is None
-    part = ControlPipeline(VEH, dataclasses.replace(sc, delay_compensation_s=0.004), "mlnn", DT, actuators="thrusters")
+    part = ControlPipeline(VEH, sc.with_delay_compensation(0.004), "mlnn", DT, actuators="thrusters")
     assert part.predictor.n == 1 and part.predictor.partial_s == pytest.approx(0.004)  # 4 ms: less than a period
     assert part._lead == pytest.approx(0.004)
-    on = ControlPipeline(VEH, dataclasses.replace(sc, delay_compensation_s=0.05), "mlnn", DT, actuators="thrusters")
+    on = ControlPipeline(VEH, sc.with_delay_compensation(0.05), "mlnn", DT, actuators="thrusters")
     assert on.predictor is not None and on.predictor.n == 5
     f0 = np.linalg.pinv(on.allocator.B) @ np.array([0.0, -VEH.net_weight_N, 0.0, 0.0, 0.0])
     on.set_thrust_state(f0)
@@ -158,7 +158,7 @@ def test_compensation_holds_a_delay_that_diverges_without_it():
     sc = dataclasses.replace(load_scenario("paper-helix"), plant_command_delay_s=0.02)
     raw = simulate(sc, actuators="thrusters", duration_s=10.0, record=False).summary()
     assert raw["diverged_at_s"] is not None and raw["diverged_at_s"] < 10.0
-    comp = simulate(dataclasses.replace(sc, delay_compensation_s=0.02), actuators="thrusters", duration_s=10.0,
+    comp = simulate(sc.with_delay_compensation(0.02), actuators="thrusters", duration_s=10.0,
                     record=False).summary()
     assert comp["diverged_at_s"] is None
     assert comp["max_pos_err_last_half_m"] < 0.1

@@ -14,6 +14,7 @@ import math
 import numpy as np
 import pytest
 
+from autopilot.core.actuator import lag_mean_factor
 from autopilot.core.schedule import ScheduleRequest, schedule
 from autopilot.core.stability import (
     FilterModel,
@@ -23,7 +24,6 @@ from autopilot.core.stability import (
     analyse,
     delay_margin,
     gain_margin,
-    lag_mean_factor,
     loop_radius,
 )
 

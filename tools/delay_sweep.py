@@ -70,7 +70,7 @@ def run_one(base, controller: str, over: dict, delay_s: float, comp_s: float, du
     ctrl = {k: dict(v) for k, v in base.controller.items()}
     if over:
         ctrl.setdefault("all", {}).update(over)
-    sc = dataclasses.replace(base, plant_command_delay_s=delay_s, delay_compensation_s=comp_s, controller=ctrl)
+    sc = dataclasses.replace(base, plant_command_delay_s=delay_s, controller=ctrl).with_delay_compensation(comp_s)
     res = simulate(sc, controller, duration_s=duration_s, record=False, actuators=actuators)
     s = res.summary()
     return {

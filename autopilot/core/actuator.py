@@ -24,6 +24,20 @@ import math
 import numpy as np
 
 
+def lag_mean_factor(lag_s: float, dt: float, h: float) -> float:
+    """Mean thrust over the last ``h`` of a period, as ``f0 + (f_d − f0)·m``, behind the deadbeat lag inverse.
+
+    The command ``u = f0 + (f_d − f0)/α`` held over a period moves a first-order thruster (time constant
+    ``τ``) from ``f0`` to ``f_d``; over ``[dt − h, dt]`` its mean is ``f0 + (f_d − f0)·m`` with
+    ``m = (1 − τ (e^{−(dt−h)/τ} − e^{−dt/τ}) / h) / α``. Over a whole period ``m = 1/α − τ/dt`` (about ½:
+    the thrust ramps), not 1 (the end value).
+    """
+    if lag_s <= 0.0 or h <= 0.0:
+        return 1.0
+    a = 1.0 - math.exp(-dt / lag_s)
+    return (1.0 - lag_s * (math.exp(-(dt - h) / lag_s) - math.exp(-dt / lag_s)) / h) / a
+
+
 class LagCompensator:
     """Deadbeat inverse of per-thruster first-order lags (N in, N out).
 
@@ -39,10 +53,15 @@ class LagCompensator:
 
     def __init__(self, tau_s: np.ndarray, dt: float, lower_N: np.ndarray, upper_N: np.ndarray):
         tau = np.asarray(tau_s, float)
+        self.tau, self.dt = tau, float(dt)
         self.alpha = np.array([1.0 if t <= 0.0 else 1.0 - math.exp(-dt / t) for t in tau])
         self.lower = np.asarray(lower_N, float)
         self.upper = np.asarray(upper_N, float)
         self.f_hat = np.zeros(tau.size)
+
+    def mean_factors(self, h: float) -> np.ndarray:
+        """Per thruster, the :func:`lag_mean_factor` over the last ``h`` (s) of a period."""
+        return np.array([lag_mean_factor(t, self.dt, h) for t in self.tau])
 
     def step(self, f_desired: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Command for this period and which thrusters the limits stopped.

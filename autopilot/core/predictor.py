@@ -54,6 +54,13 @@ from auv.frames import quat_from_rot, rot_from_quat
 from auv.rigid_body import body_constants, rk4_step
 
 
+def _wrench(w) -> tuple[float, ...]:
+    out = tuple(float(v) for v in np.asarray(w, float).ravel())
+    if len(out) != 5:
+        raise ValueError(f"wrench must have 5 entries [T_x, T_z, τ_x, τ_y, τ_z] (got {len(out)})")
+    return out
+
+
 class StatePredictor:
     """Predict ``(η1, R, v1, v2)`` ``n`` control periods ahead over the commands not yet applied.
 
@@ -66,11 +73,12 @@ class StatePredictor:
     n_steps : int
         Delay in periods (>= 0); 0 makes :meth:`predict` the identity.
 
-    State: ``queue``, the ``n`` wrenches ``[T_x, T_z, τ_x, τ_y, τ_z]`` the plant will
-    apply over the next ``n`` periods, oldest (applied next) first.
+    State: ``queue``, for each of the ``n`` commands in flight (oldest, applied next, first) the wrench
+    ``[T_x, T_z, τ_x, τ_y, τ_z]`` it delivers on average over its period and on average over the last
+    ``δ`` of it (the same without a thruster lag; behind one, the thrust ramps over the period).
 
-    Use per period: ``est_ahead = predict(est)`` → the law → ``push(w)`` with the
-    wrench the plant will apply (``n`` periods from now) for the command just sent.
+    Use per period: ``est_ahead = predict(est)`` → the law → ``push(w, w_tail)`` with what the command just
+    sent will deliver (``n`` periods from now).
     """
 
     def __init__(self, model: VehicleModel, dt: float, n_steps: int, partial_s: float = 0.0):
@@ -104,20 +112,17 @@ class StatePredictor:
         return sum(self._steps)
 
     def reset(self, wrench: np.ndarray | None = None) -> None:
-        """Fill the FIFO with ``wrench`` (what the plant applies now; zeros by default)."""
-        w = (0.0,) * 5 if wrench is None else tuple(float(v) for v in np.asarray(wrench, float).ravel())
-        if len(w) != 5:
-            raise ValueError(f"wrench must have 5 entries [T_x, T_z, τ_x, τ_y, τ_z] (got {len(w)})")
-        self.queue = deque([w] * self.n, maxlen=self.n)
+        """Fill the FIFO with ``wrench`` (what the plant applies now, steadily; zeros by default)."""
+        w = (0.0,) * 5 if wrench is None else _wrench(wrench)
+        self.queue = deque([(w, w)] * self.n, maxlen=self.n)
 
-    def push(self, wrench: np.ndarray) -> None:
-        """The wrench of the command just sent (applied ``n`` periods from now); drops the oldest."""
+    def push(self, wrench: np.ndarray, tail: np.ndarray | None = None) -> None:
+        """What the command just sent delivers (applied ``n`` periods from now): its mean wrench over a
+        period and, if it differs, over the last ``δ`` of it; drops the oldest."""
         if self.n == 0:
             return
-        w = tuple(float(v) for v in np.asarray(wrench, float).ravel())
-        if len(w) != 5:
-            raise ValueError(f"wrench must have 5 entries [T_x, T_z, τ_x, τ_y, τ_z] (got {len(w)})")
-        self.queue.append(w)  # maxlen = n: the oldest falls out
+        w = _wrench(wrench)
+        self.queue.append((w, w if tail is None else _wrench(tail)))  # maxlen = n: the oldest falls out
 
     def predict(self, est: StateEstimate, f1: np.ndarray | None = None,
                 f2: np.ndarray | None = None) -> StateEstimate:
@@ -137,7 +142,9 @@ class StatePredictor:
         body = self._body
         s = [*(float(v) for v in est.eta1), *(float(v) for v in quat_from_rot(est.R)),
              *(float(v) for v in est.v1), *(float(v) for v in est.v2)]
-        for (T_x, T_z, K, M, N), h in zip(self.queue, self._steps):
+        first_tail = self.partial_s > 0.0  # the oldest command acts over the last δ of its period only
+        for i, ((full, tail), h) in enumerate(zip(self.queue, self._steps)):
+            T_x, T_z, K, M, N = tail if (i == 0 and first_tail) else full
             # No sway force: -0.0, because x + (-0.0) is x for every x (signed zeros included), so the
             # term adds nothing at all. The time is unused (f1, f2 are constant).
             s = rk4_step(s, T_x, -0.0, T_z, K, M, N, 0.0, h, body, None, held)

@@ -51,6 +51,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from autopilot.core.actuator import lag_mean_factor
 from autopilot.core.td import td_matrices
 
 __all__ = ["LoopTiming", "LoopGains", "FilterModel", "LoopReport", "analyse", "loop_radius", "LOOPS"]
@@ -271,20 +272,6 @@ class _Filter:
 
 
 # ----------------------------------------------------------------------------- loops
-
-
-def lag_mean_factor(lag_s: float, dt: float, h: float) -> float:
-    """Mean thrust over the last ``h`` of a period, as ``f0 + (f_d − f0)·m``, behind the deadbeat lag inverse.
-
-    The command ``u = f0 + (f_d − f0)/α`` held over a period moves a first-order thruster (time constant
-    ``τ``) from ``f0`` to ``f_d``; over ``[dt − h, dt]`` its mean is ``f0 + (f_d − f0)·m`` with
-    ``m = (1 − τ (e^{−(dt−h)/τ} − e^{−dt/τ}) / h) / α``. Over a whole period ``m = 1/α − τ/dt`` (about ½:
-    the thrust ramps), not 1 (the end value).
-    """
-    if lag_s <= 0.0 or h <= 0.0:
-        return 1.0
-    a = _alpha(lag_s, dt)
-    return (1.0 - lag_s * (math.exp(-(dt - h) / lag_s) - math.exp(-dt / lag_s)) / h) / a
 
 
 def _alpha(lag_s: float, dt: float) -> float:

@@ -41,7 +41,9 @@ def write_cli_config(rec: RunRecorder, args, scenario, vehicle, runner_config, i
     as ``autopilot.cli._run`` makes them (keep the two in step), the TOML copies."""
     pipeline = {"controller": args.controller, "dt": 1.0 / runner_config.rate_hz, "actuators": "thrusters",
                 "thrust_scale": getattr(args, "thrust_scale", 1.0), "lag_compensation": True,
-                "anti_windup": "compensate", "delay_compensation_s": scenario.delay_compensation_s}
+                "anti_windup": "compensate",
+                "delay_compensation_s": None if scenario.delay_compensation_auto else scenario.delay_compensation_s,
+                "gain_schedule": scenario.gain_schedule}
     return rec.write_config(run_config(
         "run", options=dict(vars(args)), scenario=scenario, vehicle=vehicle, pipeline=pipeline,
         runner_config=runner_config, initial_thrust_N=initial_thrust_N,

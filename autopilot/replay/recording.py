@@ -78,8 +78,12 @@ class _Recording:
     def pipeline(self) -> ControlPipeline:
         p = self.config["pipeline"]
         sc = self.scenario
-        if p.get("delay_compensation_s") is not None:  # --delay-compensation overrode the scenario's
-            sc = dataclasses.replace(sc, delay_compensation_s=float(p["delay_compensation_s"]))
+        if p.get("delay_compensation_s") is not None:  # a fixed horizon (recorded as None when measured)
+            sc = sc.with_delay_compensation(float(p["delay_compensation_s"]))
+        if p.get("gain_schedule") is not None:
+            sc = dataclasses.replace(sc, gain_schedule=p["gain_schedule"])
+        elif "delay_compensation_s" in p:  # a run recorded before the schedule existed flew the gains as they were
+            sc = dataclasses.replace(sc, gain_schedule="off")
         return ControlPipeline(self.vehicle, sc, p["controller"], float(p["dt"]),
                                actuators=p.get("actuators", "thrusters"), thrust_scale=p.get("thrust_scale", 1.0),
                                lag_compensation=p.get("lag_compensation", True),

@@ -98,7 +98,7 @@ class Demo:
         o = self.opts
         sc = load_scenario(o.scenario)
         if o.delay_compensation_s is not None:
-            sc = dataclasses.replace(sc, delay_compensation_s=float(o.delay_compensation_s))
+            sc = sc.with_delay_compensation(float(o.delay_compensation_s))
         veh = load_vehicle(o.vehicle or sc.vehicle)
         plan = demo_plan(o.output, veh)  # the plant's personality for the route (every route has lockstep)
         o.realtime = o.realtime or plan.realtime
@@ -108,7 +108,8 @@ class Demo:
         self.recorder = recorder
         pipe_args = {"controller": o.controller, "dt": 1.0 / rate, "actuators": "thrusters", "thrust_scale": 1.0,
                      "lag_compensation": True, "anti_windup": "compensate",
-                     "delay_compensation_s": sc.delay_compensation_s}
+                     "delay_compensation_s": None if sc.delay_compensation_auto else sc.delay_compensation_s,
+                     "gain_schedule": sc.gain_schedule}
         pipe = ControlPipeline(veh, sc, pipe_args["controller"], pipe_args["dt"], actuators=pipe_args["actuators"])
         link = MavlinkLink("udpin:127.0.0.1:0", peer_system=1)
         port = link.local_address[1]

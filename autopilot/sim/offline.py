@@ -88,16 +88,17 @@ def simulate(
     dur = float(duration_s or sc.duration_s)
     dt = 1.0 / rate
     n_steps = int(round(dur * rate))
+    # Transport delay of thruster commands: the plant applies the command sent `lag` periods ago. The
+    # simulator knows it exactly: it is the loop delay a measured one would be (delay_compensation_s = auto).
+    lag = int(round(sc.plant_command_delay_s / dt))
     pipe = ControlPipeline(veh, sc, controller, dt, actuators=actuators, lag_compensation=lag_compensation,
-                           anti_windup=anti_windup, thrust_scale=thrust_scale)
+                           anti_windup=anti_windup, thrust_scale=thrust_scale, loop_delay_s=lag * dt)
     plant = build_plant(sc, veh, rate, thrusters=actuators == "thrusters")
     pp, bank, dist, noise, rng, x = plant.params, plant.bank, plant.dist, plant.noise, plant.rng, plant.x
     if bank is not None and sc.initial.thrusters == "trim":
         pipe.set_thrust_state(bank.thrust_N)  # the plant starts trimmed: tell the lag model
     sub = sc.plant_substeps
     hdt = dt / sub
-    # Transport delay of thruster commands: the plant applies the command sent `lag` periods ago.
-    lag = int(round(sc.plant_command_delay_s / dt))
     pending: list[np.ndarray] = []
 
     t_arr = np.arange(n_steps) * dt
@@ -170,8 +171,7 @@ def simulate(
                 if len(pending) > lag:
                     bank.set_thrust(pending.pop(0))
                 for j in range(sub):
-                    bank.step(hdt)
-                    x = rk4_step(x, bank.wrench(), t + j * hdt, hdt, pp, dist)
+                    x = rk4_step(x, bank.step(hdt), t + j * hdt, hdt, pp, dist)
         except _RUNAWAY:  # the integrator itself failed on a runaway state
             diverged = t
             break

@@ -7,6 +7,7 @@ range. Shared by the autopilot and the HIL plant (no controller code here).
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 import tomllib
 from dataclasses import dataclass, field
@@ -197,9 +198,20 @@ class Scenario:
     plant_command_delay_s: float = 0.0  # transport delay of thruster commands (whole control periods; offline sim)
     filter: dict[str, Any] = field(default_factory=dict)
     controller: dict[str, dict[str, Any]] = field(default_factory=dict)
-    # [controller] delay_compensation_s: the command delay (s; whole periods plus a fraction) the
-    # pipeline predicts the state over (autopilot.core.predictor); 0 = off.
+    # [controller] delay_compensation_s: the loop delay (s; whole periods plus a fraction) the pipeline
+    # predicts the state over (autopilot.core.predictor), or "auto" (the default): the delay the loop
+    # measures (autopilot.timing), and offline the plant's own command delay. 0 = off.
     delay_compensation_s: float = 0.0
+    delay_compensation_auto: bool = True
+    # [controller] gain_schedule: "auto" (the default) keeps λ2, λ3 within what the loop delay allows
+    # (autopilot.core.schedule), "off" flies the configured gains as they are (the paper's, for Table 3).
+    gain_schedule: str = "auto"
+    def with_delay_compensation(self, delay_s: float | None) -> "Scenario":
+        """This scenario with a fixed predictor horizon (s; 0 = off), or ``None``: measured (auto)."""
+        if delay_s is None:
+            return dataclasses.replace(self, delay_compensation_s=0.0, delay_compensation_auto=True)
+        return dataclasses.replace(self, delay_compensation_s=float(delay_s), delay_compensation_auto=False)
+
     approach: bool = True  # guidance: blend onto the reference when engaging off it (autopilot.guidance.approach.ApproachBlend)
     approach_speed_mps: float = 0.35
     approach_min_m: float = 1.0
@@ -211,7 +223,7 @@ def _gains(t: Table) -> dict[str, float]:
     return out
 
 
-_CONTROLLER_SCALARS = ("delay_compensation_s",)
+_CONTROLLER_SCALARS = ("delay_compensation_s", "gain_schedule")
 """Plain settings of ``[controller]``; every other key is a ``[controller.NAME]`` table of gains."""
 
 _CONTROLLER_SECTIONS = ("all", "mlnn", "slnn-s", "slnn-l", "pid")
@@ -274,7 +286,9 @@ def load_scenario(name_or_path: str) -> Scenario:
             filt[key] = f.str(key, choices=_FILTER_KINDS) if typ is str else f.float(key, lo=0.0, lo_open=True)
     f.check_unknown()
 
-    delay_comp = c.float("delay_compensation_s", Scenario.delay_compensation_s, lo=0.0, hi=2.0)
+    delay_auto = c.raw("delay_compensation_s", "auto") == "auto"
+    delay_comp = Scenario.delay_compensation_s if delay_auto else c.float("delay_compensation_s", lo=0.0, hi=2.0)
+    schedule = c.str("gain_schedule", Scenario.gain_schedule, choices=("auto", "off"))
     ctrl: dict[str, dict[str, Any]] = {}
     for cname in [k for k in c.data if k not in _CONTROLLER_SCALARS]:
         if cname not in _CONTROLLER_SECTIONS:
@@ -311,6 +325,8 @@ def load_scenario(name_or_path: str) -> Scenario:
         filter=filt,
         controller=ctrl,
         delay_compensation_s=delay_comp,
+        delay_compensation_auto=delay_auto,
+        gain_schedule=schedule,
         approach=g.bool("approach", Scenario.approach),
         approach_speed_mps=g.float("approach_speed_mps", Scenario.approach_speed_mps, lo=0.01, hi=10.0),
         approach_min_m=g.float("approach_min_m", Scenario.approach_min_m, lo=0.0, hi=1e4),

@@ -533,3 +533,49 @@ def statustext(severity: int, text: str):
     """STATUSTEXT; the text is ASCII-folded and cut to the field's 50 bytes."""
     raw = text.encode("ascii", "replace")[:50]
     return mavlink2.MAVLink_statustext_message(severity, raw, 0, 0)
+
+
+# ------------------------------------------------------------------ timing: clock sync and output reports
+
+SERVO_CHANNELS = 16
+"""SERVO_OUTPUT_RAW carries outputs 1–16 (9–16 are MAVLink 2 extensions)."""
+
+
+def timesync_request(ts1_ns: int):
+    """TIMESYNC asking the vehicle for its clock: ``tc1 = 0``, ``ts1`` our time (ns)."""
+    return mavlink2.MAVLink_timesync_message(0, int(ts1_ns))
+
+
+def timesync_answer(tc1_ns: int, ts1_ns: int):
+    """TIMESYNC answering a request: ``tc1`` our (the vehicle's) time (ns, > 0), ``ts1`` the request's echoed."""
+    return mavlink2.MAVLink_timesync_message(max(1, int(tc1_ns)), int(ts1_ns))
+
+
+def servo_output_raw(time_s: float, pwm_by_channel: dict[int, float]):
+    """SERVO_OUTPUT_RAW at vehicle time ``time_s`` (``time_usec`` uint32, wraps after 71.6 min): the PWM (µs,
+    rounded) of each output channel 1–16; channels not given are 0 (unused)."""
+    raw = [0] * SERVO_CHANNELS
+    for ch, v in pwm_by_channel.items():
+        if 1 <= ch <= SERVO_CHANNELS:
+            raw[ch - 1] = int(round(v)) if v == v else 0
+    return mavlink2.MAVLink_servo_output_raw_message(round(time_s * 1e6) & 0xFFFFFFFF, 0, *raw)
+
+
+def decode_servo_output_raw(msg) -> tuple[int, dict[int, int]]:
+    """``(time_usec as sent (uint32), {channel: PWM µs})`` of a SERVO_OUTPUT_RAW (port 0 → channels 1–16, port p
+    → 16p+1 …; unused outputs (0) are left out)."""
+    base = 16 * int(getattr(msg, "port", 0) or 0)
+    out = {}
+    for i in range(SERVO_CHANNELS):
+        v = getattr(msg, f"servo{i + 1}_raw", 0) or 0
+        if v:
+            out[base + i + 1] = int(v)
+    return int(msg.time_usec), out
+
+
+def unwrap_us(t_us: int, reference_s: float) -> float:
+    """A uint32 µs timestamp as seconds, taking the 2³² µs wrap nearest to ``reference_s`` (s)."""
+    span = 2**32 / 1e6
+    t = t_us / 1e6
+    n = round((reference_s - t) / span)
+    return t + n * span

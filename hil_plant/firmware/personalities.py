@@ -117,7 +117,7 @@ class PersonalityLink:
         return getattr(self.__dict__["inner"], name)
 
     def __setattr__(self, name, value):
-        if name in ("armed", "peer", "intervals"):
+        if name in ("armed", "peer", "intervals", "clock_ns"):
             setattr(self.inner, name, value)
         else:
             self.__dict__[name] = value
@@ -189,6 +189,9 @@ class PersonalityLink:
         if kind == "REQUEST_DATA_STREAM":
             if m.target_system in (0, inner.system_id):
                 inner._data_stream(m)
+            return []
+        if kind == "TIMESYNC":  # ArduSub and PX4 answer it with their boot clock; the plant with plant time
+            inner.answer_timesync(m)
             return []
         if kind == "COMMAND_LONG" and m.target_system not in (0, inner.system_id):
             return []

@@ -128,6 +128,7 @@ class VehicleLink:
         self._drop_rng = np.random.default_rng([seed, 0x5EED])
         self._delayed: deque = deque()
         self.armed = False
+        self.clock_ns = None  # the vehicle's clock for TIMESYNC answers (set by the server), ns
         self.counters: dict[str, int] = {"messages_in": 0, "messages_out": 0, "dropped": 0, "bad_frames": 0}
         self.log = log or (lambda s: print(f"hil-plant: {s}", file=sys.stderr))
 
@@ -179,6 +180,21 @@ class VehicleLink:
 
     def send(self, msg) -> None:
         self.send_bufs([codec.pack(self.mav, msg)])
+
+    def send_now(self, msg) -> None:
+        """Send at once, past the sensor-latency queue (``--latency-ms`` delays samples, not the link)."""
+        self._sendto(codec.pack(self.mav, msg))
+
+    def answer_timesync(self, m) -> None:
+        """Answer a TIMESYNC request (``tc1 = 0``) with the vehicle's clock (:attr:`clock_ns`), at once.
+
+        No answer while the clock is not running (``clock_ns`` returns None: realtime, holding at t = 0)."""
+        if m.tc1 != 0 or self.clock_ns is None:
+            return
+        t = self.clock_ns()
+        if t is not None:
+            self.send_now(codec.timesync_answer(t, m.ts1))
+            self.counters["timesync_answers"] = self.counters.get("timesync_answers", 0) + 1
 
     def flush_delayed(self, now_ns: int) -> None:
         while self._delayed and self._delayed[0][0] <= now_ns:
@@ -234,6 +250,8 @@ class VehicleLink:
                 self._command(m)
             elif kind == "REQUEST_DATA_STREAM" and m.target_system in (0, self.system_id):
                 self._data_stream(m)
+            elif kind == "TIMESYNC":
+                self.answer_timesync(m)
         return out
 
     # ---------------------------------------------------------------- commands

@@ -4,7 +4,12 @@ Each thruster turns a command in wire units (normalised [-1, 1], as
 HIL_ACTUATOR_CONTROLS carries it) into a target thrust through its curve (the
 T200 tables include their dead band), saturates it at its asymmetric limits, and
 follows it with a first-order lag (time constant from the vehicle file; exact
-discretisation). The body wrench comes from the plant's own copy of the geometry
+discretisation). :meth:`ThrusterBank.step` returns the *mean* wrench over the step, the exact impulse of
+the lagged thrust, which the integrator holds over the step: holding the end-of-step thrust instead (as
+before 2026-12) applied each command's full effect at once, so with one step per control period the
+deadbeat lag compensation of the controller looked perfect in lockstep and the paper gains, whose rate
+loop has a gain margin of 1.4 behind a real 50 ms lag (autopilot/core/stability.py), flew in lockstep and
+diverged in real time. The body wrench comes from the plant's own copy of the geometry
 (:func:`mixers.geometry.effectiveness_matrix`), so the plant may differ from what the
 controller believes (for example a weak thruster via ``gains``). The curves and the
 trim are the mixer's, the same functions the controller uses
@@ -41,7 +46,7 @@ class ThrusterBank:
         # command at once, no gather/scatter (the conversions are element-wise: same numbers).
         only = self._groups[0]
         self._single = only.curve if len(self._groups) == 1 and only.index.tolist() == list(range(n)) else None
-        self._lag_by_dt: dict[float, np.ndarray] = {}  # dt → per-thruster lag factor (tau is fixed)
+        self._lag_by_dt: dict[float, tuple[np.ndarray, np.ndarray]] = {}  # dt → (end, mean) factors per thruster
 
     def set_normalised(self, u: np.ndarray) -> None:
         """Command in normalised units (non-finite entries stop that thruster)."""
@@ -77,16 +82,24 @@ class ThrusterBank:
     def stop(self) -> None:
         self.target_N = np.zeros_like(self.target_N)
 
-    def step(self, dt: float) -> None:
-        """Advance the lag by ``dt`` (s): ``f += (1 − e^{−dt/τ}) (clip(target) − f)``."""
-        a = self._lag_by_dt.get(dt)
-        if a is None:
+    def step(self, dt: float) -> np.ndarray:
+        """Advance the lag by ``dt`` (s) and return the mean body wrench over it (6,).
+
+        With ``c = clip(target)`` held over the step, ``f(s) = c + (f0 − c) e^{−s/τ}``: the end value is
+        ``f0 + (1 − e^{−dt/τ}) (c − f0)`` and the mean ``c + (f0 − c) τ (1 − e^{−dt/τ}) / dt``.
+        """
+        ab = self._lag_by_dt.get(dt)
+        if ab is None:
             a = np.array([1.0 if tau <= 0.0 else 1.0 - math.exp(-dt / tau) for tau in self.tau])
-            self._lag_by_dt[dt] = a
+            b = np.array([0.0 if tau <= 0.0 else tau * (1.0 - math.exp(-dt / tau)) / dt for tau in self.tau])
+            ab = self._lag_by_dt[dt] = (a, b)
+        a, b = ab
         f = self.thrust_N
-        # In place, element by element the same operations as a per-thruster loop; minimum(maximum())
-        # is what np.clip computes, without its Python-level dispatch.
-        f += a * (np.minimum(np.maximum(self.target_N, self.lower), self.upper) - f)
+        # minimum(maximum()) is what np.clip computes, without its Python-level dispatch.
+        c = np.minimum(np.maximum(self.target_N, self.lower), self.upper)
+        mean = c + b * (f - c)
+        f += a * (c - f)  # in place
+        return self.E @ (self.gains * mean)
 
     def wrench(self) -> np.ndarray:
         """Body wrench ``[X, Y, Z, K, M, N]`` (N, N·m) from the thrust now."""
