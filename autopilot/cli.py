@@ -47,10 +47,26 @@ def _common(p: argparse.ArgumentParser) -> None:
                    help="run under SCHED_FIFO priority N (1-99; needs CAP_SYS_NICE; the demo's plant inherits it)")
 
 
+def _delay_arg(text: str) -> float | None:
+    if text == "auto":
+        return None
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected 'auto' or seconds, got {text!r}") from None
+    if not 0.0 <= v <= 2.0:
+        raise argparse.ArgumentTypeError(f"{v:g} s is outside 0–2 s")
+    return v
+
+
 def _delay_compensation(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--delay-compensation", type=float, default=None, metavar="S",
-                   help="predict the state over S seconds of command delay (overrides the scenario's "
-                        "[controller] delay_compensation_s; measure your link first: docs/first-dive.md §7)")
+    p.add_argument("--delay-compensation", type=_delay_arg, default=argparse.SUPPRESS, metavar="auto|S",
+                   help="predict the state over the loop delay: 'auto' (the default of the built-in scenarios) "
+                        "measures it (TIMESYNC, sensor timestamps, the vehicle's output reports); S fixes it "
+                        "(s; 0 = off). Overrides the scenario's [controller] delay_compensation_s")
+    p.add_argument("--gain-schedule", choices=("auto", "off"), default=None,
+                   help="auto: keep λ2, λ3 within what the measured loop delay allows (a gain margin of 2); "
+                        "off: the configured gains as they are (default: the scenario's, auto)")
 
 
 def parser() -> argparse.ArgumentParser:
@@ -80,6 +96,9 @@ def parser() -> argparse.ArgumentParser:
                      help="run directory (default runs/<UTC timestamp>-<scenario>-<controller>-run/; "
                           "layout in autopilot.logs)")
     run.add_argument("--quiet", action="store_true", help="no console messages")
+    run.add_argument("--allow-unstable-gains", action="store_true",
+                     help="with --gain-schedule off: fly gains the stability analysis calls unstable at the "
+                          "measured loop delay (default: FAILSAFE, naming the gain to lower and to what)")
     from autopilot.routes.options import add_output_argument, add_run_arguments
     add_run_arguments(run)
 
@@ -122,9 +141,6 @@ def _check(ap: argparse.ArgumentParser, args) -> None:
         ap.error("--duration must be > 0")
     if args.rt_priority is not None and not 1 <= args.rt_priority <= 99:
         ap.error("--rt-priority must be between 1 and 99")
-    dc = getattr(args, "delay_compensation", None)
-    if dc is not None and not 0.0 <= dc <= 2.0:
-        ap.error("--delay-compensation must be between 0 and 2 s")
 
 
 def set_rt_priority(priority: int) -> bool:
@@ -172,7 +188,8 @@ def _demo(ap, args) -> int:
     opts = DemoOptions(scenario=args.scenario, controller=args.controller, vehicle=args.vehicle,
                        duration_s=args.duration or 120.0, realtime=args.realtime, rate_hz=args.rate,
                        run_dir=args.run_dir, output=args.output, can=args.can,
-                       delay_compensation_s=args.delay_compensation)
+                       delay_compensation_s=getattr(args, "delay_compensation", "scenario"),
+                       gain_schedule=args.gain_schedule)
     prog = _Progress(f"{Path(args.scenario).stem}/{args.controller}", True)
     demo = Demo(opts, console=_stderr, progress=prog)
     _install_signals(demo.request_stop)
@@ -190,17 +207,25 @@ def _demo(ap, args) -> int:
     return 1 if s.get("diverged_at_s") is not None else 0
 
 
+def _timing_options(sc, args):
+    """The scenario with ``--delay-compensation`` and ``--gain-schedule`` applied."""
+    if hasattr(args, "delay_compensation"):
+        sc = sc.with_delay_compensation(args.delay_compensation)
+    if getattr(args, "gain_schedule", None):
+        sc = dataclasses.replace(sc, gain_schedule=args.gain_schedule)
+    return sc
+
+
 def _run(ap, args) -> int:
     from auv.config import load_scenario, load_vehicle
     from autopilot.io.mavlink_link import LinkError, MavlinkLink
     from autopilot.loop.runner import Runner
     from autopilot.loop.settings import RunnerConfig
     from autopilot.loop.thrust import initial_thrust_of
+    from autopilot.loop.timing import initial_timing
     from autopilot.pipeline import ControlPipeline
 
-    sc = load_scenario(args.scenario)
-    if args.delay_compensation is not None:
-        sc = sc.with_delay_compensation(args.delay_compensation)
+    sc = _timing_options(load_scenario(args.scenario), args)
     veh = load_vehicle(args.vehicle or sc.vehicle)
     rate = float(args.rate or sc.rate_hz)
     try:
@@ -209,10 +234,11 @@ def _run(ap, args) -> int:
                            vehicle_component=args.vehicle_component_id, stale_periods=args.stale_periods,
                            recover=not args.no_recover, arm=not args.no_arm, duration_s=args.duration,
                            frame_timeout_s=args.frame_timeout, exit_on_peer_loss=args.exit_on_peer_loss,
-                           ref_origin=args.ref_origin)
+                           ref_origin=args.ref_origin, allow_unstable_gains=args.allow_unstable_gains)
     except ValueError as exc:
         ap.error(str(exc))
-    pipe = ControlPipeline(veh, sc, args.controller, 1.0 / rate, actuators="thrusters", thrust_scale=args.thrust_scale)
+    pipe = ControlPipeline(veh, sc, args.controller, 1.0 / rate, actuators="thrusters", thrust_scale=args.thrust_scale,
+                           **initial_timing(cfg))
     try:
         link = MavlinkLink(args.connect, args.system_id, args.component_id, peer_system=args.vehicle_system_id)
     except LinkError as exc:

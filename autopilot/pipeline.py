@@ -103,7 +103,8 @@ class ControlPipeline:
 
     def __init__(self, vehicle: Vehicle, scenario: Scenario, controller: str, dt: float,
                  actuators: str = "thrusters", thrust_scale: float = 1.0, lag_compensation: bool = True,
-                 anti_windup: str = "compensate", loop_delay_s: float = 0.0, loop_delay_spread_s: float = 0.0):
+                 anti_windup: str = "compensate", loop_delay_s: float = 0.0, loop_delay_spread_s: float = 0.0,
+                 horizon_s: float | None = None):
         if anti_windup not in ("compensate", "freeze", "none"):
             raise ValueError(f"anti_windup must be compensate, freeze or none (got {anti_windup!r})")
         self.anti_windup = anti_windup
@@ -136,14 +137,16 @@ class ControlPipeline:
         self.predictor = None
         self._lead = 0.0
         self._sent: list = []  # (f0, f̂) of the last commands (the lag model's thrust before and after), newest last
-        self.set_delay_compensation(loop_delay_s if self.delay_auto else scenario.delay_compensation_s)
+        if horizon_s is None:
+            horizon_s = loop_delay_s
+        self.set_delay_compensation(horizon_s if self.delay_auto else scenario.delay_compensation_s)
         self.schedule_mode = scenario.gain_schedule if hasattr(self.law, "set_gain_scale") else "off"
         self.gain_target = (1.0, 1.0)
         self.schedule_result = None
         if self.schedule_mode == "auto":
             from autopilot.timing.gains import cached_schedule  # disk cache: not in the pure path
 
-            res = cached_schedule(self.schedule_request(loop_delay_s, loop_delay_spread_s))
+            res = cached_schedule(self.schedule_request(loop_delay_s, loop_delay_spread_s, self.delay_compensation_s))
             self.schedule_result = res
             self.set_gain_target(res.k2, res.k3, ramp=False)
 

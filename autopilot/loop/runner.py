@@ -54,9 +54,10 @@ from autopilot.loop.scheduler import LoopStats, Scheduler, phase_shift_ns
 from autopilot.loop.settings import DATA_STREAMS, GROUPS, REQUIRED, STREAMS, RunnerConfig
 from autopilot.loop.state import Mode, StateMachine, Transition
 from autopilot.loop.thrust import hover_trim_N, initial_thrust_of
+from autopilot.loop.timing import LoopTimingTracker
 from autopilot.logs.cycle_log import CycleLog
 from autopilot.routes.hil import HilRoute
-from mixers.curves import curve_groups
+from mixers.curves import curve_groups, normalised_to_pwm_us
 
 __all__ = ["RunnerConfig", "Runner", "GROUPS", "REQUIRED", "STREAMS", "hover_trim_N", "initial_thrust_of"]
 
@@ -124,6 +125,9 @@ class Runner:
         self._aligned = False
         self._gate_on_phase = False  # realtime loop with align_to_frames: wait for the phase (≤ 1 s)
         self._unaligned_cycles = 0
+        self.timing = LoopTimingTracker(pipeline, config.lockstep, config.command_delay_prior_s,
+                                        config.allow_unstable_gains, config.schedule_apply_cycles)
+        self._next_ts_ns: int | None = None
 
     # ---------------------------------------------------------------- public
 
@@ -178,6 +182,7 @@ class Runner:
             self._console(f"shutdown: could not send neutral commands: {exc}")
         finally:
             self.route.close()
+            self.timing.close()
 
     def input_age_us(self) -> dict | None:
         """Age of the oldest required input when the law used it (µs): p50, p99, max over the
@@ -195,7 +200,7 @@ class Runner:
         return {"mode": self.mode.name, "cycles": self.log.n, "messages_in": st.messages_in,
                 "messages_out": st.messages_out, "counters": dict(self.counters), "link": st.as_dict(),
                 "loop": self.loop_stats.summary(self.cfg.rate_hz), "input_age_us": self.input_age_us(),
-                "events": self.events,
+                "events": self.events, "timing": self.timing.summary(),
                 "diverged_at_s": self.diverged_at_s, "config": asdict(self.cfg), **(self.route.summary() or {})}
 
     # ---------------------------------------------------------------- loops
@@ -335,6 +340,15 @@ class Runner:
         if kind == "COMMAND_ACK":
             self._on_ack(m)
             return
+        if kind == "TIMESYNC":  # the answer to our request (a request has tc1 = 0: not ours to answer)
+            if m.tc1 != 0:
+                self.timing.on_timesync(m.tc1, m.ts1, round(now_s * NS_PER_S) if now_ns is None else now_ns)
+            return
+        if kind == "SERVO_OUTPUT_RAW":
+            t_us, pwm = codec.decode_servo_output_raw(m)
+            ref = self._frame_t if self.cfg.lockstep else self._vehicle_time(now_s)
+            self.timing.on_outputs(codec.unwrap_us(t_us, t_us / 1e6 if ref is None else ref), pwm)
+            return
         if not self.hold.accepts(kind):
             c["ignored"] += 1
             return
@@ -412,6 +426,8 @@ class Runner:
         if self.safety is not None:  # heartbeat on the wall clock (lockstep time runs faster); latched faults
             missing = missing + self.safety.missing(wall0 / NS_PER_S)
             fault = self.safety.latched
+        if fault is None and self.timing.fault is not None:  # gains the analysis calls unstable (schedule off)
+            fault = self.timing.fault
         self._transition(self.sm.update(missing, fault))
         row = self.log.row()
         n = len(self.channels)
@@ -423,6 +439,7 @@ class Runner:
         if active:
             eta1, R, v1, v2 = self._measurement(now_s)
             row["input_age_us"][0] = 1e6 * (now_s - min(self.hold.best(g, now_s).stamp_s for g in REQUIRED))
+            self.timing.on_sample(now_s, self.hold.best("rates", now_s).sample.time_s)
             out = self.pipeline.step(t_ref, eta1, R, v1, v2)
             if out.fault is not None:
                 self._transition(self.sm.fail(f"pipeline fault: {out.fault}"))
@@ -463,6 +480,8 @@ class Runner:
                 self.link.send(codec.arm_disarm(self.cfg.vehicle_system, self.cfg.vehicle_component, True))
                 self.counters["arm_requests"] += 1
         self._send_controls(u, active, t_vehicle, now_s)
+        if active:
+            self.timing.on_sent(now_s, dict(zip(self.channels, np.asarray(normalised_to_pwm_us(u), float).tolist())))
         self.route.fill_row(row, now_s)
         row["controls"][:] = u
         row["t_clock"][0] = now_s
@@ -474,6 +493,10 @@ class Runner:
             row["overrun"][0] = float(wake.overrun)
             row["deadline_ns"][0] = wake.deadline_ns
         row["compute_us"][0] = (self.watchdog.now_ns() - wall0) / 1e3  # wall time, also in lockstep
+        decision = self.timing.cycle(self.log.n)  # after the command left: never delays it
+        if decision is not None:
+            self._announce(decision.text, mavlink2.MAV_SEVERITY_CRITICAL if decision.fault
+                           else mavlink2.MAV_SEVERITY_INFO)
 
     def _ref_time(self, t_vehicle: float | None) -> float:
         """Reference time (s) from vehicle time; NaN while unknown (logged only, never sent)."""
@@ -499,7 +522,10 @@ class Runner:
         self._last_cmd = msgs[-1] if msgs else None
 
     def _housekeeping(self, now_ns: int) -> None:
-        """HEARTBEAT at 1 Hz; stream requests while an input is missing (on the given clock)."""
+        """HEARTBEAT at 1 Hz; TIMESYNC (live); stream requests while an input is missing (on the given clock)."""
+        if not self.cfg.lockstep and self.vehicle_seen and (self._next_ts_ns is None or now_ns >= self._next_ts_ns):
+            self._next_ts_ns = now_ns + round(self.cfg.timesync_interval_s * NS_PER_S)
+            self.link.send(codec.timesync_request(self.timing.sync.request(now_ns)))
         if self._next_hb_ns is None or now_ns >= self._next_hb_ns:
             self._next_hb_ns = now_ns + NS_PER_S
             status = {Mode.WAIT_SENSORS: mavlink2.MAV_STATE_STANDBY, Mode.ACTIVE: mavlink2.MAV_STATE_ACTIVE,

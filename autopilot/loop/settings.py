@@ -45,6 +45,12 @@ class RunnerConfig:
     diverge_limit_m : stop when ‖η1 − η_path‖ exceeds this (None: never), as the offline simulator does.
     stop_on_fault : stop (counted as divergence) when the pipeline reports a fault, as the offline simulator does;
         otherwise a fault means FAILSAFE.
+    command_delay_prior_s : live, the command-to-output delay assumed until the vehicle's output reports are
+        matched (autopilot/loop/timing.py); lockstep assumes 0 (the plant steps on the answer).
+    allow_unstable_gains : with ``gain_schedule = off``, fly gains the stability analysis calls unstable at the
+        measured delay (else FAILSAFE, saying which gain to lower to what).
+    schedule_apply_cycles : cycles from a schedule request to its application (the same in replay).
+    timesync_interval_s : live, time between TIMESYNC requests.
     """
 
     rate_hz: float = 100.0
@@ -68,6 +74,10 @@ class RunnerConfig:
     ref_origin: str = "vehicle"
     align_to_frames: bool = True
     align_margin_s: float = 0.001
+    command_delay_prior_s: float = 0.02
+    allow_unstable_gains: bool = False
+    schedule_apply_cycles: int = 100
+    timesync_interval_s: float = 0.5
 
     def __post_init__(self) -> None:
         if not 1.0 <= self.rate_hz <= 10000.0:

@@ -40,6 +40,7 @@ from autopilot.loop.clock import StampingClock
 from autopilot.loop.runner import Runner
 from autopilot.loop.settings import RunnerConfig
 from autopilot.loop.thrust import initial_thrust_of
+from autopilot.loop.timing import initial_timing
 from autopilot.pipeline import ControlPipeline
 from autopilot.report import DIVERGE_POS_ERR_M, summarize
 from autopilot.routes.registry import demo_plan
@@ -65,7 +66,8 @@ class DemoOptions:
     plant_args: tuple = ()
     output: str = "hil"  # output route (autopilot.routes); the plant runs its personality
     can: str | None = None  # --output can: CAN channel (None: a loopback hub started for the demo)
-    delay_compensation_s: float | None = None  # overrides the scenario's [controller] delay_compensation_s
+    delay_compensation_s: float | str | None = "scenario"  # "scenario", None (auto: measured) or seconds
+    gain_schedule: str | None = None  # "auto" / "off"; None: the scenario's
     frame_timeout_s: float = 2.0
     terminate_timeout_s: float = 3.0
 
@@ -97,8 +99,10 @@ class Demo:
     def run(self) -> dict:
         o = self.opts
         sc = load_scenario(o.scenario)
-        if o.delay_compensation_s is not None:
-            sc = sc.with_delay_compensation(float(o.delay_compensation_s))
+        if o.delay_compensation_s != "scenario":
+            sc = sc.with_delay_compensation(o.delay_compensation_s)
+        if o.gain_schedule is not None:
+            sc = dataclasses.replace(sc, gain_schedule=o.gain_schedule)
         veh = load_vehicle(o.vehicle or sc.vehicle)
         plan = demo_plan(o.output, veh)  # the plant's personality for the route (every route has lockstep)
         o.realtime = o.realtime or plan.realtime
@@ -110,12 +114,13 @@ class Demo:
                      "lag_compensation": True, "anti_windup": "compensate",
                      "delay_compensation_s": None if sc.delay_compensation_auto else sc.delay_compensation_s,
                      "gain_schedule": sc.gain_schedule}
-        pipe = ControlPipeline(veh, sc, pipe_args["controller"], pipe_args["dt"], actuators=pipe_args["actuators"])
-        link = MavlinkLink("udpin:127.0.0.1:0", peer_system=1)
-        port = link.local_address[1]
         cfg = RunnerConfig(rate_hz=rate, lockstep=not o.realtime, duration_s=o.duration_s,
                            diverge_limit_m=DIVERGE_POS_ERR_M, stop_on_fault=True, exit_on_peer_loss=True,
                            frame_timeout_s=o.frame_timeout_s, arm=plan.route.arms)
+        pipe = ControlPipeline(veh, sc, pipe_args["controller"], pipe_args["dt"], actuators=pipe_args["actuators"],
+                               **initial_timing(cfg))
+        link = MavlinkLink("udpin:127.0.0.1:0", peer_system=1)
+        port = link.local_address[1]
         plant_duration = o.duration_s if not o.realtime else o.duration_s + 2.0
         cmd = [sys.executable, "-m", "hil_plant", "--scenario", sc.source, "--vehicle", veh.source,
                "--url", f"udpout:127.0.0.1:{port}", "--mode", "realtime" if o.realtime else "lockstep",
@@ -223,6 +228,7 @@ class Demo:
         s["mode"] = "realtime" if self.opts.realtime else "lockstep"
         s["plant_returncode"] = plant_rc
         s["counters"] = rs["counters"]
+        s["timing"] = rs["timing"]  # the loop delay measured, the predictor's horizon, the gain schedule
         if "can" in rs:  # --output can: our adapter's counters, and the plant ESCs' (hil_plant.link.can_bus)
             plant_counters = (truth_meta or {}).get("counters", {})
             s["can"] = {**rs["can"], "plant": {k: v for k, v in plant_counters.items()

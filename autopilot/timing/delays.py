@@ -12,10 +12,13 @@ vehicle to the thrusters taking the command computed from it:
   with ``time_usec``: ArduSub, PX4; the HIL plant sends one each time its thrusters take a command, stamped
   with that plant time). A report whose PWM pattern matches exactly one command we sent recently, and differs
   from that command's neighbours (so that a steady output cannot be attributed to the wrong one), bounds the
-  delay from above: ``t_output − t_send ≤ t_report − t_send(k)`` (equal when the vehicle reports as its outputs
-  change, as the plant does; later by up to a report period when it streams at a fixed rate, as ArduSub does).
-  The estimate is the 10th percentile of the recent bounds (an output changes just before some reports); the
-  spread their 10–90 % range.
+  delay from above, ``t_output − t_send ≤ t_report − t_send(k)`` (equal when the vehicle reports as its outputs
+  change, as the plant does; later by up to a report period when it streams at a fixed rate, as ArduSub does),
+  and, when command ``k + 1`` had already left, from below: ``> t_report − t_send(k + 1)``. A vehicle that
+  reports about once per command reports on change: the estimate is the 10th percentile of the upper bounds,
+  the spread their 10–90 % range. Otherwise the delay is where the bounds overlap: between the 90th percentile
+  of the lower bounds and the 10th of the upper ones; the estimate is the middle, the spread half the width
+  (with report and command rates locked in phase that is a whole command period: the reports cannot tell more).
 
 :class:`LoopDelay` combines them: centre ``age p50 + command p10``, half-width ``(age p90 − p10 + command
 p90 − p10)/2`` plus the clock offset's uncertainty. Until both have enough samples it is not ``converged`` and
@@ -67,6 +70,8 @@ class CommandDelay:
         self.window_s = window_s
         self.sent_log: deque[tuple[float, tuple[float, ...], tuple[int, ...]]] = deque(maxlen=256)
         self.samples: deque[float] = deque(maxlen=keep)
+        self.lower: deque[float] = deque(maxlen=keep)
+        self.n_sent = 0
         self.reports = 0
         self.matched = 0
         self.ambiguous = 0
@@ -76,6 +81,7 @@ class CommandDelay:
         """A command left at ``t_s``: the PWM (µs) it asks of each output channel (1-based)."""
         ch = tuple(sorted(pwm_by_channel))
         self.sent_log.append((t_s, tuple(float(pwm_by_channel[c]) for c in ch), ch))
+        self.n_sent += 1
 
     def reported(self, t_report_s: float, pwm_by_channel: dict[int, float]) -> float | None:
         """The vehicle reports its outputs at ``t_report_s`` (our clock); the delay sample (s) if it matched."""
@@ -108,11 +114,27 @@ class CommandDelay:
                 return None
         d = t_report_s - t
         self.samples.append(d)
+        self.lower.append(t_report_s - log[i + 1][0] if i + 1 < len(log) and log[i + 1][0] <= t_report_s else 0.0)
         self.matched += 1
         return d
 
+    @property
+    def reports_on_change(self) -> bool:
+        """The vehicle reports about once per command (the HIL plant), not at a fixed rate of its own."""
+        return self.n_sent > 0 and self.reports >= 0.8 * self.n_sent
+
+    def estimate(self) -> tuple[float, float] | None:
+        """(delay, half-width) in s (see the module docstring), or None before a match."""
+        if not self.samples:
+            return None
+        up10, up90 = _pct(self.samples, [10, 90])
+        if self.reports_on_change:
+            return up10, 0.5 * (up90 - up10)
+        lo90 = min(_pct(self.lower, [90])[0], up10)
+        return 0.5 * (lo90 + up10), 0.5 * (up10 - lo90) + 0.5 * (up90 - up10)
+
     def stats(self) -> tuple[float, float, float] | None:
-        """(p10, p50, p90) of the delay samples (s), or None."""
+        """(p10, p50, p90) of the upper bounds (s), or None."""
         return tuple(_pct(self.samples, [10, 50, 90])) if self.samples else None
 
 
@@ -147,10 +169,10 @@ class LoopDelay:
 
     def estimate(self) -> DelayEstimate:
         a = self.age.stats()
-        c = self.command.stats()
+        c = self.command.estimate()
         age_mid = 0.0 if a is None else a[1]
         cmd = self.command_prior_s if c is None else c[0]
-        spread = (0.0 if a is None else 0.5 * (a[2] - a[0])) + (0.0 if c is None else 0.5 * (c[2] - c[0]))
+        spread = (0.0 if a is None else 0.5 * (a[2] - a[0])) + (0.0 if c is None else c[1])
         spread += self.clock_uncertainty_s
         d = max(0.0, age_mid + cmd)
         converged = (len(self.age.ages) >= self.min_samples and len(self.command.samples) >= self.min_samples)

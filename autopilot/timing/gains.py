@@ -76,9 +76,17 @@ class ScheduleWorker:
         self._pool: cf.ProcessPoolExecutor | None = None
 
     def submit(self, req: ScheduleRequest) -> cf.Future:
+        return self.submit_fn(cached_schedule, req)
+
+    def warm(self) -> None:
+        """Start the worker process now (live: not in the middle of a flight, where its start-up, about a
+        second of CPU importing numpy, would compete with the loop)."""
+        self.submit_fn(os.getpid)
+
+    def submit_fn(self, fn, *args) -> cf.Future:
         if self._pool is None:
             self._pool = cf.ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("spawn"))
-        return self._pool.submit(cached_schedule, req)
+        return self._pool.submit(fn, *args)
 
     def close(self) -> None:
         if self._pool is not None:

@@ -1,0 +1,238 @@
+"""The loop's timing, measured and acted on: clock sync, loop delay, predictor horizon, gain schedule.
+
+The runner feeds :class:`LoopTimingTracker` with what it sees (TIMESYNC answers, SERVO_OUTPUT_RAW reports, the
+commands it sends, the age of the rate sample it used) and calls :meth:`LoopTimingTracker.cycle` once per
+cycle. Every ``every`` cycles the tracker re-estimates the loop delay (:class:`autopilot.timing.delays.LoopDelay`);
+when it has moved by more than ``max(1 ms, 10 %)`` (or its spread by more than ``max(1 ms, 25 %)``, or the
+estimate has just converged) it asks the schedule worker (:class:`autopilot.timing.gains.ScheduleWorker`) for
+the gains that keep the margin over ``[d − spread, d + spread]`` — before it has converged, over ``[0, the
+largest delay seen]`` — and applies the answer ``apply_after`` cycles later, the same cycle whatever the
+machine's speed (it waits for the worker if it must), so that replay reproduces the run: the gains go to the
+schedule's (``gain_schedule = auto``: down at once, up at 10 %/s). The predictor's horizon
+(``delay_compensation_s = auto``) does not wait: every ``every`` cycles it becomes the delay measured so far
+(age plus command delay, once a report has matched), so a delay is predicted within a few periods of the first
+report that shows it. With ``gain_schedule = off`` the configured gains are
+checked instead: if a loop is unstable at the measured delay the tracker reports a fault naming the gain to
+lower and to what (``autopilot run`` then holds neutral, unless ``--allow-unstable-gains``).
+
+Requests are rounded up to 0.5 ms (delay and spread), which bounds how many different schedules a run needs
+and lets the disk cache answer repeated runs at once.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+from autopilot.timing.clock_sync import ClockSync
+from autopilot.timing.delays import DelayEstimate, LoopDelay
+
+__all__ = ["LoopTimingTracker", "TimingDecision", "initial_timing"]
+
+QUANTUM_S = 5e-4
+
+
+def initial_timing(cfg) -> dict:
+    """:class:`~autopilot.pipeline.ControlPipeline` timing arguments before anything is measured: in lockstep
+    none (the plant steps on our answer); live, a loop delay anywhere up to twice the command prior of the
+    :class:`~autopilot.loop.settings.RunnerConfig` ``cfg``, and no prediction yet."""
+    if cfg.lockstep:
+        return {}
+    return {"loop_delay_s": cfg.command_delay_prior_s, "loop_delay_spread_s": cfg.command_delay_prior_s,
+            "horizon_s": 0.0}
+
+
+def _q(x: float) -> float:
+    return math.ceil(max(0.0, x) / QUANTUM_S - 1e-9) * QUANTUM_S
+
+
+@dataclass
+class TimingDecision:
+    """One applied (or refused) timing decision, for the console, STATUSTEXT and the summary."""
+
+    cycle: int
+    delay_s: float
+    spread_s: float
+    converged: bool
+    k2: float
+    k3: float
+    met: bool
+    fault: str | None = None
+    text: str = ""
+
+
+@dataclass
+class _Job:
+    apply_at: int
+    future: object
+    delay_s: float
+    spread_s: float
+    horizon_s: float
+    converged: bool
+
+
+class LoopTimingTracker:
+    """See the module docstring.
+
+    Parameters
+    ----------
+    pipeline : the :class:`~autopilot.pipeline.ControlPipeline` to act on.
+    lockstep : the vehicle's time is the loop's (no TIMESYNC).
+    command_prior_s : command delay assumed until reports match.
+    allow_unstable : with ``gain_schedule = off``, fly gains the analysis calls unstable (experts).
+    apply_after : cycles between a request and its application.
+    every : cycles between estimates.
+    worker : a :class:`~autopilot.timing.gains.ScheduleWorker` (made on first use).
+    """
+
+    def __init__(self, pipeline, lockstep: bool, command_prior_s: float = 0.02, allow_unstable: bool = False,
+                 apply_after: int = 100, every: int = 10, worker=None):
+        self.pipeline = pipeline
+        self.lockstep = lockstep
+        self.sync = ClockSync()
+        self.delay = LoopDelay(command_prior_s=0.0 if lockstep else command_prior_s)
+        self.allow_unstable = allow_unstable
+        self.apply_after = apply_after
+        self.every = every
+        self._worker = worker
+        self._job: _Job | None = None
+        self.applied: tuple[float, float, bool] | None = None  # (delay, spread, converged) of the last application
+        self.estimate: DelayEstimate | None = None
+        self.decisions: list[TimingDecision] = []
+        self.nn = hasattr(pipeline.law, "set_gain_scale")  # the analysis is of the NN law's loops
+        self.active = pipeline.delay_auto or self.nn
+        self.fault: str | None = None
+        if self.nn and not lockstep:  # live: start the worker before the flight, not during it
+            self._ensure_worker().warm()
+
+    def _ensure_worker(self):
+        if self._worker is None:
+            from autopilot.timing.gains import ScheduleWorker
+
+            self._worker = ScheduleWorker()
+        return self._worker
+
+    # ------------------------------------------------------------------ inputs
+
+    def to_local_s(self, t_vehicle_s: float) -> float | None:
+        """A vehicle time (s) on the loop clock (None before the first TIMESYNC answer, live)."""
+        return t_vehicle_s if self.lockstep else self.sync.to_local_s(t_vehicle_s)
+
+    def on_timesync(self, tc1_ns: int, ts1_ns: int, now_ns: int) -> None:
+        self.sync.answer(tc1_ns, ts1_ns, now_ns)
+        e = self.sync.estimate()
+        if e is not None:
+            self.delay.clock_uncertainty_s = e.uncertainty_s
+
+    def on_outputs(self, t_vehicle_s: float, pwm_by_channel: dict[int, float]) -> None:
+        t = self.to_local_s(t_vehicle_s)
+        if t is not None:
+            self.delay.command.reported(t, pwm_by_channel)
+
+    def on_sent(self, t_s: float, pwm_by_channel: dict[int, float]) -> None:
+        self.delay.command.sent(t_s, pwm_by_channel)
+
+    def on_sample(self, now_s: float, t_sample_vehicle_s: float) -> None:
+        """The rate sample the law used this cycle was taken at ``t_sample_vehicle_s`` (vehicle time)."""
+        t = self.to_local_s(t_sample_vehicle_s)
+        if t is not None:
+            self.delay.age.add(now_s - t)
+
+    # ------------------------------------------------------------------ per cycle
+
+    def cycle(self, n: int) -> TimingDecision | None:
+        """Cycle ``n`` ends: apply a due answer (waiting for it if need be), maybe ask for a new one."""
+        if not self.active:
+            return None
+        out = None
+        job = self._job
+        if job is not None and n >= job.apply_at:
+            self._job = None
+            out = self._apply(n, job, None if job.future is None else job.future.result())
+        if n % self.every == 0 or not (self.estimate and self.estimate.converged):  # every cycle until measured
+            est = self.estimate = self.delay.estimate()
+            if self.pipeline.delay_auto:  # the predictor follows what is measured at once; the gains follow later
+                h = _q((est.age_s or 0.0) + (est.command_s or 0.0))
+                cur = self.pipeline.delay_compensation_s
+                if abs(h - cur) > max(QUANTUM_S, 0.05 * cur):
+                    self.pipeline.set_delay_compensation(h)
+            if self._job is None and n % self.every == 0:
+                self._maybe_request(n, est)
+        return out
+
+    def _maybe_request(self, n: int, est: DelayEstimate) -> None:
+        if est.converged:
+            d, s = _q(est.delay_s), _q(est.spread_s)
+            horizon = d
+        else:  # safe for everything seen so far (and the prior)
+            hi = max(est.max_seen_s, est.delay_s + est.spread_s)
+            d, s = _q(0.5 * hi), _q(0.5 * hi)
+            horizon = _q((est.age_s or 0.0) + (est.command_s or 0.0))  # what is measured (the prior only widens)
+        a = self.applied
+        if a is not None:
+            ad, as_, ac = a
+            if (abs(d - ad) <= max(1e-3, 0.1 * ad) and abs(s - as_) <= max(1e-3, 0.25 * as_)
+                    and ac == est.converged):
+                return
+        future = None
+        if self.nn:
+            req = self.pipeline.schedule_request(d, s, horizon if self.pipeline.delay_auto else None)
+            future = self._ensure_worker().submit(req)
+        self._job = _Job(n + self.apply_after, future, d, s, horizon, est.converged)
+
+    def _apply(self, n: int, job: _Job, res) -> TimingDecision:
+        p = self.pipeline
+        self.applied = (job.delay_s, job.spread_s, job.converged)
+        fault = None
+        k2, k3 = p.law.gain_scale if hasattr(p.law, "gain_scale") else (1.0, 1.0)
+        if res is None:  # not an NN law: the predictor's horizon only
+            text = f"timing: loop delay {1e3 * job.delay_s:.1f} ± {1e3 * job.spread_s:.1f} ms"
+            d = TimingDecision(n, job.delay_s, job.spread_s, job.converged, k2, k3, True, None, text)
+            self.decisions.append(d)
+            return d
+        if p.schedule_mode == "auto":
+            p.set_gain_target(res.k2, res.k3)
+            k2, k3 = res.k2, res.k3
+            text = (f"timing: loop delay {1e3 * job.delay_s:.1f} ± {1e3 * job.spread_s:.1f} ms"
+                    f"{'' if job.converged else ' (not yet measured: safe for all seen)'}; "
+                    f"λ2 × {res.k2:.2f}, λ3 × {res.k3:.2f}")
+            if not res.met:
+                text += f"; margin not met: {res.reason}"
+        else:
+            unstable = res.k3 < 1.0 or res.k2 < 1.0
+            c = p.law.cfg
+            text = f"timing: loop delay {1e3 * job.delay_s:.1f} ± {1e3 * job.spread_s:.1f} ms; gains as configured"
+            if unstable and job.converged:
+                lower = []
+                if res.k3 < 1.0:
+                    lower.append(f"λ3 {c.lambda3:g} → ≤ {c.lambda3 * res.k3:.4g}")
+                if res.k2 < 1.0:
+                    lower.append(f"λ2 {c.lambda2:g} → ≤ {c.lambda2 * res.k2:.4g}")
+                fault = (f"the configured gains have less than a gain margin of 2 at the measured loop delay "
+                         f"({1e3 * job.delay_s:.1f} ms): lower {', '.join(lower)}, or use gain_schedule = auto")
+                text = fault
+                if not self.allow_unstable:
+                    self.fault = fault
+        d = TimingDecision(n, job.delay_s, job.spread_s, job.converged, k2, k3, res.met, fault, text)
+        self.decisions.append(d)
+        return d
+
+    def summary(self) -> dict:
+        e = self.estimate or self.delay.estimate()
+        off = self.sync.estimate()
+        cd = self.delay.command
+        return {
+            "loop_delay_s": e.delay_s, "spread_s": e.spread_s, "sensor_age_s": e.age_s, "command_s": e.command_s,
+            "converged": e.converged, "max_seen_s": e.max_seen_s,
+            "clock_offset_s": None if off is None else off.offset_s,
+            "clock_uncertainty_s": None if off is None else off.uncertainty_s,
+            "timesync_answers": self.sync.answers, "clock_resets": self.sync.resets,
+            "output_reports": cd.reports, "reports_matched": cd.matched, "reports_ambiguous": cd.ambiguous,
+            "predictor_s": self.pipeline.delay_compensation_s,
+            "gain_scale": list(getattr(self.pipeline.law, "gain_scale", (1.0, 1.0))),
+            "decisions": [{"cycle": d.cycle, "delay_s": d.delay_s, "spread_s": d.spread_s, "k2": d.k2, "k3": d.k3,
+                           "converged": d.converged, "met": d.met, "fault": d.fault} for d in self.decisions],
+        }
+
+    def close(self) -> None:
+        if self._worker is not None:
+            self._worker.close()

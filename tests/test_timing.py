@@ -1,0 +1,98 @@
+"""Timing measured online (autopilot/timing/, autopilot/loop/timing.py): clock offset, sensor age, command delay.
+
+Synthetic links with known delays on simulated time: the estimators must recover what was put in.
+"""
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from autopilot.timing.clock_sync import ClockSync
+from autopilot.timing.delays import CommandDelay, LoopDelay
+
+
+def _exchange(sync, t_ours_s, offset_s, up_s, down_s, answer_wait_s=0.0):
+    """One TIMESYNC round trip: request at our t, vehicle answers after ``up`` (+ ``wait``), back after ``down``."""
+    ts1 = round(t_ours_s * 1e9)
+    tc1 = round((t_ours_s + up_s + answer_wait_s + offset_s) * 1e9)
+    return sync.answer(tc1, ts1, round((t_ours_s + up_s + answer_wait_s + down_s) * 1e9))
+
+
+def test_clock_offset_within_half_the_best_round_trip():
+    rng = np.random.default_rng(1)
+    sync = ClockSync()
+    offset = 1234.5678
+    for k in range(40):
+        _exchange(sync, 10.0 + 0.5 * k, offset, 2e-4 + rng.exponential(2e-3), 2e-4 + rng.exponential(2e-3))
+    e = sync.estimate()
+    assert abs(e.offset_s - offset) <= e.uncertainty_s + 1e-9
+    assert e.uncertainty_s < 1e-3  # the best of 16 exchanges (queueing adds up to a few ms to a leg)
+    assert sync.to_local_s(offset + 20.0) == pytest.approx(20.0, abs=e.uncertainty_s)
+
+
+def test_clock_sync_ignores_stale_answers_and_restarts_on_a_jump():
+    sync = ClockSync(max_rtt_s=0.5)
+    assert not sync.answer(5_000_000_000, 1_000_000_000, 2_000_000_000)  # 1 s round trip: stale
+    assert not sync.answer(0, 1, 2)  # tc1 = 0 is a request, not an answer
+    for k in range(5):
+        _exchange(sync, 1.0 + k, 100.0, 1e-4, 1e-4)
+    for k in range(3):  # the vehicle rebooted: its clock is 100 s behind now
+        _exchange(sync, 10.0 + k, 0.0, 1e-4, 1e-4)
+    assert sync.resets == 1
+    assert sync.estimate().offset_s == pytest.approx(0.0, abs=1e-4)
+
+
+def _pwm(k: int) -> dict[int, float]:
+    return {1: 1500.0 + 37 * math.sin(0.3 * k), 2: 1500.0 + 29 * math.cos(0.21 * k), 3: 1480.0 + (k % 7)}
+
+
+@pytest.mark.parametrize("delay_s, report_period_s", [(0.0023, None), (0.031, None), (0.0504, None),
+                                                      (0.012, 0.02)])
+def test_command_delay_recovered_within_2_ms(delay_s, report_period_s):
+    """Commands every 10 ms; the vehicle applies each ``delay`` later and reports on change (the HIL plant) or
+    every ``report_period`` (ArduSub streams SERVO_OUTPUT_RAW at a fixed rate)."""
+    cd = CommandDelay()
+    dt = 0.01
+    times = [k * dt for k in range(400)]
+    for k, t in enumerate(times):
+        cd.sent(t, _pwm(k))
+        if report_period_s is None:
+            cd.reported(t + delay_s, {c: round(v) for c, v in _pwm(k).items()})  # the vehicle rounds to 1 µs
+    if report_period_s is not None:
+        for j in range(int(4.0 / report_period_s)):
+            tr = 0.0013 + j * report_period_s
+            k = math.floor((tr - delay_s) / dt + 1e-9)  # the command acting at tr
+            if k >= 0:
+                cd.reported(tr, {c: round(v) for c, v in _pwm(k).items()})
+    est, half = cd.estimate()
+    if report_period_s is None:  # reported on change: the ±2 ms of issue 12, and a tight spread
+        assert cd.reports_on_change
+        assert abs(est - delay_s) <= 0.002 and half <= 0.001
+    else:  # a fixed report rate locked to ours: the delay is known to a command period; the range holds it
+        assert not cd.reports_on_change
+        assert est - half <= delay_s <= est + half and half <= 0.0101
+    assert cd.matched >= 100
+
+
+def test_a_steady_output_is_not_attributed():
+    cd = CommandDelay()
+    for k in range(50):
+        cd.sent(0.01 * k, {1: 1500.0, 2: 1500.0})
+    assert cd.reported(0.45, {1: 1500, 2: 1500}) is None
+    assert cd.ambiguous == 1 and cd.matched == 0
+
+
+def test_loop_delay_adds_age_and_command_and_keeps_the_largest_seen():
+    ld = LoopDelay(command_prior_s=0.02, min_samples=5)
+    e0 = ld.estimate()
+    assert not e0.converged and e0.delay_s == pytest.approx(0.02) and e0.max_seen_s == pytest.approx(0.02)
+    for k in range(30):
+        ld.age.add(0.004 + 0.001 * (k % 3))
+        ld.command.sent(0.01 * k, _pwm(k))
+        ld.command.reported(0.01 * k + 0.010, _pwm(k))
+    e = ld.estimate()
+    assert e.converged
+    assert e.delay_s == pytest.approx(0.005 + 0.010, abs=1e-9)
+    assert e.spread_s == pytest.approx(0.5 * 0.0018, abs=2e-4)  # age p90 − p10 = 1.8 ms
+    assert e.max_seen_s == pytest.approx(0.02)  # the prior was the largest
