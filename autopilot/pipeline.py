@@ -104,7 +104,7 @@ class ControlPipeline:
     def __init__(self, vehicle: Vehicle, scenario: Scenario, controller: str, dt: float,
                  actuators: str = "thrusters", thrust_scale: float = 1.0, lag_compensation: bool = True,
                  anti_windup: str = "compensate", loop_delay_s: float = 0.0, loop_delay_spread_s: float = 0.0,
-                 horizon_s: float | None = None):
+                 horizon_s: float | None = None, check_gains: bool = False):
         if anti_windup not in ("compensate", "freeze", "none"):
             raise ValueError(f"anti_windup must be compensate, freeze or none (got {anti_windup!r})")
         self.anti_windup = anti_windup
@@ -143,12 +143,13 @@ class ControlPipeline:
         self.schedule_mode = scenario.gain_schedule if hasattr(self.law, "set_gain_scale") else "off"
         self.gain_target = (1.0, 1.0)
         self.schedule_result = None
-        if self.schedule_mode == "auto":
+        if hasattr(self.law, "set_gain_scale") and (self.schedule_mode == "auto" or check_gains):
             from autopilot.timing.gains import cached_schedule  # disk cache: not in the pure path
 
             res = cached_schedule(self.schedule_request(loop_delay_s, loop_delay_spread_s, self.delay_compensation_s))
             self.schedule_result = res
-            self.set_gain_target(res.k2, res.k3, ramp=False)
+            if self.schedule_mode == "auto":
+                self.set_gain_target(res.k2, res.k3, ramp=False)
 
     # ------------------------------------------------------------------ timing and gains
 

@@ -58,6 +58,8 @@ def parser() -> argparse.ArgumentParser:
     ap.add_argument("--stream", type=_stream, action="append", default=[], metavar="NAME=HZ",
                     help="stream rate (0 = off); repeatable")
     ap.add_argument("--latency-ms", type=float, default=0.0, help="sensor latency (default 0)")
+    ap.add_argument("--command-delay-ms", type=float, default=None,
+                    help="thruster commands act this much later (default: the scenario's [plant] command_delay_s)")
     ap.add_argument("--dropout", type=float, default=0.0, help="probability of dropping each sensor message")
     ap.add_argument("--esc-timeout", type=float, default=0.2, metavar="S", help="thrusters stop without commands")
     ap.add_argument("--resend", type=float, default=0.1, metavar="S", help="lockstep: resend an unanswered frame")
@@ -87,6 +89,7 @@ def main(argv: list[str] | None = None) -> int:
             scenario=args.scenario, vehicle=args.vehicle, url=args.url, mode=args.mode, duration_s=args.duration,
             rate_hz=args.rate, run_dir=args.run_dir, system_id=args.system_id, component_id=args.component_id,
             substep_hz=args.substep_hz, stream_hz=dict(args.stream), latency_s=args.latency_ms / 1e3,
+            command_delay_s=None if args.command_delay_ms is None else args.command_delay_ms / 1e3,
             dropout=args.dropout, esc_timeout_s=args.esc_timeout, resend_s=args.resend,
             peer_timeout_s=args.peer_timeout, on_peer_loss=args.on_peer_loss,
             depth_at_origin_m=args.depth_at_origin, exit_with_parent=args.exit_with_parent,

@@ -107,6 +107,7 @@ class PlantConfig:
     substep_hz: float = 1000.0
     stream_hz: dict = field(default_factory=dict)
     latency_s: float = 0.0
+    command_delay_s: float | None = None  # overrides the scenario's [plant] command_delay_s
     dropout: float = 0.0
     esc_timeout_s: float = 0.2
     resend_s: float = 0.1
@@ -126,6 +127,8 @@ class PlantConfig:
             raise ConfigError(f"mode must be 'lockstep' or 'realtime' (got {self.mode!r})")
         if self.on_peer_loss not in ("wait", "exit"):
             raise ConfigError(f"on_peer_loss must be 'wait' or 'exit' (got {self.on_peer_loss!r})")
+        if self.command_delay_s is not None and not 0.0 <= self.command_delay_s <= 2.0:
+            raise ConfigError(f"command_delay_s must be in [0, 2] s (got {self.command_delay_s})")
         for name in ("latency_s", "esc_timeout_s", "resend_s", "peer_timeout_s"):
             if not getattr(self, name) >= 0.0:
                 raise ConfigError(f"{name} must be >= 0 (got {getattr(self, name)})")
@@ -174,7 +177,8 @@ class PlantServer:
         # [plant] command_delay_s: every thruster command acts this much later (whole frames in lockstep, as
         # the offline simulator does; on plant time realtime); until the first delayed one the bank keeps its
         # initial state (trim or off)
-        self.cmd_delay_s = float(self.plant.sc.plant_command_delay_s)
+        self.cmd_delay_s = float(self.plant.sc.plant_command_delay_s if cfg.command_delay_s is None
+                                 else cfg.command_delay_s)
         self._cmd_queue: deque = deque()
         self._last_delayed = _HOLD  # realtime: the delayed command now acting (_HOLD before the first)
         self._row: tuple | None = None

@@ -96,3 +96,73 @@ def test_loop_delay_adds_age_and_command_and_keeps_the_largest_seen():
     assert e.delay_s == pytest.approx(0.005 + 0.010, abs=1e-9)
     assert e.spread_s == pytest.approx(0.5 * 0.0018, abs=2e-4)  # age p90 − p10 = 1.8 ms
     assert e.max_seen_s == pytest.approx(0.02)  # the prior was the largest
+
+
+# ----------------------------------------------------------------- in the loop (lockstep: deterministic)
+
+import subprocess  # noqa: E402
+import sys  # noqa: E402
+import json  # noqa: E402
+import os  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _scenario(tmp_path, plant_extra: str = "", controller_extra: str = "") -> Path:
+    text = (ROOT / "auv/config/scenarios/paper-helix.toml").read_text()
+    text = text.replace('name = "paper-helix"', 'name = "paper-helix-test"')
+    text = text.replace('[plant]\nprofile = "paper"', '[plant]\nprofile = "paper"\n' + plant_extra)
+    if controller_extra:
+        text += "\n" + controller_extra
+    p = tmp_path / "scenario.toml"
+    p.write_text(text)
+    return p
+
+
+def _demo(tmp_path, scenario: Path, *extra: str, duration: float = 8.0) -> tuple[int, dict]:
+    env = dict(os.environ, PYTHONPATH=str(ROOT), NNAUV_CACHE_DIR=str(tmp_path / "cache"))
+    r = subprocess.run([sys.executable, "-m", "autopilot", "demo", "--scenario", str(scenario), "--duration",
+                        str(duration), "--json", "--run-dir", str(tmp_path / "run"), *extra], cwd=ROOT, env=env,
+                       capture_output=True, text=True, timeout=300)
+    return r.returncode, json.loads(r.stdout) if r.stdout.strip() else {"stderr": r.stderr}
+
+
+def test_lockstep_measures_the_plants_command_delay_and_predicts_over_it(tmp_path):
+    """The plant delays every command by 30 ms (3 frames); nothing is typed: the loop measures 30 ms from the
+    plant's output reports, sets the predictor to it, and tracks as the offline simulator with a fixed 30 ms."""
+    from auv.config import load_scenario
+    from autopilot.sim.offline import simulate
+
+    sc_path = _scenario(tmp_path, "command_delay_s = 0.03")
+    rc, s = _demo(tmp_path, sc_path)
+    assert rc == 0, s
+    t = s["timing"]
+    assert t["converged"] and t["command_s"] == pytest.approx(0.03, abs=1e-6) and t["sensor_age_s"] == 0.0
+    assert t["predictor_s"] == pytest.approx(0.03, abs=1e-9)
+    offline = simulate(load_scenario(str(sc_path)).with_delay_compensation(0.03), "mlnn", duration_s=8.0,
+                       actuators="thrusters", record=False).summary()
+    # measured: 0.0883 m (lockstep, auto) against 0.0881 m (offline, fixed): the first 4 frames fly unpredicted
+    assert s["max_pos_err_last_half_m"] == pytest.approx(offline["max_pos_err_last_half_m"], rel=0.05)
+    without = simulate(load_scenario(str(sc_path)).with_delay_compensation(0.0), "mlnn", duration_s=8.0,
+                       actuators="thrusters", record=False).summary()
+    # what the prediction buys: without it the schedule has to lower λ3 for 30 ms and the error grows
+    # (measured 0.338 m against 0.088 m)
+    assert without["max_pos_err_last_half_m"] > 3.0 * offline["max_pos_err_last_half_m"]
+
+
+def test_unstable_gains_with_the_schedule_off_are_refused_naming_the_gain(tmp_path):
+    """λ3 = 6000 (g = 4.4 at 100 Hz: unstable even at zero delay) with gain_schedule = off: FAILSAFE, and the
+    message says which gain to lower to what; with the schedule on the same file flies."""
+    sc_path = _scenario(tmp_path, controller_extra="")
+    text = sc_path.read_text().replace("[controller.all]", "[controller.all]\nlambda3 = 6000.0")
+    if "[controller.all]" not in text:
+        text += "\n[controller.all]\nlambda3 = 6000.0\n"
+    sc_path.write_text(text)
+    rc, s = _demo(tmp_path, sc_path, "--gain-schedule", "off", duration=3.0)
+    fault = s["timing"]["fault"]
+    assert "lower λ3 6000 → ≤ 1411" in fault and "rate r" in fault  # 6000 × 0.235: a gain margin of 2
+    assert s["max_pos_err_last_half_m"] is None  # it never flew: no cycle ran the law
+    rc2, s2 = _demo(tmp_path, sc_path, duration=3.0)
+    assert s2["timing"]["fault"] is None and s2["timing"]["gain_scale"][1] == pytest.approx(0.235, abs=0.005)
+    assert s2["max_pos_err_last_half_m"] < 0.2

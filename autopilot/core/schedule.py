@@ -81,6 +81,7 @@ class ScheduleResult:
     reports: list[LoopReport] = field(default_factory=list)
     worst_gain_margin: dict[str, float] = field(default_factory=dict)  # over the delay range, per loop
     reason: str = ""
+    nominal_unstable: list[str] = field(default_factory=list)  # loops unstable with the configured gains (centre)
 
     def gains(self, nominal: LoopGains) -> LoopGains:
         return replace(nominal, lambda2=nominal.lambda2 * self.k2, lambda3=nominal.lambda3 * self.k3)
@@ -137,4 +138,6 @@ def schedule(req: ScheduleRequest) -> ScheduleResult:
         "no factor down to {:.2f} gives every loop a gain margin of {:.1f} over delays {:.1f}–{:.1f} ms "
         "(worst: {})".format(req.min_factor, need, 1e3 * req.delays()[0], 1e3 * req.delays()[-1],
                              ", ".join(f"{k} {v:.2f}" for k, v in worst.items() if v < need)))
-    return ScheduleResult(k3, k2, met, analyse(g, req.timing, req.filter, req.command_filter), worst, reason)
+    unstable = [loop for loop in LOOPS if loop_radius(loop, g0, req.timing, req.filter, req.command_filter) >= 1.0]
+    return ScheduleResult(k3, k2, met, analyse(g, req.timing, req.filter, req.command_filter), worst, reason,
+                          unstable)

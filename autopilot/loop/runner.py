@@ -128,6 +128,7 @@ class Runner:
         self.timing = LoopTimingTracker(pipeline, config.lockstep, config.command_delay_prior_s,
                                         config.allow_unstable_gains, config.schedule_apply_cycles)
         self._next_ts_ns: int | None = None
+        self._timing_fault_said = False
 
     # ---------------------------------------------------------------- public
 
@@ -428,6 +429,9 @@ class Runner:
             fault = self.safety.latched
         if fault is None and self.timing.fault is not None:  # gains the analysis calls unstable (schedule off)
             fault = self.timing.fault
+            if not self._timing_fault_said:
+                self._timing_fault_said = True
+                self._announce(f"refusing to fly: {fault}", mavlink2.MAV_SEVERITY_CRITICAL)
         self._transition(self.sm.update(missing, fault))
         row = self.log.row()
         n = len(self.channels)

@@ -12,8 +12,9 @@ schedule's (``gain_schedule = auto``: down at once, up at 10 %/s). The predictor
 (``delay_compensation_s = auto``) does not wait: every ``every`` cycles it becomes the delay measured so far
 (age plus command delay, once a report has matched), so a delay is predicted within a few periods of the first
 report that shows it. With ``gain_schedule = off`` the configured gains are
-checked instead: if a loop is unstable at the measured delay the tracker reports a fault naming the gain to
-lower and to what (``autopilot run`` then holds neutral, unless ``--allow-unstable-gains``).
+checked instead, before the first cycle (at the assumed timing) and at every measured one: if a loop is unstable
+(spectral radius ≥ 1) the tracker reports a fault naming the gain to lower and to what (the schedule's value,
+a gain margin of 2); the runner then holds FAILSAFE (neutral), unless ``--allow-unstable-gains``.
 
 Requests are rounded up to 0.5 ms (delay and spread), which bounds how many different schedules a run needs
 and lets the disk cache answer repeated runs at once.
@@ -103,6 +104,25 @@ class LoopTimingTracker:
         self.fault: str | None = None
         if self.nn and not lockstep:  # live: start the worker before the flight, not during it
             self._ensure_worker().warm()
+        res = getattr(pipeline, "schedule_result", None)
+        if res is not None and pipeline.schedule_mode == "off":  # the configured gains, at the assumed timing
+            self._refuse(res, pipeline.scenario.delay_compensation_s if not pipeline.delay_auto else 0.0)
+
+    def _refuse(self, res, delay_s: float) -> str | None:
+        """A fault naming the gains to lower, if the configured gains are unstable (schedule off)."""
+        if not res.nominal_unstable:
+            return None
+        c = self.pipeline.law.cfg
+        lower = []
+        if res.k3 < 1.0:
+            lower.append(f"λ3 {c.lambda3:g} → ≤ {c.lambda3 * res.k3:.4g}")
+        if res.k2 < 1.0:
+            lower.append(f"λ2 {c.lambda2:g} → ≤ {c.lambda2 * res.k2:.4g}")
+        fault = (f"gains unstable at a loop delay of {1e3 * delay_s:.1f} ms ({', '.join(res.nominal_unstable)}): "
+                 f"lower {', '.join(lower) or 'the gains'} (a gain margin of 2), or use gain_schedule = auto")
+        if not self.allow_unstable:
+            self.fault = fault
+        return fault
 
     def _ensure_worker(self):
         if self._worker is None:
@@ -198,20 +218,11 @@ class LoopTimingTracker:
             if not res.met:
                 text += f"; margin not met: {res.reason}"
         else:
-            unstable = res.k3 < 1.0 or res.k2 < 1.0
-            c = p.law.cfg
             text = f"timing: loop delay {1e3 * job.delay_s:.1f} ± {1e3 * job.spread_s:.1f} ms; gains as configured"
-            if unstable and job.converged:
-                lower = []
-                if res.k3 < 1.0:
-                    lower.append(f"λ3 {c.lambda3:g} → ≤ {c.lambda3 * res.k3:.4g}")
-                if res.k2 < 1.0:
-                    lower.append(f"λ2 {c.lambda2:g} → ≤ {c.lambda2 * res.k2:.4g}")
-                fault = (f"the configured gains have less than a gain margin of 2 at the measured loop delay "
-                         f"({1e3 * job.delay_s:.1f} ms): lower {', '.join(lower)}, or use gain_schedule = auto")
-                text = fault
-                if not self.allow_unstable:
-                    self.fault = fault
+            if job.converged:
+                fault = self._refuse(res, job.delay_s)
+                if fault:
+                    text = fault
         d = TimingDecision(n, job.delay_s, job.spread_s, job.converged, k2, k3, res.met, fault, text)
         self.decisions.append(d)
         return d
@@ -227,7 +238,7 @@ class LoopTimingTracker:
             "clock_uncertainty_s": None if off is None else off.uncertainty_s,
             "timesync_answers": self.sync.answers, "clock_resets": self.sync.resets,
             "output_reports": cd.reports, "reports_matched": cd.matched, "reports_ambiguous": cd.ambiguous,
-            "predictor_s": self.pipeline.delay_compensation_s,
+            "predictor_s": self.pipeline.delay_compensation_s, "fault": self.fault,
             "gain_scale": list(getattr(self.pipeline.law, "gain_scale", (1.0, 1.0))),
             "decisions": [{"cycle": d.cycle, "delay_s": d.delay_s, "spread_s": d.spread_s, "k2": d.k2, "k3": d.k3,
                            "converged": d.converged, "met": d.met, "fault": d.fault} for d in self.decisions],

@@ -26,7 +26,7 @@ from autopilot.core.stability import LoopReport
 
 __all__ = ["cached_schedule", "ScheduleWorker", "cache_dir"]
 
-_CACHE_VERSION = 1  # bump when the analysis changes what it computes
+_CACHE_VERSION = 2  # bump when the analysis changes what it computes
 
 
 def cache_dir() -> Path:
@@ -43,12 +43,14 @@ def _key(req: ScheduleRequest) -> str:
 
 def _to_json(res: ScheduleResult) -> dict:
     return {"k3": res.k3, "k2": res.k2, "met": res.met, "reason": res.reason,
-            "worst_gain_margin": res.worst_gain_margin, "reports": [dataclasses.asdict(r) for r in res.reports]}
+            "worst_gain_margin": res.worst_gain_margin, "reports": [dataclasses.asdict(r) for r in res.reports],
+            "nominal_unstable": res.nominal_unstable}
 
 
 def _from_json(d: dict) -> ScheduleResult:
     return ScheduleResult(float(d["k3"]), float(d["k2"]), bool(d["met"]),
-                          [LoopReport(**r) for r in d["reports"]], dict(d["worst_gain_margin"]), d["reason"])
+                          [LoopReport(**r) for r in d["reports"]], dict(d["worst_gain_margin"]), d["reason"],
+                          list(d["nominal_unstable"]))
 
 
 def cached_schedule(req: ScheduleRequest) -> ScheduleResult:
