@@ -238,7 +238,7 @@ def _run(ap, args) -> int:
     except ValueError as exc:
         ap.error(str(exc))
     pipe = ControlPipeline(veh, sc, args.controller, 1.0 / rate, actuators="thrusters", thrust_scale=args.thrust_scale,
-                           check_gains=True, **initial_timing(cfg))
+                           check_gains=True, **initial_timing(cfg, sc))
     try:
         link = MavlinkLink(args.connect, args.system_id, args.component_id, peer_system=args.vehicle_system_id)
     except LinkError as exc:

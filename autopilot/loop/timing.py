@@ -32,12 +32,13 @@ __all__ = ["LoopTimingTracker", "TimingDecision", "initial_timing"]
 QUANTUM_S = 5e-4
 
 
-def initial_timing(cfg) -> dict:
+def initial_timing(cfg, scenario) -> dict:
     """:class:`~autopilot.pipeline.ControlPipeline` timing arguments before anything is measured: in lockstep
-    none (the plant steps on our answer); live, a loop delay anywhere up to twice the command prior of the
+    the scenario's fixed delay compensation, if it has one, else none (the plant steps on our answer), as the
+    offline simulator assumes; live, a loop delay anywhere up to twice the command prior of the
     :class:`~autopilot.loop.settings.RunnerConfig` ``cfg``, and no prediction yet."""
     if cfg.lockstep:
-        return {}
+        return {} if scenario.delay_compensation_auto else {"loop_delay_s": scenario.delay_compensation_s}
     return {"loop_delay_s": cfg.command_delay_prior_s, "loop_delay_spread_s": cfg.command_delay_prior_s,
             "horizon_s": 0.0}
 

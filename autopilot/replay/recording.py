@@ -18,6 +18,7 @@ from auv.config import load_scenario, load_vehicle
 from autopilot.logs.cycle_log import load_cycles
 from autopilot.logs.recorder import CONFIG_NAME, SUMMARY_NAME, TLOG_NAME
 from autopilot.logs.tlog import decode_record, packet_header, read_tlog
+from autopilot.loop.timing import initial_timing
 from autopilot.pipeline import ControlPipeline
 from autopilot.replay.compare import Command, _is_command_packet
 
@@ -87,7 +88,8 @@ class _Recording:
         return ControlPipeline(self.vehicle, sc, p["controller"], float(p["dt"]),
                                actuators=p.get("actuators", "thrusters"), thrust_scale=p.get("thrust_scale", 1.0),
                                lag_compensation=p.get("lag_compensation", True),
-                               anti_windup=p.get("anti_windup", "compensate"))
+                               anti_windup=p.get("anti_windup", "compensate"),
+                               check_gains="gain_schedule" in p, **initial_timing(self.runner_config, sc))
 
 
 def _load_recording(rd: Path) -> _Recording:

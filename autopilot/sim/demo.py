@@ -118,7 +118,7 @@ class Demo:
                            diverge_limit_m=DIVERGE_POS_ERR_M, stop_on_fault=True, exit_on_peer_loss=True,
                            frame_timeout_s=o.frame_timeout_s, arm=plan.route.arms)
         pipe = ControlPipeline(veh, sc, pipe_args["controller"], pipe_args["dt"], actuators=pipe_args["actuators"],
-                               check_gains=True, **initial_timing(cfg))
+                               check_gains=True, **initial_timing(cfg, sc))
         link = MavlinkLink("udpin:127.0.0.1:0", peer_system=1)
         port = link.local_address[1]
         plant_duration = o.duration_s if not o.realtime else o.duration_s + 2.0
