@@ -137,6 +137,7 @@ class ControlPipeline:
         self.predictor = None
         self._lead = 0.0
         self._sent: list = []  # (f0, f̂) of the last commands (the lag model's thrust before and after), newest last
+        self.assumed_delay = (float(loop_delay_s), float(loop_delay_spread_s))  #: what the gains were set for
         if horizon_s is None:
             horizon_s = loop_delay_s
         self.set_delay_compensation(horizon_s if self.delay_auto else scenario.delay_compensation_s)

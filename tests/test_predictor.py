@@ -37,12 +37,16 @@ def test_zero_delay_is_the_identity():
 
 def test_fifo_keeps_the_last_n_wrenches():
     p = StatePredictor(model_of(VEH), DT, 3)
-    assert list(p.queue) == [(0.0,) * 5] * 3
+    z = (0.0,) * 5
+    assert list(p.queue) == [(z, z)] * 3  # (mean over a period, mean over its tail) per command in flight
     for k in range(5):
-        p.push(np.full(5, float(k)))
-    assert [w[0] for w in p.queue] == [2.0, 3.0, 4.0]  # oldest (applied next) first
+        p.push(np.full(5, float(k)), np.full(5, 10.0 + k))
+    assert [full[0] for full, _ in p.queue] == [2.0, 3.0, 4.0]  # oldest (applied next) first
+    assert [tail[0] for _, tail in p.queue] == [12.0, 13.0, 14.0]
+    p.push(np.full(5, 7.0))  # no tail given: the same wrench all period
+    assert p.queue[-1][0] == p.queue[-1][1] == (7.0,) * 5
     p.reset(np.arange(5.0))
-    assert list(p.queue) == [tuple(np.arange(5.0))] * 3
+    assert list(p.queue) == [(tuple(np.arange(5.0)),) * 2] * 3
     with pytest.raises(ValueError):
         p.push(np.zeros(6))
 
@@ -150,13 +154,13 @@ def test_pipeline_predictor_only_when_asked():
     assert on.predictor is not None and on.predictor.n == 5
     f0 = np.linalg.pinv(on.allocator.B) @ np.array([0.0, -VEH.net_weight_N, 0.0, 0.0, 0.0])
     on.set_thrust_state(f0)
-    np.testing.assert_allclose(on.predictor.queue[0], [0.0, -VEH.net_weight_N, 0.0, 0.0, 0.0], atol=1e-9)
+    np.testing.assert_allclose(on.predictor.queue[0][0], [0.0, -VEH.net_weight_N, 0.0, 0.0, 0.0], atol=1e-9)
 
 
 def test_compensation_holds_a_delay_that_diverges_without_it():
     """paper-helix (paper gains) with a 20 ms command delay: diverges within 10 s, stays on the path with the predictor."""
-    sc = dataclasses.replace(load_scenario("paper-helix"), plant_command_delay_s=0.02)
-    raw = simulate(sc, actuators="thrusters", duration_s=10.0, record=False).summary()
+    sc = dataclasses.replace(load_scenario("paper-helix"), plant_command_delay_s=0.02, gain_schedule="off")
+    raw = simulate(sc.with_delay_compensation(0.0), actuators="thrusters", duration_s=10.0, record=False).summary()
     assert raw["diverged_at_s"] is not None and raw["diverged_at_s"] < 10.0
     comp = simulate(sc.with_delay_compensation(0.02), actuators="thrusters", duration_s=10.0,
                     record=False).summary()

@@ -86,7 +86,7 @@ def test_a_steady_output_is_not_attributed():
 def test_loop_delay_adds_age_and_command_and_keeps_the_largest_seen():
     ld = LoopDelay(command_prior_s=0.02, min_samples=5)
     e0 = ld.estimate()
-    assert not e0.converged and e0.delay_s == pytest.approx(0.02) and e0.max_seen_s == pytest.approx(0.02)
+    assert not e0.converged and e0.delay_s == pytest.approx(0.02) and e0.max_seen_s == 0.0  # the prior: not seen
     for k in range(30):
         ld.age.add(0.004 + 0.001 * (k % 3))
         ld.command.sent(0.01 * k, _pwm(k))
@@ -95,7 +95,7 @@ def test_loop_delay_adds_age_and_command_and_keeps_the_largest_seen():
     assert e.converged
     assert e.delay_s == pytest.approx(0.005 + 0.010, abs=1e-9)
     assert e.spread_s == pytest.approx(0.5 * 0.0018, abs=2e-4)  # age p90 − p10 = 1.8 ms
-    assert e.max_seen_s == pytest.approx(0.02)  # the prior was the largest
+    assert e.max_seen_s == pytest.approx(e.delay_s + e.spread_s) and e.min_seen_s <= e.delay_s - e.spread_s + 1e-9
 
 
 # ----------------------------------------------------------------- in the loop (lockstep: deterministic)

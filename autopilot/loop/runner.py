@@ -500,7 +500,7 @@ class Runner:
         decision = self.timing.cycle(self.log.n)  # after the command left: never delays it
         if decision is not None:
             self._announce(decision.text, mavlink2.MAV_SEVERITY_CRITICAL if decision.fault
-                           else mavlink2.MAV_SEVERITY_INFO)
+                           else mavlink2.MAV_SEVERITY_INFO, event=False)  # the decisions: summary "timing"
 
     def _ref_time(self, t_vehicle: float | None) -> float:
         """Reference time (s) from vehicle time; NaN while unknown (logged only, never sent)."""
@@ -566,9 +566,11 @@ class Runner:
                Mode.WAIT_SENSORS: mavlink2.MAV_SEVERITY_NOTICE}[tr.new]
         self._announce(tr.text(), sev)
 
-    def _announce(self, text: str, severity: int) -> None:
+    def _announce(self, text: str, severity: int, event: bool = True) -> None:
+        """STATUSTEXT and the console; ``event``: also the run's list of mode events (summary ``events``)."""
         t = self.clock.now_ns() / NS_PER_S
-        self.events.append((t, text))
+        if event:
+            self.events.append((t, text))
         self.link.send(codec.statustext(severity, text))
         self._console(f"t={t:.3f} s {text}")
 

@@ -3,10 +3,12 @@
 The runner feeds :class:`LoopTimingTracker` with what it sees (TIMESYNC answers, SERVO_OUTPUT_RAW reports, the
 commands it sends, the age of the rate sample it used) and calls :meth:`LoopTimingTracker.cycle` once per
 cycle. Every ``every`` cycles the tracker re-estimates the loop delay (:class:`autopilot.timing.delays.LoopDelay`);
-when it has moved by more than ``max(1 ms, 10 %)`` (or its spread by more than ``max(1 ms, 25 %)``, or the
-estimate has just converged) it asks the schedule worker (:class:`autopilot.timing.gains.ScheduleWorker`) for
-the gains that keep the margin over ``[d − spread, d + spread]`` — before it has converged, over ``[0, the
-largest delay seen]`` — and applies the answer ``apply_after`` cycles later, the same cycle whatever the
+once it has converged and differs from what the gains were set for by more than ``max(1 ms, 10 %)`` (or its
+spread by more than ``max(1 ms, 25 %)``), it asks the schedule worker
+(:class:`autopilot.timing.gains.ScheduleWorker`) for the gains that keep the margin over ``[d − spread,
+d + spread]``; before it has converged, only when a delay seen falls outside the range the gains were set for
+(at start, the pipeline's assumption: live, up to twice the command prior), and then for the range that holds
+both. It applies the answer ``apply_after`` cycles later, the same cycle whatever the
 machine's speed (it waits for the worker if it must), so that replay reproduces the run: the gains go to the
 schedule's (``gain_schedule = auto``: down at once, up at 10 %/s). The predictor's horizon
 (``delay_compensation_s = auto``) does not wait: every ``every`` cycles it becomes the delay measured so far
@@ -97,7 +99,8 @@ class LoopTimingTracker:
         self.every = every
         self._worker = worker
         self._job: _Job | None = None
-        self.applied: tuple[float, float, bool] | None = None  # (delay, spread, converged) of the last application
+        d0, s0 = getattr(pipeline, "assumed_delay", (0.0, 0.0))
+        self.applied: tuple[float, float, bool] = (d0, s0, False)  # (delay, spread, converged) the gains are for
         self.estimate: DelayEstimate | None = None
         self.decisions: list[TimingDecision] = []
         self.nn = hasattr(pipeline.law, "set_gain_scale")  # the analysis is of the NN law's loops
@@ -181,19 +184,21 @@ class LoopTimingTracker:
         return out
 
     def _maybe_request(self, n: int, est: DelayEstimate) -> None:
+        ad, as_, ac = self.applied
         if est.converged:
             d, s = _q(est.delay_s), _q(est.spread_s)
             horizon = d
-        else:  # safe for everything seen so far (and the prior)
-            hi = max(est.max_seen_s, est.delay_s + est.spread_s)
-            d, s = _q(0.5 * hi), _q(0.5 * hi)
-            horizon = _q((est.age_s or 0.0) + (est.command_s or 0.0))  # what is measured (the prior only widens)
-        a = self.applied
-        if a is not None:
-            ad, as_, ac = a
-            if (abs(d - ad) <= max(1e-3, 0.1 * ad) and abs(s - as_) <= max(1e-3, 0.25 * as_)
-                    and ac == est.converged):
+            if abs(d - ad) <= max(1e-3, 0.1 * ad) and abs(s - as_) <= max(1e-3, 0.25 * as_):
+                if not ac:  # measured as assumed: the gains stand
+                    self.applied = (ad, as_, True)
                 return
+        else:  # safe for everything seen so far and for what the gains were set for
+            lo, hi = min(ad - as_, est.min_seen_s), max(ad + as_, est.max_seen_s)
+            if lo >= ad - as_ - 1e-9 and hi <= ad + as_ + 1e-9:
+                return  # nothing seen outside the range the gains already cover
+            lo = max(0.0, lo)
+            d, s = _q(0.5 * (lo + hi)), _q(0.5 * (hi - lo))
+            horizon = _q((est.age_s or 0.0) + (est.command_s or 0.0))  # what is measured (the prior only widens)
         future = None
         if self.nn:
             req = self.pipeline.schedule_request(d, s, horizon if self.pipeline.delay_auto else None)

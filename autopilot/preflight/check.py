@@ -68,6 +68,8 @@ def add_check_arguments(p) -> None:
     p.add_argument("--vehicle-component-id", type=int, default=1)
     p.add_argument("--listen", type=float, default=2.0, metavar="S", help="length of each listening window")
     p.add_argument("--no-request", action="store_true", help="do not change the vehicle's stream rates")
+    p.add_argument("--delay-ms", type=float, default=20.0, metavar="MS",
+                   help="loop delay for the stability report (default 20 ms; autopilot run measures it in flight)")
     add_signing_arguments(p)
     add_can_arguments(p)  # --output can: listen to the ESCs on the bus too (autopilot.preflight.can_bus)
 
@@ -86,6 +88,7 @@ class CheckReport:
     statustext: list = field(default_factory=list)
     signing: dict = field(default_factory=dict)
     can: dict | None = None  # --output can --can CHANNEL: the ESCs heard on the bus (autopilot.preflight.can_bus)
+    stability: dict | None = None  # the loops at the assumed delay (stability_report)
     findings: list[Finding] = field(default_factory=list)
 
     @property
@@ -354,6 +357,37 @@ def _check_can(args, veh, rep: CheckReport) -> None:
         out._shutdown_bus()  # not close(): that would announce a NodeStatus, and check sends nothing
 
 
+def stability_report(sc, veh, controller: str, rate_hz: float, delay_s: float) -> tuple[dict, list[Finding]]:
+    """Every loop of the law at a loop delay of ``delay_s`` (± half of it), with the configured gains and with the
+    gain schedule's (:mod:`autopilot.core.stability`, :mod:`autopilot.core.schedule`); the predictor at
+    ``delay_s`` if the scenario measures it (``delay_compensation_s = auto``), else at the scenario's value."""
+    from autopilot.core.stability import LoopTiming, analyse
+    from autopilot.pipeline import ControlPipeline
+
+    pipe = ControlPipeline(veh, sc, controller, 1.0 / rate_hz, loop_delay_s=delay_s, loop_delay_spread_s=0.5 * delay_s,
+                           check_gains=True)
+    res = pipe.schedule_result
+    if res is None:
+        return {}, [Finding(INFO, "stability", f"controller {controller}: no analysis (NN laws only)")]
+    req = pipe.schedule_request(delay_s, 0.5 * delay_s)
+    nominal = analyse(req.gains, req.timing, req.filter, req.command_filter)
+    out = {"delay_s": delay_s, "spread_s": 0.5 * delay_s, "predictor_s": req.timing.predictor_s,
+           "configured": [vars(r) for r in nominal], "schedule": {"k2": res.k2, "k3": res.k3, "met": res.met},
+           "scheduled": [vars(r) for r in res.reports]}
+    F = []
+    for r in nominal:
+        level = OK if r.stable and r.gain_margin >= 2.0 else (WARN if r.stable else ERROR)
+        F.append(Finding(level if sc.gain_schedule == "off" else (INFO if level != OK else OK), f"loop {r.loop}",
+                         f"radius {r.radius:.3f}, gain margin {r.gain_margin:.2f} ({r.gain}), delay margin "
+                         f"{1e3 * r.delay_margin_s:.1f} ms at {1e3 * delay_s:.1f} ms with the configured gains"))
+    c = pipe.law.cfg
+    F.append(Finding(OK if res.met else WARN, "gain schedule",
+                     f"{'flies' if sc.gain_schedule == 'auto' else 'would fly'} λ3 {c.lambda3:g} × {res.k3:.2f}, "
+                     f"λ2 {c.lambda2:g} × {res.k2:.2f} for {1e3 * delay_s:.1f} ± {0.5e3 * delay_s:.1f} ms "
+                     f"(a gain margin of 2{'' if res.met else ': not met, ' + res.reason})"))
+    return out, F
+
+
 def main(args, console: Callable[[str], None]) -> int:
     """``autopilot check`` (arguments from :func:`add_check_arguments` and the common ones)."""
     from auv.config import load_scenario, load_vehicle
@@ -390,6 +424,8 @@ def main(args, console: Callable[[str], None]) -> int:
         return 3
     finally:
         link.close()
+    rep.stability, found = stability_report(sc, veh, args.controller, rate, args.delay_ms / 1e3)
+    rep.findings.extend(found)
     if args.json:
         print(json.dumps(rep.as_dict(), default=lambda o: None if isinstance(o, float) and math.isnan(o) else str(o)))
     else:

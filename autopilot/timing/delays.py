@@ -22,12 +22,13 @@ vehicle to the thrusters taking the command computed from it:
 
 :class:`LoopDelay` combines them: centre ``age p50 + command p10``, half-width ``(age p90 − p10 + command
 p90 − p10)/2`` plus the clock offset's uncertainty. Until both have enough samples it is not ``converged`` and
-reports the largest total it has seen (what the schedule must keep safe meanwhile).
+reports the smallest and largest totals it has measured (what the schedule must keep safe meanwhile).
 
 Pure: every time is passed in (s, our loop clock).
 """
 from __future__ import annotations
 
+import math
 from collections import deque
 from dataclasses import dataclass
 
@@ -148,6 +149,7 @@ class DelayEstimate:
     command_s: float | None
     converged: bool
     max_seen_s: float
+    min_seen_s: float = 0.0
 
 
 class LoopDelay:
@@ -166,6 +168,7 @@ class LoopDelay:
         self.min_samples = min_samples
         self.clock_uncertainty_s = 0.0
         self.max_seen_s = 0.0
+        self.min_seen_s = math.inf
 
     def estimate(self) -> DelayEstimate:
         a = self.age.stats()
@@ -176,6 +179,8 @@ class LoopDelay:
         spread += self.clock_uncertainty_s
         d = max(0.0, age_mid + cmd)
         converged = (len(self.age.ages) >= self.min_samples and len(self.command.samples) >= self.min_samples)
-        self.max_seen_s = max(self.max_seen_s, d + spread)
+        if c is not None:  # the range seen: measured estimates only (the prior is the caller's assumption)
+            self.max_seen_s = max(self.max_seen_s, d + spread)
+            self.min_seen_s = min(self.min_seen_s, max(0.0, d - spread))
         return DelayEstimate(d, spread, None if a is None else age_mid, None if c is None else cmd, converged,
-                             self.max_seen_s)
+                             self.max_seen_s, self.min_seen_s)
