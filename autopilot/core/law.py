@@ -218,11 +218,8 @@ class NNBacksteppingLaw:
         self._vmax_f, self._amax_f = tuple(self._vmax.tolist()), tuple(self._amax.tolist())
         self.xi2 = np.zeros(3)
         self.xi3 = np.zeros(3)
-        # Exact decay of the compensating filters over one period.
-        self._k2 = np.exp(-dt * cfg.lambda2 / self._M**2)
-        self._g2 = (1.0 - self._k2) / (cfg.lambda2 / self._M)  # input (N) → ξ2 (m/s) gain over dt
-        self._k3 = np.exp(-dt * cfg.lambda3 / self._I)
-        self._g3 = (1.0 - self._k3) / cfg.lambda3
+        self.gain_scale = (1.0, 1.0)  #: (k2, k3): λ2 and λ3 in use are cfg.lambda2·k2, cfg.lambda3·k3
+        self._set_lambdas(cfg.lambda2, cfg.lambda3)
         # The per-step arithmetic on 3-vectors runs on Python floats: the same IEEE
         # operations in the same order as the array expressions quoted in step()
         # (bit-identical results), without numpy's per-call cost, which dominates at
@@ -231,8 +228,31 @@ class NNBacksteppingLaw:
         self._If = tuple(self._I.tolist())
         self._rhof = tuple(self._rho.tolist())
         self._Mrhof = tuple(self._Mrho.tolist())
+
+    def _set_lambdas(self, lambda2: float, lambda3: float) -> None:
+        """λ2, λ3 in use, and the exact one-period decay of the compensating filters ξ2, ξ3 they set."""
+        self._l2, self._l3 = lambda2, lambda3
+        dt = self.dt
+        self._k2 = np.exp(-dt * lambda2 / self._M**2)
+        self._g2 = (1.0 - self._k2) / (lambda2 / self._M)  # input (N) → ξ2 (m/s) gain over dt
+        self._k3 = np.exp(-dt * lambda3 / self._I)
+        self._g3 = (1.0 - self._k3) / lambda3
         self._k2f, self._g2f = tuple(self._k2.tolist()), tuple(self._g2.tolist())
         self._k3f, self._g3f = tuple(self._k3.tolist()), tuple(self._g3.tolist())
+
+    def set_gain_scale(self, k2: float, k3: float) -> None:
+        """Fly with ``λ2·k2`` and ``λ3·k3`` (the gain schedule, autopilot/core/schedule.py).
+
+        The NN weights, their projection bounds and the compensating signals' states carry over: only the
+        gains and the decay of ξ2, ξ3 (which follow λ2, λ3) change. ``(1, 1)`` is the configured gains exactly.
+        """
+        if not (0.0 < k2 <= 1.0 and 0.0 < k3 <= 1.0):
+            raise ValueError(f"gain factors must be in (0, 1] (got k2={k2!r}, k3={k3!r})")
+        if (k2, k3) == self.gain_scale:
+            return
+        self.gain_scale = (float(k2), float(k3))
+        c = self.cfg
+        self._set_lambdas(c.lambda2 if k2 == 1.0 else c.lambda2 * k2, c.lambda3 if k3 == 1.0 else c.lambda3 * k3)
 
     def _A(self, c) -> np.ndarray:
         """``A = S(Mρ) + S(Mc) − M S(c)`` (3×3), written out with ``a = M(ρ + c)``."""
@@ -273,7 +293,7 @@ class NNBacksteppingLaw:
         # are lists of floats, combined component-wise as the quoted array expression.
         cfg, dt = self.cfg, self.dt
         M, I, rho = self._Mf, self._If, self._rhof
-        l1, l2, l3 = cfg.lambda1, cfg.lambda2, cfg.lambda3
+        l1, l2, l3 = cfg.lambda1, self._l2, self._l3
         R = est.R
         Rt = R.T
         c_v = Rt @ ref.deta_d
