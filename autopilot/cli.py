@@ -16,8 +16,12 @@ Examples
     autopilot replay runs/<run directory> --json     # same commands, bit for bit? (autopilot.replay.run)
     autopilot replay someone-elses.tlog              # open loop on a foreign log: what would it command?
 
-Exit status: 0 done, 1 the run diverged (replay: the outputs differ), 2 bad
-arguments/configuration, 3 the link or the plant failed.
+Exit status: 0 done, 1 the run diverged (replay: the outputs differ; demo: also
+when the plant's state diverged), 2 bad arguments/configuration, 3 the link or the
+plant failed, 4 the run left the path: run and demo, its position error over the
+last half (demo: the true one; run: the autopilot's ‖e1‖) above max(1 m, 10 × the
+law's designed floor M ρ1/λ1; a --dry-run is not judged). The end-of-run table
+says why ("LEFT THE PATH: …").
 """
 from __future__ import annotations
 
@@ -33,6 +37,9 @@ from auv.config.validate import ConfigError
 from auv.config import builtin_scenarios
 
 CONTROLLER_CHOICES = ("mlnn", "slnn-s", "slnn-l", "pid")
+
+EXIT_STATUS_HELP = __doc__[__doc__.index("Exit status:"):].strip()
+"""The exit statuses (the module docstring's last paragraph), also at the end of ``run --help`` and ``demo --help``."""
 
 
 def _common(p: argparse.ArgumentParser) -> None:
@@ -58,7 +65,7 @@ def parser() -> argparse.ArgumentParser:
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = ap.add_subparsers(dest="command", required=True)
 
-    run = sub.add_parser("run", help="fly a vehicle (or the HIL plant) over MAVLink")
+    run = sub.add_parser("run", help="fly a vehicle (or the HIL plant) over MAVLink", epilog=EXIT_STATUS_HELP)
     _common(run)
     _delay_compensation(run)
     run.add_argument("--connect", required=True, metavar="URL",
@@ -83,7 +90,7 @@ def parser() -> argparse.ArgumentParser:
     from autopilot.routes.options import add_output_argument, add_run_arguments
     add_run_arguments(run)
 
-    demo = sub.add_parser("demo", help="HIL plant child process + autopilot over UDP loopback")
+    demo = sub.add_parser("demo", help="HIL plant child process + autopilot over UDP loopback", epilog=EXIT_STATUS_HELP)
     _common(demo)
     _delay_compensation(demo)
     demo.add_argument("--realtime", action="store_true", help="wall-clock pacing (default: lockstep)")
@@ -187,7 +194,18 @@ def _demo(ap, args) -> int:
         print(json.dumps(s))
     else:
         print(format_table(s))
-    return 1 if s.get("diverged_at_s") is not None else 0
+    return _exit_status(s, said=not args.json)
+
+
+def _exit_status(s: dict, said: bool) -> int:
+    """The exit status of a run or demo from its summary (:func:`autopilot.report.exit_status`); one that
+    left the path says so on stderr when the table (``said``) was not printed (``--json``, ``--quiet``)."""
+    from autopilot.report import exit_status, path_line
+
+    rc = exit_status(s)
+    if rc and not said:
+        _stderr(path_line(s))
+    return rc
 
 
 def _run(ap, args) -> int:
@@ -252,11 +270,16 @@ def _run(ap, args) -> int:
         live.stop_watchdog()
         link.close()
         recorder.close_streams()
+    from autopilot.report import format_run_table, law_floor_m, run_tracking
     s = runner.summary()
     s["output"] = {"route": live.route.name, "dry_run": args.dry_run, "thrust_scale": args.thrust_scale,
                    "suppressed_messages": getattr(live.route, "suppressed", 0),
                    "watchdog_fired": live.watchdog.fired if live.watchdog else 0}
     s["run_dir"] = str(recorder.dir)
+    s["scenario"], s["controller"] = sc.name, args.controller
+    s.update(run_tracking(runner.log.records(), rate_hz=rate, floor_m=law_floor_m(pipe.law),
+                          diverged_at_s=runner.diverged_at_s,  # how it flew, from its own estimates
+                          not_judged="dry run: nothing commanded the thrusters" if args.dry_run else None))
     recorder.finish({"scenario": sc.name, "controller": args.controller, "runner": s}, s)
     if args.json:
         print(json.dumps(s, default=str))
@@ -266,7 +289,8 @@ def _run(ap, args) -> int:
         _stderr(f"stopped in {s['mode']} after {s['cycles']} cycles; messages in {s['messages_in']}, "
                 f"out {s['messages_out']}; overruns {lp['overruns']}, jitter p99 {lp['jitter_p99_us']:.0f} µs"
                 + (f"; sensor age at use p50 {age['p50'] / 1e3:.1f} ms, p99 {age['p99'] / 1e3:.1f} ms" if age else ""))
-    return 1 if runner.diverged_at_s is not None else 0
+        print(format_run_table(s))
+    return _exit_status(s, said=not (args.json or args.quiet))
 
 
 def main(argv: list[str] | None = None) -> int:

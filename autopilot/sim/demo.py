@@ -19,6 +19,11 @@ With ``--output can`` also ``can.blf`` (every CAN frame in and out) and, when th
 demo starts its own loopback hub (no ``--can``), ``can_hub.log``; the JSON then has
 ``can: {frames_tx, frames_rx, esc_status_rx, errors, …, plant: {…}}``.
 ``autopilot replay RUN_DIR`` re-runs it.
+
+The summary (:func:`autopilot.report.summarize`) says how the run flew: the autopilot's UB and RMSE
+of ‖e1‖, ‖e2‖, ‖e3‖, time ACTIVE, FAILSAFEs, the saturated fraction, the true position error from
+the plant's truth log, and the verdict ``path`` (on the path, left it, diverged; also when the plant
+exits with its "state diverged" status, which the demo reads from the plant's exit status and log).
 """
 from __future__ import annotations
 
@@ -41,7 +46,7 @@ from autopilot.loop.runner import Runner
 from autopilot.loop.settings import RunnerConfig
 from autopilot.loop.thrust import initial_thrust_of
 from autopilot.pipeline import ControlPipeline
-from autopilot.report import DIVERGE_POS_ERR_M, summarize
+from autopilot.report import DIVERGE_POS_ERR_M, law_floor_m, summarize
 from autopilot.routes.registry import demo_plan
 
 __all__ = ["DemoOptions", "Demo", "DemoError", "default_run_dir"]
@@ -218,7 +223,8 @@ class Demo:
                       duration_s=self.opts.duration_s, wall_s=wall,
                       weights_within_bounds=r.pipeline.law.weights_within_bounds(), loop=rs["loop"],
                       messages_in=rs["messages_in"], messages_out=rs["messages_out"],
-                      diverged_at_s=r.diverged_at_s, run_dir=str(run_dir))
+                      diverged_at_s=r.diverged_at_s, run_dir=str(run_dir), floor_m=law_floor_m(r.pipeline.law),
+                      plant_diverged=_plant_divergence(plant_rc, run_dir / "plant.log"))
         s["mode"] = "realtime" if self.opts.realtime else "lockstep"
         s["plant_returncode"] = plant_rc
         s["counters"] = rs["counters"]
@@ -228,6 +234,20 @@ class Demo:
                                               if k.startswith(("can_", "esc_"))}}
         self.recorder.finish(meta, s)
         return s
+
+
+def _plant_divergence(plant_rc: int | None, plant_log: Path) -> str | None:
+    """None, or (the plant exited with its "state diverged" status) the plant's own words from its log."""
+    from hil_plant.server import EXIT_DIVERGED
+
+    if plant_rc != EXIT_DIVERGED:
+        return None
+    try:
+        said = [ln.strip() for ln in plant_log.read_text(errors="replace").splitlines() if "diverged" in ln]
+    except OSError:
+        said = []
+    words = said[-1].removeprefix("hil-plant:").strip() if said else None
+    return f"hil-plant exited with status {plant_rc}" + (f': "{words}"' if words else "")
 
 
 def _signal_group(pid: int, sig: int) -> None:
