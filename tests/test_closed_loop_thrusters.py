@@ -1,27 +1,68 @@
 """Closed loop through the mixer and the plant's thrusters (limits, lag, dead band)."""
+import tomllib
+from pathlib import Path
+
 import numpy as np
 import pytest
 
+from autopilot.metrics import rmse
 from autopilot.sim.offline import simulate
 
+VEHICLES = Path(__file__).resolve().parents[1] / "auv" / "config" / "vehicles"
 
-def test_paper_helix_through_thrusters_within_10_percent_of_ideal_actuators():
-    ideal = simulate("paper-helix", "mlnn", duration_s=60.0, record=False, actuators="ideal").summary()
-    thr = simulate("paper-helix", "mlnn", duration_s=60.0, record=False, actuators="thrusters").summary()
-    assert thr["diverged_at_s"] is None
-    for key in ("ub", "rmse"):
-        np.testing.assert_allclose(thr[key], ideal[key], rtol=0.10)
-    # Limits enforced: no thruster beyond ±250 N; saturation is rare on this scenario.
-    assert max(thr["max_abs_thrust_N"]) <= 250.0 + 1e-9
-    assert thr["thruster_saturation_fraction"] < 0.01
+
+def _effectiveness(vehicle_toml: Path) -> np.ndarray:
+    """Wrench [X, Z, K, M, N] per newton of each thruster, written from the vehicle file (force along the axis,
+    moment r × axis about the CG): a second formulation of the mixer's matrix, for the plant's delivered wrench."""
+    cols = []
+    for t in tomllib.loads(vehicle_toml.read_text())["thrusters"]:
+        r, d = np.array(t["position_m"]), np.array(t["axis"])
+        m = np.cross(r, d)
+        cols.append([d[0], d[2], m[0], m[1], m[2]])
+    return np.array(cols).T
+
+
+def test_paper_helix_through_thrusters_matches_ideal_actuators():
+    """Through the mixer, the lag inverse and the plant's ±250 N lagged thrusters, 60 s of paper-helix.
+
+    Measured (relative to the ideal-actuator run): UB within 7e-6; RMSE over the whole run e1 −0.021 %, e2 +6.6 %,
+    e3 +1.1 %, all of it from the first four periods, where the initial e2 = −ρ demands more yaw moment than the
+    thrusters give (the only saturated periods); from 0.5 s on, RMSE within 2.6e-4. The README's "within 1 %"
+    is for 600 s, where those four periods weigh 10× less.
+    """
+    ideal = simulate("paper-helix", "mlnn", duration_s=60.0, record=False, actuators="ideal")
+    thr = simulate("paper-helix", "mlnn", duration_s=60.0, record=False, actuators="thrusters")
+    si, st = ideal.summary(), thr.summary()
+    assert st["diverged_at_s"] is None
+    np.testing.assert_allclose(st["ub"], si["ub"], rtol=1e-4)
+    np.testing.assert_allclose(st["rmse"][0], si["rmse"][0], rtol=1e-3)
+    k0 = 50  # 0.5 s
+    np.testing.assert_allclose(rmse(thr.arrays["e_norms"][k0:]), rmse(ideal.arrays["e_norms"][k0:]), rtol=1e-3)
+    # Saturation: only at the start (periods 0–3 measured, 4 of 6000).
+    sat = np.flatnonzero(thr.arrays["saturated_any"])
+    assert 1 <= sat.size <= 6 and sat.max() < 10
+    assert st["thruster_saturation_fraction"] == sat.size / 6000
+    # Unsaturated, the plant's thrusters deliver the commanded wrench by the end of the period (the lag inverse
+    # is deadbeat): the thrust the plant holds at the start of period k + 1, through the vehicle file's geometry,
+    # is the law's wrench of period k. Measured: 8e-14 N (N·m) at most.
+    B = _effectiveness(VEHICLES / "paper.toml")
+    delivered = thr.arrays["thrust"][1:] @ B.T
+    ok = ~thr.arrays["saturated_any"][:-1]
+    np.testing.assert_allclose(delivered[ok], thr.arrays["wrench"][:-1][ok], rtol=0, atol=1e-9)
+    # Far inside the ±250 N limits (measured 127.8 N at most), which the clipping alone would not show.
+    assert max(st["max_abs_thrust_N"]) < 127.8 * 1.05
 
 
 def test_far_start_1_converges_with_limits_enforced():
+    """30 m off the path at rest, 400 s. Measured: converged at 199.11 s, 11 of 40,000 periods saturated
+    (0.0275 %), 202.2 N the largest thrust, 0.1804 m the largest position error over the last half (the
+    convergence threshold 0.2 m is crossed at 199 s); bounds = measured + 10 %."""
     s = simulate("paper-far-1", "mlnn", duration_s=400.0, record=False, actuators="thrusters").summary()
     assert s["diverged_at_s"] is None and s["converged"]
-    assert s["time_to_converge_s"] < 300.0
+    assert s["time_to_converge_s"] < 199.11 * 1.1
     assert s["weights_within_bounds"]
-    assert max(s["max_abs_thrust_N"]) <= 250.0 + 1e-9
+    assert 0 < s["thruster_saturation_fraction"] < 0.000275 * 1.1
+    assert max(s["max_abs_thrust_N"]) < 202.2 * 1.1
 
 
 @pytest.mark.slow
@@ -34,9 +75,17 @@ def test_far_starts_2_3_converge(sc):
 
 def test_mismatch_plant_still_converges():
     """Plant 20 % heavier and a heave thruster 30 % weak: the NNs absorb it."""
-    s = simulate("paper-mismatch", "mlnn", duration_s=60.0, record=False, actuators="thrusters").summary()
-    assert s["diverged_at_s"] is None
-    assert s["max_pos_err_last_half_m"] < 0.15
+    r = simulate("paper-mismatch", "mlnn", duration_s=60.0, record=False, actuators="thrusters")
+    s = r.summary()
+    assert s["diverged_at_s"] is None and s["weights_within_bounds"]
+    # Measured: 0.08229 m, the nominal plant's floor (0.0818 m); bound = measured + 10 %.
+    assert s["max_pos_err_last_half_m"] < 0.08229 * 1.1
+    # The weak thruster is the one the loop leans on: over the last half the front-port heave thruster carries
+    # the most of the four (measured means −172.9, −152.6, −147.4, −127.2 N), although the nominal trim
+    # spreads the 481.6 N net weight evenly (120.4 N each).
+    heave = r.arrays["thrust"][3000:, 2:].mean(axis=0)
+    assert np.argmin(heave) == 0 and heave[0] < 1.1 * heave[1:].min()  # ≥ 10 % more than any other (13 %)
+    assert max(s["max_abs_thrust_N"]) < 196.1 * 1.1  # measured 196.1 N
 
 
 @pytest.mark.slow
@@ -87,8 +136,11 @@ def test_bluerov_helix_tracks_with_t200_limits_and_noise():
     """A BlueROV-sized vehicle with T200s at 16 V, sensor noise and a damped plant: within 0.25 m."""
     s = simulate("bluerov-helix", "mlnn", duration_s=60.0, record=False, actuators="thrusters").summary()
     assert s["diverged_at_s"] is None
-    assert s["max_pos_err_last_half_m"] < 0.25
-    assert max(s["max_abs_thrust_N"]) <= 51.44 + 1e-9  # the T200's forward limit at 16 V
+    # Measured: 0.06798 m, 26.17 N the largest thrust (the T200's limit at 16 V is 51.44 N), 20 of 6000 periods
+    # saturated (0.33 %); bounds = measured + 10 %.
+    assert s["max_pos_err_last_half_m"] < 0.06798 * 1.1
+    assert max(s["max_abs_thrust_N"]) < 26.17 * 1.1
+    assert 0 < s["thruster_saturation_fraction"] < 0.00333 * 1.1
 
 
 def test_command_delay_is_applied():
