@@ -3,6 +3,9 @@
 In lockstep the HIL path reproduces the offline simulator (same initial state,
 noise sequence, sub-steps and thrust path); only float32 on the wire differs.
 """
+import tomllib
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -14,7 +17,27 @@ from autopilot.logs.cycle_log import load_cycles
 from hil_plant import server
 from hil_plant.truth_log import load_truth
 
-REL_TOL = 0.05
+CONFIG = Path(__file__).resolve().parents[1] / "auv" / "config"
+REL_TOL = 0.01
+"""Lockstep HIL against the offline simulator (float32 on the wire). Measured, the largest relative difference of
+UB, RMSE and the largest thrust and moment: 0.43 % (UB ‖e3‖, paper-helix mlnn 15 s); 4e-4 or less otherwise."""
+POS_REL_TOL = 1e-5
+"""The same for the true position error over the last half: measured 3.6e-7 at most."""
+
+
+def _hover_wrench_of(scenario: str, side: str) -> tuple[np.ndarray, np.ndarray]:
+    """The thrusters' 6-DOF effectiveness (columns [axis, r × axis], FRD) and the hover wrench [0, 0, −(s m g − b),
+    0, 0, 0], read from the TOML files themselves: ``side`` "model" is what the autopilot believes (the scenario's
+    vehicle), "plant" what it flies (``[plant]`` vehicle, ``mass_scale``, ``thruster_gains``: E ⊙ gains)."""
+    sc = tomllib.loads((CONFIG / "scenarios" / f"{scenario}.toml").read_text())
+    plant = sc.get("plant", {}) if side == "plant" else {}
+    name = plant.get("vehicle", sc["scenario"]["vehicle"])
+    veh = tomllib.loads((CONFIG / "vehicles" / f"{name}.toml").read_text())
+    v, gains = veh["vehicle"], plant.get("thruster_gains", {})
+    E = np.array([np.concatenate([t["axis"], np.cross(t["position_m"], t["axis"])]) * gains.get(t["name"], 1.0)
+                  for t in veh["thrusters"]]).T
+    net_N = plant.get("mass_scale", 1.0) * v["mass_kg"] * v["gravity_mps2"] - v["buoyancy_N"]
+    return E, np.array([0.0, 0.0, -net_N, 0.0, 0.0, 0.0])
 
 
 @pytest.mark.parametrize("name", builtin_scenarios())
@@ -29,10 +52,20 @@ def test_autopilot_flying_start_matches_the_plant_trim(name):
     f0 = initial_thrust_of(sc, veh)
     if f0 is None:
         assert not p.bank.thrust_N.any()
-    elif pveh is veh and sc.plant_mass_scale == 1.0 and not sc.plant_thruster_gains:
+        return
+    # Each side's trim holds its own vehicle's net weight, level (the wrench through the TOML geometry).
+    E_model, w_model = _hover_wrench_of(name, "model")
+    E_plant, w_plant = _hover_wrench_of(name, "plant")
+    np.testing.assert_allclose(E_model @ f0, w_model, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(E_plant @ p.bank.thrust_N, w_plant, rtol=0, atol=1e-9)
+    if pveh is veh and sc.plant_mass_scale == 1.0 and not sc.plant_thruster_gains:
         # The autopilot's flying-start thrust is the plant's trim, bit for bit.
         assert np.array_equal(f0, p.bank.thrust_N)
         assert np.array_equal(hover_trim_N(veh), p.bank.thrust_N)
+    else:
+        # A mismatch scenario: the autopilot starts from its model's trim, which does not hold the plant
+        # (paper-mismatch: 481.6 N believed, 588.6 N needed, one heave thruster giving 70 %).
+        assert np.abs(E_plant @ f0 - w_plant).max() > 1.0
 
 
 def _close(a, b, rel=REL_TOL, floor=1e-6):
@@ -54,7 +87,7 @@ def test_lockstep_reproduces_the_offline_simulator(tmp_path, scenario, controlle
     for key in ("ub", "rmse"):
         for h, o in zip(hil[key], off[key]):
             assert _close(h, o), (key, hil[key], off[key])
-    assert _close(hil["max_pos_err_last_half_m"], off["max_pos_err_last_half_m"])
+    assert _close(hil["max_pos_err_last_half_m"], off["max_pos_err_last_half_m"], rel=POS_REL_TOL)
     for h, o in zip(hil["max_abs_T_N"] + hil["max_abs_tau_Nm"], off["max_abs_T_N"] + off["max_abs_tau_Nm"]):
         assert _close(h, o, floor=1e-3)
     assert hil["weights_within_bounds"] == off["weights_within_bounds"]
@@ -95,10 +128,36 @@ def test_noise_follows_the_offline_rng(tmp_path):
 
 @pytest.mark.realtime
 def test_short_realtime_run(tmp_path):
-    s = _demo(tmp_path, scenario="paper-helix", controller="mlnn", duration_s=3.0, realtime=True)
+    """Both processes paced by the wall clock, 3 s.
+
+    The scenario is paper-helix-delay, whose pipeline predicts over a 50 ms command delay: in realtime a command
+    can land a period late, and paper-helix's gains have no margin for that (README, "Command delay": they diverge
+    with one period); measured, paper-helix in realtime ended 0.20–1.17 m off after 3 s against 0.069 m offline.
+    Measured for paper-helix-delay in 8 realtime runs (load average 3–5 on 2 cores): position error 0.0681–0.0729 m
+    (offline 0.0689 m), jitter p50 65–190 µs, p99 3.6–7.1 ms, 0–2 overruns, wall 4.0–4.2 s, plant frames 299–300,
+    no datagram lost on loopback, the plant's last 2 messages still in flight when the loop stops.
+    """
+    sc = "paper-helix-delay"
+    s = _demo(tmp_path, scenario=sc, controller="mlnn", duration_s=3.0, realtime=True)
+    off = simulate(sc, "mlnn", duration_s=3.0, actuators="thrusters").summary()
     assert s["mode"] == "realtime" and s["diverged_at_s"] is None
-    assert 0.5 < s["rtf"] < 1.5  # paced by the wall clock
-    assert s["max_pos_err_last_half_m"] < 1.0  # generous: the offline run stays below 0.1 m
-    assert s["messages_in"] > 3 * 100 * 3 * 0.8 and s["messages_out"] > 250
+    assert s["max_pos_err_last_half_m"] < 1.2 * off["max_pos_err_last_half_m"]  # measured ≤ 1.06 ×
+    # Paced by the wall clock: a realtime run cannot be faster than its duration (lockstep runs take < 1.5 s);
+    # the rest is the plant's start (measured about 1 s).
+    assert 3.0 <= s["wall_s"] < 6.0
+    cycles, _ = load_cycles(tmp_path / "autopilot.npz")
+    _, meta = load_truth(tmp_path / "truth.npz")
+    plant = meta["counters"]
+    stepped = cycles["stepped"].astype(bool)
+    assert abs(plant["frames"] - 300) <= 1 and stepped.sum() == plant["frames"]  # one law step per plant frame
+    span_s = (cycles["t_clock_ns"][stepped][-1] - cycles["t_clock_ns"][stepped][0]) / 1e9
+    assert abs(span_s - (plant["frames"] - 1) / 100.0) < 0.01 * span_s  # measured within 0.01 %
+    # Nothing lost on loopback: every command the loop sent reached the plant, every sensor message but the
+    # last frame's reached the loop, and none was stale, dropped or bad.
+    assert plant["messages_in"] == s["messages_out"]
+    assert 0 <= plant["messages_out"] - s["messages_in"] <= 5
+    assert plant["stale_commands"] == plant["dropped"] == plant["bad_frames"] == 0
     lp = s["loop"]
-    assert lp["rate_hz"] == 100.0 and lp["jitter_p99_us"] < 5000 and lp["overruns"] < 30
+    assert lp["rate_hz"] == 100.0 and lp["overruns"] < 30
+    assert lp["jitter_p50_us"] < 1000  # measured 65–190 µs
+    assert lp["jitter_p99_us"] < 5000  # load-sensitive: 3.6–7.1 ms measured at load average 3–5 on 2 cores
