@@ -38,6 +38,56 @@ def test_frame_order_marker_last_and_same_time():
     assert m["ATTITUDE"].time_boot_ms == m["LOCAL_POSITION_NED"].time_boot_ms == 12_340
 
 
+S2 = math.sqrt(0.5)
+C15, S15 = math.cos(math.pi / 12), math.sin(math.pi / 12)
+C30, S30 = math.cos(math.pi / 6), 0.5
+
+# Physical attitudes written out by hand, independent of auv.frames. The MAVLink definitions (common.xml,
+# ATTITUDE / ATTITUDE_QUATERNION): "the attitude in the aeronautical frame (right-handed, Z-down, X-front,
+# Y-right)", Euler angles "ZYX, intrinsic", "quaternion order is w, x, y, z and a zero rotation would be
+# expressed as (1 0 0 0)". Columns: name, q (w, x, y, z), (roll, pitch, yaw) rad, where the nose (body x) and
+# the starboard side (body y) point in NED.
+ATTITUDES = [
+    ("level, nose north", (1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (1, 0, 0), (0, 1, 0)),
+    ("yawed 90° right: nose east, starboard south", (S2, 0.0, 0.0, S2), (0.0, 0.0, math.pi / 2), (0, 1, 0), (-1, 0, 0)),
+    ("nose 30° up", (C15, 0.0, S15, 0.0), (0.0, math.pi / 6, 0.0), (C30, 0, -S30), (0, 1, 0)),
+    ("rolled 90° right: starboard down", (S2, S2, 0.0, 0.0), (math.pi / 2, 0.0, 0.0), (1, 0, 0), (0, 0, 1)),
+    # yaw 90° then pitch 30° (intrinsic): q = (S2, 0, 0, S2) ⊗ (C15, 0, S15, 0), expanded by hand
+    ("nose east and 30° up", (S2 * C15, -S2 * S15, S2 * S15, S2 * C15), (0.0, math.pi / 6, math.pi / 2),
+     (0, C30, -S30), (-1, 0, 0)),
+]
+
+
+@pytest.mark.parametrize("name, q, euler, nose, starboard", ATTITUDES, ids=[a[0] for a in ATTITUDES])
+def test_attitude_messages_decode_to_the_physical_attitude(name, q, euler, nose, starboard):
+    """Hand-made ATTITUDE_QUATERNION and ATTITUDE messages: R's columns are where body x and y point in NED."""
+    rates = (0.1, -0.2, 0.3)  # rad/s, body (the XML's unit for rollspeed, pitchspeed, yawspeed)
+    assert mavlink2.MAVLink_attitude_message.fieldunits_by_name["roll"] == "rad"
+    assert mavlink2.MAVLink_attitude_quaternion_message.fieldunits_by_name["rollspeed"] == "rad/s"
+    msgs = _roundtrip([mavlink2.MAVLink_attitude_quaternion_message(4321, *q, *rates, [0, 0, 0, 0]),
+                       mavlink2.MAVLink_attitude_message(4321, *euler, *rates)])
+    for m in msgs:
+        s = codec.decode_sensor(m)
+        np.testing.assert_allclose(s.R[:, 0], nose, atol=1e-6, err_msg=m.get_type())
+        np.testing.assert_allclose(s.R[:, 1], starboard, atol=1e-6, err_msg=m.get_type())
+        np.testing.assert_allclose(s.rate_body_radps, rates, atol=1e-7)
+        assert s.time_s == pytest.approx(4.321, abs=1e-12)  # time_boot_ms, "ms"
+
+
+@pytest.mark.parametrize("name, q, euler, nose, starboard", ATTITUDES, ids=[a[0] for a in ATTITUDES])
+def test_attitude_encodes_to_the_published_conventions(name, q, euler, nose, starboard):
+    """The plant's side: an attitude given by where the nose and starboard point goes out as the Euler angles and
+    the quaternion written above (a quaternion and its negative are the same attitude)."""
+    R = np.column_stack([nose, starboard, np.cross(nose, starboard)]).astype(float)
+    f = SensorFrame(1.0, np.zeros(3), R, np.zeros(3), np.zeros(3), 0.0)
+    m = _by_type(_roundtrip(codec.sensor_messages(f, ["ATTITUDE", "ATTITUDE_QUATERNION"])))
+    a = m["ATTITUDE"]
+    np.testing.assert_allclose([a.roll, a.pitch, a.yaw], euler, atol=1e-6)
+    qq = m["ATTITUDE_QUATERNION"]
+    wire = np.array([qq.q1, qq.q2, qq.q3, qq.q4])
+    assert min(np.abs(wire - q).max(), np.abs(wire + q).max()) < 1e-6
+
+
 def test_attitude_roundtrip_quaternion_and_euler():
     f = _frame()
     m = _by_type(_roundtrip(codec.sensor_messages(f, ALL)))
@@ -66,11 +116,76 @@ def test_raw_imu_gyro_is_mrad_per_s():
     assert np.allclose(codec.decode_sensor(m).rate_body_radps, f.rate_body_radps)
 
 
+def test_raw_imu_accelerometer_reads_minus_one_g_down_when_level():
+    """At rest and level an accelerometer measures the specific force, 1 g up: zacc = −1000 mG in FRD."""
+    assert mavlink2.MAVLink_raw_imu_message.fieldunits_by_name["zacc"] == "mG"
+    f = SensorFrame(0.5, np.zeros(3), np.eye(3), np.zeros(3), np.zeros(3), 0.0)
+    m = _by_type(_roundtrip(codec.sensor_messages(f, ["RAW_IMU"])))["RAW_IMU"]
+    assert (m.xacc, m.yacc, m.zacc) == (0, 0, -1000) and m.time_usec == 500_000
+    # nose 30° up: the specific force (1 g up, NED (0, 0, −1)) seen in the body is (sin 30°, 0, −cos 30°) g
+    f = SensorFrame(0.5, np.zeros(3), np.column_stack([(C30, 0, -S30), (0, 1, 0), (S30, 0, C30)]), np.zeros(3),
+                    np.zeros(3), 0.0)
+    m = _by_type(_roundtrip(codec.sensor_messages(f, ["RAW_IMU"])))["RAW_IMU"]
+    assert (m.xacc, m.yacc, m.zacc) == (500, 0, -866)
+
+
+@pytest.mark.parametrize("cls", [mavlink2.MAVLink_scaled_imu_message, mavlink2.MAVLink_scaled_imu2_message,
+                                 mavlink2.MAVLink_scaled_imu3_message])
+def test_scaled_imu_gyro_decodes_from_mrad_per_s(cls):
+    """SCALED_IMU, SCALED_IMU2, SCALED_IMU3 (common.xml): time_boot_ms in ms, x/y/zgyro int16 in mrad/s."""
+    units = cls.fieldunits_by_name
+    assert (units["time_boot_ms"], units["xgyro"], units["ygyro"], units["zgyro"]) == ("ms", "mrad/s", "mrad/s",
+                                                                                         "mrad/s")
+    (m,) = _roundtrip([cls(98_765, 0, 0, -1000, 1500, -250, 7, 0, 0, 0)])
+    s = codec.decode_sensor(m)
+    assert s.source == m.get_type()
+    np.testing.assert_allclose(s.rate_body_radps, [1.5, -0.25, 0.007], rtol=0, atol=1e-15)
+    assert s.time_s == pytest.approx(98.765, abs=1e-12)
+    (m,) = _roundtrip([cls(0, 0, 0, 0, 32767, -32768, 0, 0, 0, 0)])  # the int16 extremes: ±32.8 rad/s
+    np.testing.assert_allclose(codec.decode_sensor(m).rate_body_radps, [32.767, -32.768, 0.0], atol=1e-12)
+
+
+def test_raw_and_highres_imu_decode_from_their_units():
+    """RAW_IMU: time_usec µs, gyro mrad/s; HIGHRES_IMU: time_usec µs, gyro rad/s (float32)."""
+    assert mavlink2.MAVLink_raw_imu_message.fieldunits_by_name["xgyro"] == "mrad/s"
+    assert mavlink2.MAVLink_highres_imu_message.fieldunits_by_name["xgyro"] == "rad/s"
+    (m,) = _roundtrip([mavlink2.MAVLink_raw_imu_message(2_500_000, 0, 0, -1000, -40, 80, 1200, 0, 0, 0)])
+    s = codec.decode_sensor(m)
+    np.testing.assert_allclose(s.rate_body_radps, [-0.04, 0.08, 1.2], atol=1e-15)
+    assert s.time_s == 2.5
+    gyro = (mavlink2.HIGHRES_IMU_UPDATED_XGYRO | mavlink2.HIGHRES_IMU_UPDATED_YGYRO
+            | mavlink2.HIGHRES_IMU_UPDATED_ZGYRO)
+    (m,) = _roundtrip([mavlink2.MAVLink_highres_imu_message(7_000_001, 0, 0, -9.8, 0.25, -0.5, 2.0, 0, 0, 0, 0, 0,
+                                                            0, 0, gyro, 0)])
+    s = codec.decode_sensor(m)
+    np.testing.assert_allclose(s.rate_body_radps, [0.25, -0.5, 2.0], atol=0)  # exact in float32
+    assert s.time_s == pytest.approx(7.000001, abs=1e-12)
+
+
+def test_local_position_decodes_ned_metres_and_metres_per_second():
+    """LOCAL_POSITION_NED (common.xml): x, y, z in m and vx, vy, vz in m/s, NED, as sent."""
+    units = mavlink2.MAVLink_local_position_ned_message.fieldunits_by_name
+    assert [units[k] for k in ("x", "y", "z", "vx", "vy", "vz")] == ["m"] * 3 + ["m/s"] * 3
+    (m,) = _roundtrip([mavlink2.MAVLink_local_position_ned_message(60_000, 12.5, -3.25, 4.0, 0.5, -0.25, 0.125)])
+    s = codec.decode_sensor(m)
+    np.testing.assert_array_equal(s.pos_ned_m, [12.5, -3.25, 4.0])
+    np.testing.assert_array_equal(s.vel_ned_mps, [0.5, -0.25, 0.125])
+    assert s.time_s == 60.0
+
+
 def test_pressure_increases_with_depth():
-    # Deeper (positive depth, NED z down) means more pressure: ρ g = 100.5 hPa per metre of sea water.
-    assert codec.depth_to_pressure_hPa(0.0) == pytest.approx(1013.25)
-    assert codec.depth_to_pressure_hPa(10.0) == pytest.approx(1013.25 + 1025 * 9.80665 * 10 / 100)
+    """SCALED_PRESSURE press_abs is in hPa (common.xml). At the surface: the standard atmosphere, 1013.25 hPa.
+    10 m of sea water (1025 kg/m³, standard gravity 9.80665 m/s²) add 1025 · 9.80665 · 10 Pa = 1005.18 hPa,
+    i.e. about one bar (fresh water would give 980.7 hPa)."""
+    assert mavlink2.MAVLink_scaled_pressure_message.fieldunits_by_name["press_abs"] == "hPa"
+    assert codec.depth_to_pressure_hPa(0.0) == pytest.approx(1013.25, abs=1e-9)
+    assert codec.depth_to_pressure_hPa(10.0) == pytest.approx(2018.43, abs=0.01)
+    (m,) = _roundtrip([mavlink2.MAVLink_scaled_pressure_message(1_000, 2018.43, 0.0, 1500, 0)])  # hand-made
+    assert codec.decode_sensor(m).depth_m == pytest.approx(10.0, abs=1e-4)
+    (m,) = _roundtrip([mavlink2.MAVLink_scaled_pressure_message(1_000, 1013.25, 0.0, 1500, 0)])
+    assert codec.decode_sensor(m).depth_m == pytest.approx(0.0, abs=1e-4)
     m = _by_type(_roundtrip(codec.sensor_messages(_frame(depth=7.0), ALL)))["SCALED_PRESSURE"]
+    assert m.press_abs == pytest.approx(1013.25 + 0.7 * 1005.18, abs=0.01)
     assert codec.decode_sensor(m).depth_m == pytest.approx(7.0, abs=1e-3)
 
 
@@ -110,7 +225,13 @@ def test_decoding_rejects_bad_values(msg, reason):
 
 
 def test_highres_without_gyro_bits_is_not_a_rate_sample():
-    msg = mavlink2.MAVLink_highres_imu_message(1, 0, 0, 0, 1, 2, 3, 0, 0, 0, 0, 0, 0, 0, 0b000111, 0)
+    """fields_updated (HIGHRES_IMU_UPDATED_FLAGS, common.xml): accelerometer bits only, so no gyro sample."""
+    acc = mavlink2.HIGHRES_IMU_UPDATED_XACC | mavlink2.HIGHRES_IMU_UPDATED_YACC | mavlink2.HIGHRES_IMU_UPDATED_ZACC
+    assert acc == 0b000111
+    msg = mavlink2.MAVLink_highres_imu_message(1, 0, 0, 0, 1, 2, 3, 0, 0, 0, 0, 0, 0, 0, acc, 0)
+    assert codec.decode_sensor(_roundtrip([msg])[0]) is None
+    msg = mavlink2.MAVLink_highres_imu_message(1, 0, 0, 0, 1, 2, 3, 0, 0, 0, 0, 0, 0, 0,
+                                               acc | mavlink2.HIGHRES_IMU_UPDATED_XGYRO, 0)  # one gyro bit of three
     assert codec.decode_sensor(_roundtrip([msg])[0]) is None
 
 
