@@ -17,17 +17,17 @@ from hil_plant.physics.disturbances import Table2Disturbance, table2_paper_frame
 from hil_plant.physics.dynamics import PlantParams, make_state, rk4_step
 
 
-HELIX_S = 120.0
+HELIX_S = 110.0
 """Length of the paper-helix runs shared by the tests below (s).
 
 The shortest run on which the README's Table 3 ordering holds: with the shipped gains MLNN is below SLNN-L and
 SLNN-S on all six numbers at 110, 120, 200, 300 and 600 s, but not at 60 s (RMSE e1 0.0025 % above SLNN-L, UB e1
-1.0 % above SLNN-S) nor at 80–100 s. Measured with::
+1.0 % above SLNN-S) nor at 80, 90 or 100 s. Measured with::
 
     for d in 60 80 90 100 110 120 200 300 600; do for c in mlnn slnn-l slnn-s; do
         python tools/sim.py --scenario paper-helix --controller $c --duration $d --json; done; done
 
-Three 120 s runs take 6.8 s of CPU (the 60 s + 2 × 20 s runs they replace took 1.9 s).
+Three 110 s runs take 6.2 s of CPU (the 60 s + 2 × 20 s runs they replace took 1.9 s).
 """
 
 
@@ -42,7 +42,7 @@ def _six(summary: dict) -> list[float]:
 
 
 def test_a_run_is_the_start_of_a_longer_run(helix):
-    """Nothing in the loop depends on the duration: a 5 s run is the first 500 periods of the 120 s run.
+    """Nothing in the loop depends on the duration: a 5 s run is the first 500 periods of the shared run.
 
     This is what lets the 60 s test below read its numbers off the first half of the shared run.
     """
@@ -71,8 +71,8 @@ def test_mlnn_below_both_baselines_on_all_six_numbers(helix):
     """What the paper claims and the README's Table 3 shows: UB and RMSE of ‖e1‖, ‖e2‖, ‖e3‖ of the proposed
     controller are below SLNN-L's and SLNN-S's, in the same scenario over the same time.
 
-    Measured at 120 s (UB e1, e2, e3; RMSE e1, e2, e3), MLNN's margin below SLNN-L: 0.0016 %, 5.2 %, 0.60 %,
-    0.15 %, 3.6 %, 0.041 %; below SLNN-S: 1.8 %, 47 %, 84 %, 7.8 %, 52 %, 7.4 %. The margins against SLNN-L are
+    Measured at 110 s (UB e1, e2, e3; RMSE e1, e2, e3), MLNN's margin below SLNN-L: 0.0023 %, 5.2 %, 0.60 %,
+    0.089 %, 3.6 %, 0.092 %; below SLNN-S: 1.8 %, 42 %, 84 %, 8.3 %, 52 %, 7.4 %. The margins against SLNN-L are
     as thin as the README says (at 600 s: 0.03–3 %).
     """
     s = {c: r.summary() for c, r in helix.items()}
@@ -96,9 +96,9 @@ def test_paper_helix_noise_still_bounded():
 
 @pytest.mark.parametrize("ctrl", ["slnn-s", "slnn-l"])
 def test_baselines_run_bounded(helix, ctrl):
-    """Measured over the last 60 s of 120 s: 0.08164 m (SLNN-L), 0.08312 m (SLNN-S); bound = measured + 10 %."""
+    """Measured over the last 55 s of 110 s: 0.08166 m (SLNN-L), 0.08312 m (SLNN-S); bound = measured + 10 %."""
     r = helix[ctrl]
-    measured = {"slnn-l": 0.08164, "slnn-s": 0.08312}[ctrl]
+    measured = {"slnn-l": 0.08166, "slnn-s": 0.08312}[ctrl]
     assert r.diverged_at_s is None and r.weights_within_bounds
     assert r.summary()["max_pos_err_last_half_m"] < measured * 1.1
 

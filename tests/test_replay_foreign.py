@@ -140,9 +140,14 @@ def copter_view():
     return read_with_pymavlink(COPTER)
 
 
-def test_pymavlink_reads_what_the_excerpts_readme_says():
+@pytest.fixture(scope="module")
+def reboot_view():
+    return read_with_pymavlink(REBOOT)
+
+
+def test_pymavlink_reads_what_the_excerpts_readme_says(sub_view, copter_view, reboot_view):
     """The oracle itself, pinned: counts pymavlink reads in the three excerpts (measured with this reader)."""
-    s, c, b = read_with_pymavlink(SUB), read_with_pymavlink(COPTER), read_with_pymavlink(REBOOT)
+    s, c, b = sub_view, copter_view, reboot_view
     assert (s.records, s.bad, s.v1, s.lost) == (7500, 0, 2, 51)
     assert dict(s.by_source) == {(1, 1): 7427, (1, 194): 54, (255, 240): 19}
     assert "LOCAL_POSITION_NED" not in s.times and s.imu_zero == {"RAW_IMU": False, "SCALED_IMU2": True}
@@ -228,9 +233,9 @@ def test_arducopter_log_flies_open_loop_while_it_has_a_position(copter, copter_v
     assert c["sequence_gaps"][0]["count"] == v.lost and "mavlink1" not in c  # MAVLink 1 only: not a mix
 
 
-def test_a_reboot_in_flight_is_reported_where_time_boot_ms_goes_back():
+def test_a_reboot_in_flight_is_reported_where_time_boot_ms_goes_back(reboot_view):
     """ArduCopter rebooted 254.5 s into the flight: ATTITUDE's time_boot_ms falls from 279402 to 18951 ms."""
-    v = read_with_pymavlink(REBOOT)
+    v = reboot_view
     r = replay_foreign(REBOOT, controller="pid").result
     c = _codes(r)
     assert [f["at_s"] for f in c["reboot"]] == [pytest.approx(t, abs=1e-6) for t in v.reboots]
