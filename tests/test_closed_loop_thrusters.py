@@ -26,9 +26,10 @@ def test_paper_helix_through_thrusters_matches_ideal_actuators():
     """Through the mixer, the lag inverse and the plant's ±250 N lagged thrusters, 60 s of paper-helix.
 
     Measured (relative to the ideal-actuator run): UB within 7e-6; RMSE over the whole run e1 −0.021 %, e2 +6.6 %,
-    e3 +1.1 %, all of it from the first four periods, where the initial e2 = −ρ demands more yaw moment than the
-    thrusters give (the only saturated periods); from 0.5 s on, RMSE within 2.6e-4. The README's "within 1 %"
-    is for 600 s, where those four periods weigh 10× less.
+    e3 +1.1 %, all of it from the first four periods, the only saturated ones: from the trim (surge thrusters at
+    zero) the law asks at once for 138 N·m of yaw moment and 26 N of surge, more than the 50 ms lag lets the
+    ±250 N thrusters deliver in one period (the lag inverse is clipped). From 0.5 s on, RMSE within 2.6e-4. The
+    README's "within 1 %" is for 600 s, where those four periods weigh 10× less.
     """
     ideal = simulate("paper-helix", "mlnn", duration_s=60.0, record=False, actuators="ideal")
     thr = simulate("paper-helix", "mlnn", duration_s=60.0, record=False, actuators="thrusters")
