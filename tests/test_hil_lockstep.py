@@ -133,9 +133,9 @@ def test_short_realtime_run(tmp_path):
     The scenario is paper-helix-delay, whose pipeline predicts over a 50 ms command delay: in realtime a command
     can land a period late, and paper-helix's gains have no margin for that (README, "Command delay": they diverge
     with one period); measured, paper-helix in realtime ended 0.20–1.17 m off after 3 s against 0.069 m offline.
-    Measured for paper-helix-delay in 8 realtime runs (load average 3–5 on 2 cores): position error 0.0681–0.0729 m
-    (offline 0.0689 m), jitter p50 65–190 µs, p99 3.6–7.1 ms, 0–2 overruns, wall 4.0–4.2 s, plant frames 299–300,
-    no datagram lost on loopback, the plant's last 2 messages still in flight when the loop stops.
+    Measured for paper-helix-delay in 13 realtime runs (load average 3–6 on 2 cores): position error
+    0.0672–0.0729 m (offline 0.0689 m), jitter p50 65–191 µs, p99 3.6–7.4 ms, 0–2 overruns, wall 4.0–4.6 s, plant
+    frames 299–300, no datagram lost on loopback, the plant's last 2 messages still in flight when the loop stops.
     """
     sc = "paper-helix-delay"
     s = _demo(tmp_path, scenario=sc, controller="mlnn", duration_s=3.0, realtime=True)
@@ -149,7 +149,9 @@ def test_short_realtime_run(tmp_path):
     _, meta = load_truth(tmp_path / "truth.npz")
     plant = meta["counters"]
     stepped = cycles["stepped"].astype(bool)
-    assert abs(plant["frames"] - 300) <= 1 and stepped.sum() == plant["frames"]  # one law step per plant frame
+    # One law step per plant frame; the last frame may land as the loop stops (13 runs: 12 with every frame
+    # stepped, 1 with the last one not).
+    assert abs(plant["frames"] - 300) <= 1 and plant["frames"] - 1 <= stepped.sum() <= plant["frames"]
     span_s = (cycles["t_clock_ns"][stepped][-1] - cycles["t_clock_ns"][stepped][0]) / 1e9
     assert abs(span_s - (plant["frames"] - 1) / 100.0) < 0.01 * span_s  # measured within 0.01 %
     # Nothing lost on loopback: every command the loop sent reached the plant, every sensor message but the
@@ -160,4 +162,4 @@ def test_short_realtime_run(tmp_path):
     lp = s["loop"]
     assert lp["rate_hz"] == 100.0 and lp["overruns"] < 30
     assert lp["jitter_p50_us"] < 1000  # measured 65–190 µs
-    assert lp["jitter_p99_us"] < 5000  # load-sensitive: 3.6–7.1 ms measured at load average 3–5 on 2 cores
+    assert lp["jitter_p99_us"] < 5000  # load-sensitive: 3.6–7.4 ms measured at load average 3–6 on 2 cores
