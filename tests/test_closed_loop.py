@@ -17,6 +17,9 @@ from hil_plant.physics.disturbances import Table2Disturbance, table2_paper_frame
 from hil_plant.physics.dynamics import PlantParams, make_state, rk4_step
 
 
+PAPER = dataclasses.replace(load_scenario("paper-helix"), gain_schedule="off")
+"""paper-helix with the paper's gains as they are (no gain schedule): the paper's numerical study."""
+
 HELIX_S = 110.0
 """Length of the paper-helix runs shared by the tests below (s).
 
@@ -34,7 +37,7 @@ Three 110 s runs take 6.2 s of CPU (the 60 s + 2 × 20 s runs they replace took 
 @pytest.fixture(scope="module")
 def helix():
     """controller → the paper-helix run over HELIX_S (ideal actuators), shared by the tests of this module."""
-    return {c: simulate("paper-helix", c, duration_s=HELIX_S, record=False) for c in ("mlnn", "slnn-l", "slnn-s")}
+    return {c: simulate(PAPER, c, duration_s=HELIX_S, record=False) for c in ("mlnn", "slnn-l", "slnn-s")}
 
 
 def _six(summary: dict) -> list[float]:
@@ -46,7 +49,7 @@ def test_a_run_is_the_start_of_a_longer_run(helix):
 
     This is what lets the 60 s test below read its numbers off the first half of the shared run.
     """
-    short = simulate("paper-helix", "mlnn", duration_s=5.0, record=False).arrays
+    short = simulate(PAPER, "mlnn", duration_s=5.0, record=False).arrays
     long = helix["mlnn"].arrays
     for key in ("e_norms", "pos_err", "wrench"):
         np.testing.assert_array_equal(short[key], long[key][:500])
@@ -86,7 +89,8 @@ def test_mlnn_below_both_baselines_on_all_six_numbers(helix):
 def test_paper_helix_noise_still_bounded():
     """Seeded noise, 60 s. Measured: max position error over the last half 0.05995 m, UB ‖e1‖ 0.05901 m (the
     noise gains' floor M ρ1 / λ1 = 54.55·0.15/136 = 0.060 m); bounds = measured + 10 %."""
-    s = simulate("paper-helix-noise", "mlnn", duration_s=60.0, record=False).summary()
+    s = simulate(dataclasses.replace(load_scenario("paper-helix-noise"), gain_schedule="off"), "mlnn",
+                 duration_s=60.0, record=False).summary()
     assert s["diverged_at_s"] is None
     assert s["weights_within_bounds"]
     assert s["max_pos_err_last_half_m"] < 0.05995 * 1.1

@@ -161,7 +161,11 @@ def test_unstable_gains_with_the_schedule_off_are_refused_naming_the_gain(tmp_pa
     sc_path.write_text(text)
     rc, s = _demo(tmp_path, sc_path, "--gain-schedule", "off", duration=3.0)
     fault = s["timing"]["fault"]
-    assert "lower λ3 6000 → ≤ 1411" in fault and "rate r" in fault  # 6000 × 0.235: a gain margin of 2
+    assert "rate r" in fault and "lower λ3 6000 → ≤ " in fault
+    # a gain margin of 2 behind the 50 ms lag at zero delay: 2λ3 dt/I below 2.07 (tests/test_stability.py's
+    # closed form, 1405 for I_x = 13.58 kg·m²; the vehicle's roll damping adds a little)
+    limit = float(fault.split("lower λ3 6000 → ≤ ")[1].split()[0])
+    assert limit == pytest.approx(1405.0, rel=0.01)
     assert s["max_pos_err_last_half_m"] is None  # it never flew: no cycle ran the law
     rc2, s2 = _demo(tmp_path, sc_path, duration=3.0)
     assert s2["timing"]["fault"] is None and s2["timing"]["gain_scale"][1] == pytest.approx(0.235, abs=0.005)

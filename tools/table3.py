@@ -12,6 +12,7 @@ UB = max of ‖e‖ over the last half of the run; RMSE over the whole run
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 from pathlib import Path
@@ -19,6 +20,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from autopilot.sim.offline import simulate  # noqa: E402
+from auv.config import load_scenario  # noqa: E402
 
 PAPER = {
     "mlnn": {"ub": [0.0852, 0.0034, 0.0115], "rmse": [0.0845, 0.0024, 0.0045]},
@@ -70,10 +72,13 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     results = {}
     measured = {}
+    # The paper's gains as they are: the gain schedule (which lowers λ3 to keep a gain margin of 2 in the
+    # sampled loop, autopilot/core/schedule.py) is for flying, not for reproducing the paper's study.
+    paper = dataclasses.replace(load_scenario(args.scenario), gain_schedule="off")
     for c in ("mlnn", "slnn-l", "slnn-s"):
         if not args.json:
             print(f"running {c} ...", file=sys.stderr, flush=True)
-        res = simulate(args.scenario, c, duration_s=args.duration, record=args.plots is not None)
+        res = simulate(paper, c, duration_s=args.duration, record=args.plots is not None)
         results[c] = res
         s = res.summary()
         measured[c] = {"ub": s["ub"], "rmse": s["rmse"], "diverged_at_s": s["diverged_at_s"],

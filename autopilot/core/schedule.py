@@ -23,6 +23,7 @@ import math
 from dataclasses import dataclass, field, replace
 
 from autopilot.core.stability import (
+    GAIN_OF,
     LOOPS,
     FilterModel,
     LoopGains,
@@ -97,9 +98,25 @@ def _worst_margin(req: ScheduleRequest, g: LoopGains, loops: tuple[str, ...]) ->
                 worst = 0.0
                 break
             worst = min(worst, gain_margin(loop, g, t, req.filter, req.command_filter, max_factor=10.0,
-                                           iters=12))
+                                           iters=8))
         out[loop] = worst
     return out
+
+
+def _holds(req: ScheduleRequest, g: LoopGains, loops: tuple[str, ...]) -> bool:
+    """Every loop stable at every delay of the range with its gain and with its gain × ``min_gain_margin``
+    (a gain margin of at least that much: these loops, stable at both, are stable in between)."""
+    k = req.min_gain_margin
+    for loop in loops:
+        name = GAIN_OF[loop]
+        g2 = replace(g, **{name: getattr(g, name) * k})
+        for d in req.delays():
+            t = replace(req.timing, delay_s=d)
+            if loop_radius(loop, g2, t, req.filter, req.command_filter) >= 1.0:
+                return False
+            if loop_radius(loop, g, t, req.filter, req.command_filter) >= 1.0:
+                return False
+    return True
 
 
 def _largest(ok, lo: float, iters: int = 14) -> float:
@@ -120,20 +137,12 @@ def schedule(req: ScheduleRequest) -> ScheduleResult:
     g0 = req.gains
     need = req.min_gain_margin
 
-    def rate_ok(k3: float) -> bool:
-        g = replace(g0, lambda3=g0.lambda3 * k3)
-        return all(m >= need for m in _worst_margin(req, g, RATE_LOOPS).values())
-
-    k3 = _largest(rate_ok, req.min_factor)
-
-    def vel_ok(k2: float) -> bool:
-        g = replace(g0, lambda3=g0.lambda3 * k3, lambda2=g0.lambda2 * k2)
-        return all(m >= need for m in _worst_margin(req, g, VELOCITY_LOOPS).values())
-
-    k2 = _largest(vel_ok, req.min_factor)
+    k3 = _largest(lambda k: _holds(req, replace(g0, lambda3=g0.lambda3 * k), RATE_LOOPS), req.min_factor)
+    k2 = _largest(lambda k: _holds(req, replace(g0, lambda3=g0.lambda3 * k3, lambda2=g0.lambda2 * k), VELOCITY_LOOPS),
+                  req.min_factor)
     g = replace(g0, lambda3=g0.lambda3 * k3, lambda2=g0.lambda2 * k2)
     worst = _worst_margin(req, g, LOOPS)
-    met = all(m >= need for m in worst.values())
+    met = _holds(req, g, LOOPS)
     reason = "" if met else (
         "no factor down to {:.2f} gives every loop a gain margin of {:.1f} over delays {:.1f}–{:.1f} ms "
         "(worst: {})".format(req.min_factor, need, 1e3 * req.delays()[0], 1e3 * req.delays()[-1],
