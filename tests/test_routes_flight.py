@@ -35,7 +35,7 @@ def demo(tmp_path, output, *args, duration=DURATION):
     r = subprocess.run([sys.executable, "-m", "autopilot", "demo", "--duration", duration, "--json", "--output", output,
                         "--run-dir", str(tmp_path / f"{output}{''.join(args)}"), *args], cwd=ROOT, env=ENV,
                        capture_output=True, text=True, timeout=180)
-    assert r.returncode in (0, 1), r.stderr
+    assert r.returncode in (0, 1, 4), r.stderr  # 4: left the path (the flight tests below say how far)
     return json.loads(r.stdout), r.stderr
 
 

@@ -116,15 +116,21 @@ def run_cell(cell: Cell, duration: float, workdir: Path) -> dict:
         plant = subprocess.Popen(plant_cmd, cwd=ROOT, env=env, stdout=subprocess.DEVNULL,
                                  stderr=open(workdir / "plant.log", "w"), stdin=subprocess.DEVNULL)
         procs.append(plant)
-        ap = subprocess.run([sys.executable, "-m", "autopilot", "run", "--connect", f"udpin:127.0.0.1:{a_port}",
-                             "--scenario", cell.scenario, "--duration", repr(duration), "--json", "--quiet",
-                             "--log-dir", str(workdir / "ap")], cwd=ROOT, env=env, capture_output=True, text=True,
-                            timeout=duration + 120, stdin=subprocess.DEVNULL)
+        ap = subprocess.Popen([sys.executable, "-m", "autopilot", "run", "--connect", f"udpin:127.0.0.1:{a_port}",
+                               "--scenario", cell.scenario, "--duration", repr(duration), "--json", "--quiet",
+                               "--log-dir", str(workdir / "ap")], cwd=ROOT, env=env, stdout=subprocess.DEVNULL,
+                              stderr=subprocess.DEVNULL, stdin=subprocess.DEVNULL)
+        procs.append(ap)
+        try:  # the run ends after --duration of vehicle time; a loop that never got going is stopped
+            ap.wait(duration + 60.0)
+        except subprocess.TimeoutExpired:
+            out["stopped"] = True
+            _stop(ap, 15.0)
         _stop(plant)
         try:
-            summary = json.loads(ap.stdout)
-        except ValueError:
-            return {**out, "error": f"autopilot exited {ap.returncode}: {ap.stderr[-400:]}"}
+            summary = json.loads((workdir / "ap" / "summary.json").read_text())
+        except (OSError, ValueError):
+            return {**out, "error": f"autopilot exited {ap.returncode} without a summary"}
         truth_path = workdir / "truth.npz"
         plant_rc = plant.returncode
         return {**out, **_measures(summary, truth_path if truth_path.exists() else None, plant_rc)}
