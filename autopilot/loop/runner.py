@@ -207,6 +207,7 @@ class Runner:
     # ---------------------------------------------------------------- loops
 
     def _run_realtime(self, progress) -> None:
+        self.timing.warm()
         sched = self.make_scheduler(self.clock, self.period_ns, self.loop_stats)
         self._gate_on_phase = self.cfg.align_to_frames
         wake = sched.start()

@@ -106,8 +106,6 @@ class LoopTimingTracker:
         self.nn = hasattr(pipeline.law, "set_gain_scale")  # the analysis is of the NN law's loops
         self.active = pipeline.delay_auto or self.nn
         self.fault: str | None = None
-        if self.nn and not lockstep:  # live: start the worker before the flight, not during it
-            self._ensure_worker().warm()
         res = getattr(pipeline, "schedule_result", None)
         if res is not None and pipeline.schedule_mode == "off":  # the configured gains, at the assumed timing
             self._refuse(res, pipeline.scenario.delay_compensation_s if not pipeline.delay_auto else 0.0)
@@ -127,6 +125,11 @@ class LoopTimingTracker:
         if not self.allow_unstable:
             self.fault = fault
         return fault
+
+    def warm(self) -> None:
+        """Live, before the first cycle: start the worker now, not in the middle of the flight."""
+        if self.nn and not self.lockstep:
+            self._ensure_worker().warm()
 
     def _ensure_worker(self):
         if self._worker is None:
