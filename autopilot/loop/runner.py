@@ -49,7 +49,6 @@ import numpy as np
 from auv.wire import mavlink as codec
 from auv.wire.mavlink import FRAME_MARKER, MSG_ID, SampleRejected, mavlink2
 from autopilot.loop.clock import NS_PER_S, Clock, MonotonicClock, SimulatedClock
-from autopilot.loop.hold import SampleHold
 from autopilot.loop.scheduler import LoopStats, Scheduler, phase_shift_ns
 from autopilot.loop.settings import DATA_STREAMS, GROUPS, REQUIRED, STREAMS, RunnerConfig
 from autopilot.loop.state import Mode, StateMachine, Transition
@@ -96,7 +95,7 @@ class Runner:
         self.channels = [t.channel for t in thr]
         self.route = route if route is not None else HilRoute(thr)
         self.safety, self.operator = safety, operator
-        self.hold = SampleHold(GROUPS, config.staleness(), required=REQUIRED)
+        self.hold = config.sample_hold()  # staleness limits from the streams' measured intervals
         self.sm = StateMachine(config.recover, config.recover_cycles)
         self.counters: Counter = Counter()
         self.log = CycleLog(len(thr))

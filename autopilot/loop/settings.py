@@ -8,8 +8,10 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from auv.wire.mavlink import mavlink2
+from autopilot.loop.hold import INTERVAL_WINDOW, SampleHold
 
-__all__ = ["RunnerConfig", "GROUPS", "REQUIRED", "STREAMS", "DATA_STREAMS"]
+__all__ = ["RunnerConfig", "GROUPS", "REQUIRED", "STREAMS", "DATA_STREAMS", "DEFAULT_STALE_PERIODS",
+           "STALENESS_RULE"]
 
 GROUPS = {
     "attitude": ("ATTITUDE_QUATERNION", "ATTITUDE"),
@@ -23,6 +25,8 @@ STREAMS = ("ATTITUDE_QUATERNION", "LOCAL_POSITION_NED", "HIGHRES_IMU")
 """What the loop asks the vehicle for (at the loop rate)."""
 DATA_STREAMS = (mavlink2.MAV_DATA_STREAM_EXTRA1, mavlink2.MAV_DATA_STREAM_POSITION, mavlink2.MAV_DATA_STREAM_RAW_SENSORS)
 """REQUEST_DATA_STREAM fallback: attitude, local position, IMU (ArduSub's grouping)."""
+DEFAULT_STALE_PERIODS = 1.5
+"""The floor of every measured staleness limit, in loop periods (depth: at least 1 s)."""
 
 
 @dataclass
@@ -33,11 +37,20 @@ class RunnerConfig:
     ----------
     rate_hz : control rate.
     lockstep : one cycle per plant frame on a simulated clock (else realtime).
-    stale_periods : default staleness limit of every input, in loop periods. Live, a sample is stamped
-        when it arrives; 1.5 periods declares a dead stream stale at the latest at the third cycle after
-        its last message, and tolerates one lost message when the deadlines are aligned to the frames.
-        Raise it for a vehicle that streams slower than the loop rate.
-    staleness_s : per-group overrides (s), groups of :data:`GROUPS`.
+    stale_periods : None (default) or a number. None: each input's staleness limit comes from its
+        stream's measured interval (:data:`STALENESS_RULE`, :mod:`autopilot.loop.hold`). A number: the
+        explicit override, a fixed limit of that many loop periods for every input (the rule before the
+        measured one: 1.5 periods declares a dead stream stale at the third cycle after its last message,
+        and flaps the loop on any stream slower than the loop rate). Live, a sample is stamped when it
+        arrives; in lockstep with its own time.
+    stale_intervals : ``k`` of the measured rule: an input is stale ``k`` median intervals after its
+        newest sample (3: one lost message and an interval of jitter pass; a stream that stops gives
+        FAILSAFE within 3 intervals and a period).
+    stale_max_s : the most a measured limit may be (s): a stream slower than ``stale_intervals /
+        stale_max_s`` Hz is stale between its samples (not one to fly on).
+    interval_guess_s : a stream's interval until its first one is measured (s; 0.25 s, a 4 Hz DVL: the
+        loop can go ACTIVE on the first sample of every input, as the offline simulator starts).
+    staleness_s : per-group overrides (s), groups of :data:`GROUPS`: fixed limits, under either rule.
     recover, recover_cycles : FAILSAFE → ACTIVE when inputs resume, after this many good cycles.
     frame_timeout_s : lockstep: wall time without a new frame before FAILSAFE.
     exit_on_peer_loss : lockstep: stop the run after a frame timeout (once frames have come).
@@ -53,7 +66,10 @@ class RunnerConfig:
     component_id: int = mavlink2.MAV_COMP_ID_ONBOARD_COMPUTER
     vehicle_system: int = 1
     vehicle_component: int = 1
-    stale_periods: float = 1.5
+    stale_periods: float | None = None
+    stale_intervals: float = 3.0
+    stale_max_s: float = 1.0
+    interval_guess_s: float = 0.25
     staleness_s: dict = field(default_factory=dict)
     recover: bool = True
     recover_cycles: int = 5
@@ -74,12 +90,40 @@ class RunnerConfig:
             raise ValueError(f"rate_hz must be in [1, 10000] (got {self.rate_hz})")
         if self.ref_origin not in ("vehicle", "start"):
             raise ValueError(f"ref_origin must be 'vehicle' or 'start' (got {self.ref_origin!r})")
+        if self.stale_periods is not None and not self.stale_periods > 0.0:
+            raise ValueError(f"stale_periods must be > 0 or None (got {self.stale_periods})")
+        if not (self.stale_intervals >= 1.0 and self.stale_max_s > 0.0 and self.interval_guess_s > 0.0):
+            raise ValueError(f"stale_intervals must be >= 1, stale_max_s and interval_guess_s > 0 "
+                             f"(got {self.stale_intervals}, {self.stale_max_s}, {self.interval_guess_s})")
         unknown = set(self.staleness_s) - set(GROUPS)
         if unknown:
             raise ValueError(f"staleness_s: unknown inputs {sorted(unknown)} (known: {', '.join(GROUPS)})")
 
     def staleness(self) -> dict[str, float]:
-        d = {g: self.stale_periods / self.rate_hz for g in GROUPS}
+        """Group → fixed limit (s) or, for the groups of :meth:`stale_intervals_of`, the floor of the measured one."""
+        d = {g: (DEFAULT_STALE_PERIODS if self.stale_periods is None else self.stale_periods) / self.rate_hz
+             for g in GROUPS}
         d["depth"] = max(d["depth"], 1.0)
         d.update(self.staleness_s)
         return d
+
+    def stale_intervals_of(self) -> dict[str, float]:
+        """Group → ``k`` for the groups whose limit is ``k`` measured intervals (none with ``stale_periods`` set)."""
+        if self.stale_periods is not None:
+            return {}
+        return {g: self.stale_intervals for g in GROUPS if g not in self.staleness_s}
+
+    def sample_hold(self) -> SampleHold:
+        """The loop's :class:`~autopilot.loop.hold.SampleHold` for these settings."""
+        return SampleHold(GROUPS, self.staleness(), required=REQUIRED, stale_intervals=self.stale_intervals_of(),
+                          interval_guess_s=self.interval_guess_s, max_stale_s=self.stale_max_s)
+
+
+_D = RunnerConfig()
+STALENESS_RULE = (f"an input is stale when its newest sample is older than {_D.stale_intervals:g} of its stream's "
+                  f"intervals (the median of the last {INTERVAL_WINDOW}, in the vehicle's timestamps; "
+                  f"{_D.interval_guess_s:g} s until the first is measured), at least {DEFAULT_STALE_PERIODS:g} loop "
+                  f"periods and at most {_D.stale_max_s:g} s (depth: 1 s); --stale-periods N fixes every limit "
+                  f"at N loop periods instead")
+"""The staleness rule in words, with the defaults of :class:`RunnerConfig` (``autopilot run --help``, the docs)."""
+del _D
