@@ -13,17 +13,72 @@ The law sees ``η1, v1, v2`` through one of:
 * ``none``: the measurements as they are.
 
 The attitude ``R`` is passed through (the paper filters η1, v1, v2 only).
+
+Position slower than the loop (a DVL gives 4–10 Hz): the loop tells the filter the
+vehicle time of the position sample in each step's input (:attr:`StateFilter.eta1_time_s`),
+so the filter knows whether the sample is new. Between new samples the position is
+propagated over each control period ``dt`` with the kinematics ``η̇1 = R v1`` (Fossen
+2021, eq. 2.18), R the newest attitude, so that e1 does not step when the next sample
+arrives:
+
+* ``td`` and ``none``: the propagated position is their input (``none``: the output);
+* ``kalman``: the predict step runs every period, the update (position and velocity,
+  one message) only when a new sample arrives, with the measurement variances
+  ``r²·dt/Δt`` for a sample ``Δt`` after the previous one: ``r`` is the noise of a sample
+  of one control period, and a sample that stands for ``Δt`` carries the information of
+  ``Δt/dt`` of them, so the estimate keeps the bandwidth (the lag) it was tuned for at the
+  loop rate. Measured, bluerov-helix 40 s in lockstep against the HIL plant with ATTITUDE at
+  50 Hz and position at 25 / 10 Hz (tests/test_sensor_rates_hil.py): true position error
+  0.071 / 0.071 m with the scaling, 1.39 / 2.36 m with ``r²`` (full rate: 0.067 m).
+
+A new sample (or ``eta1_time_s`` None, the offline simulator) is used as it is: with
+position at the loop rate the filter computes what it computed without timestamps, bit
+for bit. The age a sample has when it arrives (latency) is not compensated here
+(:mod:`autopilot.core.predictor`).
+
+:func:`attitude_at` brings an attitude sample forward to a later instant with the body
+rates (the loop aligns a slower attitude stream with the rates, see
+:meth:`autopilot.loop.runner.Runner._measurement`).
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
+
+from auv.frames import skew
 
 from autopilot.core.td import TrackingDifferentiator
 from autopilot.core.types import StateEstimate
 
 FILTER_KINDS = ("td", "kalman", "none")
+
+
+def attitude_at(R: np.ndarray, rate_body_radps: np.ndarray, h_s: float) -> np.ndarray:
+    """The attitude ``h_s`` after ``R`` at constant body rate: ``R · exp(S(ω) h)`` (Rodrigues).
+
+    Parameters
+    ----------
+    R : (3, 3) array
+        Attitude, body FRD → NED.
+    rate_body_radps : (3,) array
+        Body rate ω (rad/s, FRD), held over the step.
+    h_s : float
+        Step (s); 0 gives ``R`` itself.
+
+    Returns
+    -------
+    (3, 3) array, orthonormal (``Ṙ = R S(ω)``, Fossen 2021 eq. 2.27, integrated exactly).
+    """
+    if h_s == 0.0:
+        return R
+    th = np.asarray(rate_body_radps, float) * h_s
+    a = math.sqrt(float(th @ th))
+    K = skew(th)
+    if a < 1e-9:  # sin a / a → 1, (1 − cos a) / a² → 1/2
+        return R @ (np.eye(3) + K + 0.5 * (K @ K))
+    return R @ (np.eye(3) + (math.sin(a) / a) * K + ((1.0 - math.cos(a)) / (a * a)) * (K @ K))
 
 
 @dataclass(frozen=True)
@@ -82,8 +137,17 @@ class _KalmanTranslation:
         kf.P = np.diag([r_p * r_p, r_v * r_v] * 3)
         self.kf = kf
         self.initialised = False
+        self.R_period = kf.R  # measurement covariance of a sample that stands for one control period
 
-    def step(self, p_ned: np.ndarray, v_ned: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def predict(self) -> tuple[np.ndarray, np.ndarray]:
+        """One period of the constant-velocity model without a measurement: NED position, velocity."""
+        self.kf.predict()
+        x = self.kf.x[:, 0]
+        return x[0::2].copy(), x[1::2].copy()
+
+    def step(self, p_ned: np.ndarray, v_ned: np.ndarray, periods: int = 1) -> tuple[np.ndarray, np.ndarray]:
+        """Predict one period and update with a sample that stands for ``periods`` control periods
+        (its measurement covariance divided by ``periods``, see the module docstring)."""
         z = np.empty(6)
         z[0::2] = p_ned
         z[1::2] = v_ned
@@ -92,7 +156,7 @@ class _KalmanTranslation:
             self.initialised = True
         else:
             self.kf.predict()
-            self.kf.update(z.reshape(6, 1))
+            self.kf.update(z.reshape(6, 1), R=self.R_period if periods == 1 else self.R_period / periods)
         x = self.kf.x[:, 0]
         return x[0::2].copy(), x[1::2].copy()
 
@@ -125,10 +189,24 @@ class _KalmanRates:
 
 
 class StateFilter:
-    """Filters a measured state into the estimate the law uses; explicit state inside."""
+    """Filters a measured state into the estimate the law uses; explicit state inside.
+
+    Attributes
+    ----------
+    eta1_time_s : float or None
+        Vehicle time (s) of the position sample in the next :meth:`step`'s input, set by the
+        caller that holds the samples (the loop, :meth:`autopilot.loop.runner.Runner._measurement`);
+        a step whose time equals the previous step's has no new position (see the module
+        docstring). None: every step brings a new sample.
+    """
 
     def __init__(self, cfg: FilterConfig, dt: float):
         self.cfg = cfg
+        self.dt = dt
+        self.eta1_time_s: float | None = None
+        self._t_eta1: float | None = None  # vehicle time of the previous step's position sample
+        self._periods = 1  # control periods since the previous new position sample, this step's included
+        self._eta1_in: np.ndarray | None = None  # the previous step's position input (measured or propagated), NED m
         if cfg.kind == "td":
             self._f = (
                 TrackingDifferentiator.create(cfg.k_eta1, 3, dt),
@@ -142,16 +220,50 @@ class StateFilter:
         else:
             self._f = None
 
+    def _new_position(self) -> bool:
+        """Whether this step's position sample is new (and remember its time)."""
+        t = self.eta1_time_s
+        new = t is None or self._eta1_in is None or t != self._t_eta1
+        self._t_eta1 = t
+        self._periods = 1 if new else self._periods + 1
+        return new
+
     def step(self, eta1: np.ndarray, R: np.ndarray, v1: np.ndarray, v2: np.ndarray) -> StateEstimate:
-        """Filter one sample (SI, NED/FRD) and return the estimate."""
+        """Filter one sample (SI, NED/FRD) and return the estimate.
+
+        Parameters
+        ----------
+        eta1 : (3,) array
+            Position sample, NED (m); ignored when it is not new (:attr:`eta1_time_s`).
+        R : (3, 3) array
+            Attitude, body FRD → NED.
+        v1 : (3,) array
+            Body velocity (m/s, FRD): the position sample's NED velocity in the body frame of ``R``.
+        v2 : (3,) array
+            Body rates (rad/s, FRD).
+        """
+        periods = self._periods  # periods the previous sample stood for, if this one is new
+        new = self._new_position()
         if self.cfg.kind == "kalman":
             R = np.array(R, float)
-            p, v = self._kt.step(np.asarray(eta1, float), R @ np.asarray(v1, float))
+            if new:
+                p, v = self._kt.step(np.asarray(eta1, float), R @ np.asarray(v1, float), periods)
+            else:
+                p, v = self._kt.predict()
+            self._eta1_in = p
             return StateEstimate(eta1=p, R=R, v1=R.T @ v, v2=self._kr.step(v2))
+        if new:
+            e_in = eta1
+        else:  # η̇1 = R v1 over one period, from the previous input
+            e_in = self._eta1_in + self.dt * (np.asarray(R, float) @ np.asarray(v1, float))
         if self._f is None:
-            return StateEstimate(eta1=np.array(eta1, float), R=np.array(R, float), v1=np.array(v1, float), v2=np.array(v2, float))
+            out = StateEstimate(eta1=np.array(e_in, float), R=np.array(R, float), v1=np.array(v1, float),
+                                v2=np.array(v2, float))
+            self._eta1_in = out.eta1.copy()  # the estimate is the caller's (the predictor may work on it)
+            return out
         fe, fv1, fv2 = self._f
-        e, _ = fe.step(np.asarray(eta1, float))
+        self._eta1_in = np.array(e_in, float)
+        e, _ = fe.step(self._eta1_in)
         a, _ = fv1.step(np.asarray(v1, float))
         b, _ = fv2.step(np.asarray(v2, float))
         return StateEstimate(eta1=e, R=np.array(R, float), v1=a, v2=b)
