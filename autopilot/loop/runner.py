@@ -48,6 +48,7 @@ import numpy as np
 
 from auv.wire import mavlink as codec
 from auv.wire.mavlink import FRAME_MARKER, MSG_ID, SampleRejected, mavlink2
+from autopilot.core.estimator import attitude_at
 from autopilot.loop.clock import NS_PER_S, Clock, MonotonicClock, SimulatedClock
 from autopilot.loop.scheduler import LoopStats, Scheduler, phase_shift_ns
 from autopilot.loop.settings import DATA_STREAMS, GROUPS, REQUIRED, STREAMS, RunnerConfig
@@ -388,10 +389,31 @@ class Runner:
         return None if h is None else h.time_s + (now_s - h.stamp_s)
 
     def _measurement(self, now_s: float):
-        att = self.hold.best("attitude", now_s).sample
+        """``(η1, R, v1, v2)`` for the law, aligned to the newest rate sample's vehicle time ``t_w``.
+
+        A slower attitude (ATTITUDE at 50 Hz, rates at 100 Hz) is brought forward from its own
+        time to ``t_w`` with the mean of its rates and the newest ones (``attitude_at``); the NED
+        velocity is rotated into the body frame with that same attitude, so that ``R v1`` is the
+        measured NED velocity. The law needs that pairing: rotating the velocity with the attitude
+        of the position sample's own time instead (a body-frame hold) diverged at 25 Hz position on
+        paper-helix (sample-and-hold of the offline simulator's sensors), its yaw-rate demand
+        moving ~200 rad/s per m/s of mismatch. Bringing the attitude forward, measured in lockstep
+        on paper-helix with ATTITUDE at 50 Hz: true error 0.0828 → 0.0807 m with position at 25 Hz,
+        0.0835 → 0.0855 m at 10 Hz (full rate 0.0808 m). The filter is told the position sample's
+        time and propagates it between samples (:mod:`autopilot.core.estimator`). Timestamps that
+        differ by less than half a millisecond (ATTITUDE's resolution) count as the same instant."""
+        att = self.hold.best("attitude", now_s)
         pos = self.hold.best("position", now_s).sample
         rate = self.hold.best("rates", now_s).sample
-        return pos.pos_ned_m, att.R, codec.body_velocity(att.R, pos.vel_ned_mps), rate.rate_body_radps
+        R = att.sample.R
+        lead_s = rate.time_s - att.time_s
+        if lead_s >= 5e-4:
+            w = 0.5 * (att.sample.rate_body_radps + rate.rate_body_radps)
+            R = attitude_at(R, w, min(lead_s, self.hold.limit_s("attitude", att.kind)))
+        f = getattr(self.pipeline, "filter", None)
+        if f is not None:
+            f.eta1_time_s = pos.time_s
+        return pos.pos_ned_m, R, codec.body_velocity(R, pos.vel_ned_mps), rate.rate_body_radps
 
     # ---------------------------------------------------------------- control and output
 
