@@ -1,0 +1,280 @@
+"""Sensors at the rates vehicles give: staleness from each stream's measured interval, position
+propagated between low-rate samples, the law's inputs time-aligned.
+
+The loop cases run the real realtime loop (``Runner.run``: scheduler, idle reads, arrival stamps)
+on a simulated clock against :class:`TimedVehicle`, a fake vehicle whose messages arrive at given
+loop-clock times (its own clock's phase and drift, a transport delay with jitter, losses), so they
+are deterministic. The vehicle is exactly on the paper helix (the messages do not depend on the
+commands), so the law's e1 is the error of the position it is given.
+"""
+import math
+from collections import deque
+
+import numpy as np
+import pytest
+
+from auv.config import load_scenario
+from auv.frames import rot_zyx
+from auv.path import reference_of
+from autopilot.core.estimator import FilterConfig, StateFilter, attitude_at
+from autopilot.io.mavlink_link import FakeLink
+from autopilot.loop.clock import SimulatedClock
+from autopilot.loop.hold import SampleHold
+from autopilot.loop.runner import Runner
+from autopilot.loop.settings import GROUPS, REQUIRED, STALENESS_RULE, RunnerConfig
+from autopilot.loop.state import Mode
+from autopilot.pipeline import ControlPipeline
+from tests.test_autopilot_bad_input import SC, VEH, frame_msgs
+
+RATE = 100.0
+ARDUSUB = {"ATTITUDE": 50.0, "LOCAL_POSITION_NED": 10.0}
+"""An ArduSub-like stream set: ATTITUDE (attitude and rates) at 50 Hz, position at 10 Hz; no HIGHRES_IMU,
+so no frame marker to align the loop's deadlines to (the loop's phase to the vehicle's is arbitrary)."""
+
+
+class TimedVehicle(FakeLink):
+    """A vehicle whose messages arrive at loop-clock times: ``poll`` advances the simulated clock to the
+    next arrival (or by the timeout), as a real wait on a socket would.
+
+    Parameters
+    ----------
+    clock : the loop's :class:`SimulatedClock`.
+    streams : message name → rate (Hz) on the vehicle's clock.
+    offset_s, drift : vehicle time ``t`` arrives (before the delay) at loop time ``offset_s + t (1 + drift)``.
+    delay_s : (lo, hi) transport delay, uniform per message (seeded).
+    loss : probability that a message is lost.
+    stop : message name → vehicle time (s) after which it is no longer sent.
+    """
+
+    def __init__(self, clock, streams, offset_s=0.0037, drift=50e-6, delay_s=(0.0005, 0.004), loss=0.0,
+                 stop=None, seed=0):
+        super().__init__(clock=clock)
+        rng = np.random.default_rng(seed)
+        events = []
+        for name, hz in streams.items():
+            n = int(70.0 * hz)
+            t_v = np.arange(n) / hz
+            t_v = t_v[t_v <= (stop or {}).get(name, math.inf)]
+            arrive = offset_s + t_v * (1.0 + drift) + rng.uniform(*delay_s, t_v.size)
+            keep = rng.random(t_v.size) >= loss
+            events += [(round(a * 1e9), name, float(t)) for a, t, k in zip(arrive, t_v, keep) if k]
+        events.sort()
+        self.events = deque(events)
+        self.arrivals: dict[str, list] = {name: [] for name in streams}
+
+    def _release(self) -> None:
+        now = self.clock.now_ns()
+        while self.events and self.events[0][0] <= now:
+            a, name, t = self.events.popleft()
+            (m,) = frame_msgs(t, (name,))
+            self.inject_msg(m)
+            self.arrivals[name].append((a / 1e9, t))
+
+    def poll(self, timeout_s: float) -> bool:
+        self._release()
+        if self.inbox:
+            return True
+        limit = self.clock.now_ns() + round(max(0.0, timeout_s) * 1e9)
+        if self.events and self.events[0][0] <= limit:
+            self.clock.set_ns(self.events[0][0])
+            self._release()
+            return True
+        self.clock.set_ns(limit)
+        return False
+
+    def read(self, max_datagrams: int = 1000) -> list:
+        self._release()
+        return super().read(max_datagrams)
+
+
+def fly(streams, duration_s=60.0, controller="pid", scenario=SC, **kw):
+    """The realtime loop against a :class:`TimedVehicle` for ``duration_s`` of vehicle time."""
+    vkw = {k: kw.pop(k) for k in ("offset_s", "drift", "delay_s", "loss", "stop", "seed") if k in kw}
+    clock = SimulatedClock()
+    link = TimedVehicle(clock, streams, **vkw)
+    pipe = ControlPipeline(VEH, scenario, controller, 1.0 / RATE, actuators="thrusters")
+    cfg = RunnerConfig(rate_hz=RATE, duration_s=duration_s, arm=False, **kw)
+    runner = Runner(link, pipe, VEH, cfg, clock=clock, watchdog=clock)
+    end_ns = round((duration_s + 1.0) * 1e9)  # also when no vehicle time is left to count (its rates stopped)
+    runner.run(stop_when=lambda: clock.now_ns() >= end_ns)
+    return runner, link
+
+
+def failsafes(runner) -> list[tuple[float, str]]:
+    return [(t, text) for t, text in runner.events if text.startswith("FAILSAFE")]
+
+
+# ---------------------------------------------------------------- staleness
+
+
+def test_the_rule_is_stated_with_the_defaults():
+    cfg = RunnerConfig()
+    assert cfg.stale_periods is None and cfg.stale_intervals == 3.0
+    assert "3 of its stream's intervals" in STALENESS_RULE and "--stale-periods" in STALENESS_RULE
+    assert RunnerConfig(stale_periods=1.5).stale_intervals_of() == {}  # the explicit override: fixed limits
+    assert set(RunnerConfig(staleness_s={"position": 0.2}).stale_intervals_of()) == set(GROUPS) - {"position"}
+
+
+def test_limits_follow_the_measured_median_interval_and_ignore_a_dropped_message():
+    hold = SampleHold(GROUPS, RunnerConfig().staleness(), required=REQUIRED, stale_intervals={g: 3.0 for g in GROUPS})
+
+    class S:
+        def __init__(self, t):
+            self.time_s = t
+
+    assert hold.limit_s("attitude", "ATTITUDE") == pytest.approx(0.75)  # before the first interval: 3 × 0.25 s
+    times = [0.02 * k for k in range(12) if k != 5]  # 50 Hz, the sample at 0.10 s lost
+    for t in times:
+        hold.put("ATTITUDE", S(t), t)
+    assert hold.interval_s("ATTITUDE") == pytest.approx(0.02)  # median of 10 × 20 ms and one 40 ms
+    assert hold.limit_s("attitude", "ATTITUDE") == pytest.approx(0.06)
+    last = times[-1]
+    assert hold.best("attitude", last + 0.0599) is not None and hold.best("attitude", last + 0.0601) is None
+    for k in range(1, 40):  # the stream slows to 2 Hz: the limit follows within 8 samples, capped at 1 s
+        hold.put("ATTITUDE", S(last + 0.5 * k), last + 0.5 * k)
+    assert hold.interval_s("ATTITUDE") == pytest.approx(0.5) and hold.limit_s("attitude", "ATTITUDE") == 1.0
+    # at the loop rate the floor (1.5 periods) is below 3 intervals: 30 ms
+    fast = SampleHold(GROUPS, RunnerConfig().staleness(), stale_intervals={g: 3.0 for g in GROUPS})
+    for k in range(5):
+        fast.put("HIGHRES_IMU", S(0.01 * k), 0.01 * k)
+    assert fast.limit_s("rates", "HIGHRES_IMU") == pytest.approx(0.03)
+
+
+@pytest.mark.parametrize("streams", [{"ATTITUDE": 50.0, "LOCAL_POSITION_NED": 100.0}, ARDUSUB])
+def test_50hz_attitude_with_a_100hz_loop_does_not_flap(streams):
+    """ATTITUDE (attitude and rates) at 50 Hz, position at 100 Hz or 10 Hz; the vehicle's clock 3.7 ms
+    out of phase with the loop's and 50 ppm fast, 0.5–4 ms delay, 1 % of the messages lost; 60 s:
+    no FAILSAFE, ACTIVE from the first second on (it waits up to 1 s for a frame marker)."""
+    runner, _ = fly(streams, loss=0.01)
+    assert failsafes(runner) == [] and runner.mode is Mode.ACTIVE
+    active = runner.log.records()["mode"] == int(Mode.ACTIVE)
+    assert active.mean() > 0.98  # measured 0.983 (from t = 1.0 s)
+
+
+def test_the_old_fixed_limit_flaps_on_a_50hz_attitude():
+    """The baseline: the same 50 Hz ATTITUDE with the fixed limit of 1.5 periods (``--stale-periods 1.5``,
+    the rule before). Measured: 130 FAILSAFE transitions in 60 s, ACTIVE 85 % of the time (with the
+    vehicle's clock 8.1 ms out of phase instead: ACTIVE 0.8 %)."""
+    runner, _ = fly({"ATTITUDE": 50.0, "LOCAL_POSITION_NED": 100.0}, loss=0.01, stale_periods=1.5)
+    assert len(failsafes(runner)) > 50
+    assert (runner.log.records()["mode"] == int(Mode.ACTIVE)).mean() < 0.95
+
+
+@pytest.mark.parametrize("name, hz", [("ATTITUDE", 50.0), ("LOCAL_POSITION_NED", 10.0)])
+def test_a_stream_that_stops_gives_failsafe_within_3_intervals_and_a_period(name, hz):
+    """The ArduSub-like streams, one stops at t = 10 s: FAILSAFE 3 of its intervals after the last
+    sample arrived, at the next cycle (measured: ATTITUDE 65 ms, position 302 ms), and it stays there."""
+    runner, link = fly(ARDUSUB, duration_s=20.0, stop={name: 10.0})
+    (t_fs, text), = failsafes(runner)[:1]
+    last_arrival = link.arrivals[name][-1][0]
+    after = t_fs - last_arrival
+    assert ("position" if name == "LOCAL_POSITION_NED" else "attitude") in text
+    # stale 3 intervals after the last arrival, seen at the next cycle
+    assert 3.0 / hz < after <= 3.0 / hz + 1.0 / RATE + 1e-9, after
+    assert runner.mode is Mode.FAILSAFE
+
+
+# ---------------------------------------------------------------- position between samples
+
+
+def _helix_filter_run(kind, stamps, pos_hz=5.0, att_hz=50.0, duration_s=20.0):
+    """A :class:`StateFilter` fed a vehicle on the paper helix, position every 1/pos_hz s, attitude every
+    1/att_hz s (``v1 = Rᵀ v_ned`` with the held attitude, as the loop pairs them). Returns ‖e1‖ =
+    ‖Rᵀ(η̂1 − η_d)‖ per cycle (R the vehicle's attitude, η_d its position) and the cycles at which a
+    new position sample arrives."""
+    path = reference_of(SC)
+    dt = 1.0 / RATE
+    extra = {"r_eta1": 0.02, "r_v1": 0.005, "q_v1": 1e-3} if kind == "kalman" else {}  # bluerov-helix's
+    f = StateFilter(FilterConfig(kind=kind, **extra), dt)
+    n_pos, n_att = round(RATE / pos_hz), round(RATE / att_hz)
+    e1, arrivals = [], []
+    for k in range(round(duration_s * RATE)):
+        t = k * dt
+        eta, deta, _ = path(t)
+        R_now = rot_zyx(0.0, 0.0, math.atan2(deta[1], deta[0]))
+        if k % n_att == 0:
+            R = R_now
+        if k % n_pos == 0:
+            p, v_ned, t_p = eta, deta, t
+            arrivals.append(k)
+        f.eta1_time_s = t_p if stamps else None
+        est = f.step(p, R, R.T @ v_ned, np.array([0.0, 0.0, -SC.reference.omega_radps]))
+        e1.append(np.linalg.norm(R_now.T @ (est.eta1 - eta)))
+    return np.array(e1), np.array(arrivals[1:])
+
+
+# measured (20 s): per-cycle change of ‖e1‖ at an arrival without → with propagation, and the largest
+# difference of ‖e1‖ from the same filter fed position at the loop rate, without → with
+STEP_CASES = [
+    # kind, jump without (m), jump with (m), off full rate without (m), off full rate with (m)
+    ("none", 6.0e-2, 5.9e-5, 6.0e-2, 5.9e-5),
+    ("td", 1.2e-3, 4.2e-9, 3.7e-2, 4.3e-8),
+    ("kalman", 1.5e-4, 1.1e-4, 3.0e-2, 8.7e-5),  # the update pulls a little at each sample
+]
+
+
+@pytest.mark.parametrize("kind, jump_then, jump_now, off_then, off_now", STEP_CASES)
+def test_5hz_position_does_not_step_e1(kind, jump_then, jump_now, off_then, off_now):
+    """Paper helix (0.31 m/s), position at 5 Hz. Without propagation (the filter as it was: every step's
+    sample taken as new) e1 follows a held position: it steps by v / 5 Hz ≈ 6 cm at each sample with
+    ``none``, and the smoothing filters lag and ripple by 3–4 cm; with it, e1 is the full-rate one but
+    for the propagation's error (½ a T² on the helix's curve, 6e-5 m, with ``none``; the Kalman update's
+    pull). Bounds: 2× the measured values with propagation; the run without stays far above them."""
+    full, _ = _helix_filter_run(kind, stamps=True, pos_hz=RATE)
+    then, arrivals = _helix_filter_run(kind, stamps=False)
+    now, _ = _helix_filter_run(kind, stamps=True)
+
+    def jump(e1):  # after the first 2 s (the filters' start)
+        return float(np.abs(np.diff(e1))[arrivals[arrivals > 200] - 1].max())
+
+    def off(e1):
+        return float(np.abs(e1 - full)[200:].max())  # after the first 2 s (the filters' start)
+
+    assert jump(now) < 2.0 * jump_now and off(now) < 2.0 * off_now
+    assert jump(then) > 0.5 * jump_then and off(then) > 0.5 * off_then  # the baseline still shows the problem
+    assert off(then) > 10 * 2.0 * off_now
+
+
+def test_position_at_the_loop_rate_is_taken_as_it_is():
+    """With a new sample every step the timestamps change nothing, bit for bit (every kind)."""
+    rng = np.random.default_rng(3)
+    for kind in ("none", "td", "kalman"):
+        a, b = StateFilter(FilterConfig(kind=kind), 0.01), StateFilter(FilterConfig(kind=kind), 0.01)
+        for k in range(200):
+            x = rng.normal(size=12)
+            R = rot_zyx(*(0.1 * x[9:12]))
+            b.eta1_time_s = 0.01 * k
+            ea, eb = a.step(x[0:3], R, x[3:6], x[6:9]), b.step(x[0:3], R, x[3:6], x[6:9])
+            for f in ("eta1", "R", "v1", "v2"):
+                assert np.array_equal(getattr(ea, f), getattr(eb, f)), (kind, k, f)
+
+
+def test_5hz_position_does_not_step_e1_in_the_loop():
+    """Through the loop (mlnn, paper-helix's filter ``none``): position at 5 Hz, ATTITUDE at 50 Hz, a
+    constant 2 ms delay (a jittered one moves the reference time, hence e1, by v × jitter ≈ 1 mm: not what
+    this is about). The largest per-cycle change of the law's ‖e1‖ at a position arrival: measured
+    2.7e-6 m (3.5e-7 m between arrivals), no FAILSAFE. The loop before this change (main at fb81f1d, the
+    same run with ``stale_periods=25`` to keep it ACTIVE): 5.98e-2 m at every arrival; with its default
+    limit it went to FAILSAFE at the first gap and stayed there."""
+    runner, link = fly({"ATTITUDE": 50.0, "LOCAL_POSITION_NED": 5.0}, duration_s=20.0, controller="mlnn",
+                       delay_s=(0.002, 0.002))
+    assert failsafes(runner) == []
+    rows = runner.log.records()
+    st = rows["stepped"] > 0.5
+    t, e1 = rows["t_clock"][st], rows["e_norms"][st, 0]
+    d = np.abs(np.diff(e1))
+    arrive = np.array([a for a, _ in link.arrivals["LOCAL_POSITION_NED"]])
+    first_use = np.searchsorted(t, arrive)  # the cycle that first uses each sample
+    idx = first_use[(first_use > 10) & (first_use < t.size)] - 1
+    assert idx.size > 90
+    assert d[idx].max() < 1e-5  # 3.7× the measured 2.7e-6 m; 6000× below the held position's step
+    assert np.delete(d, idx)[10:].max() < 1e-5
+
+
+def test_attitude_at_integrates_a_constant_rate_exactly():
+    R0 = rot_zyx(0.1, -0.2, 0.3)
+    w = np.array([0.0, 0.0, 0.5])  # pure yaw rate about body z
+    R1 = attitude_at(R0, w, 0.2)
+    np.testing.assert_allclose(R1, R0 @ rot_zyx(0.0, 0.0, 0.1), atol=1e-15)
+    np.testing.assert_allclose(R1.T @ R1, np.eye(3), atol=1e-15)
+    assert attitude_at(R0, w, 0.0) is R0
