@@ -17,7 +17,7 @@ Staleness limits, per group, one of two rules:
   it; a dropped message makes one interval double, which the median ignores), at
   least ``staleness_s[group]`` (the floor) and at most ``max(floor, max_stale_s)``.
   Before a kind's first interval is measured, ``Δ = interval_guess_s``. So a 50 Hz
-  attitude in a 100 Hz loop is fresh for 60 ms (``k = 3``), and a stream that stops
+  attitude in a 100 Hz loop is fresh for 50 ms (``k = 2.5``), and a stream that stops
   is stale ``k`` intervals after its last sample.
 
 Timestamps: a sample whose vehicle time is older than the held one of the same

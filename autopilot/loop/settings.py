@@ -44,8 +44,10 @@ class RunnerConfig:
         and flaps the loop on any stream slower than the loop rate). Live, a sample is stamped when it
         arrives; in lockstep with its own time.
     stale_intervals : ``k`` of the measured rule: an input is stale ``k`` median intervals after its
-        newest sample (3: one lost message and an interval of jitter pass; a stream that stops gives
-        FAILSAFE within 3 intervals and a period).
+        newest sample. 2.5: one lost message and half an interval of arrival jitter pass; a stream that
+        stops gives FAILSAFE 2.5 intervals after its last sample, at the next cycle (at the loop rate:
+        the third cycle without it, neutral commands within three periods, as with the fixed limit);
+        the same factor as the input audit's for slow inputs (:mod:`autopilot.logs.audit`).
     stale_max_s : the most a measured limit may be (s): a stream slower than ``stale_intervals /
         stale_max_s`` Hz is stale between its samples (not one to fly on).
     interval_guess_s : a stream's interval until its first one is measured (s; 0.25 s, a 4 Hz DVL: the
@@ -67,7 +69,7 @@ class RunnerConfig:
     vehicle_system: int = 1
     vehicle_component: int = 1
     stale_periods: float | None = None
-    stale_intervals: float = 3.0
+    stale_intervals: float = 2.5
     stale_max_s: float = 1.0
     interval_guess_s: float = 0.25
     staleness_s: dict = field(default_factory=dict)
