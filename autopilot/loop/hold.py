@@ -28,6 +28,7 @@ is rejected (``time_future``), so one corrupt timestamp cannot block the stream.
 """
 from __future__ import annotations
 
+from bisect import bisect_left, insort
 from collections import deque
 from dataclasses import dataclass
 from typing import Any, Mapping, Sequence
@@ -55,17 +56,23 @@ class Held:
 class _Interval:
     """Median interval (s) of one kind's samples in vehicle time, over the last ``INTERVAL_WINDOW``."""
 
-    __slots__ = ("window", "median_s")
+    __slots__ = ("window", "ordered", "median_s")
 
     def __init__(self):
-        self.window: deque = deque(maxlen=INTERVAL_WINDOW)
+        self.window: deque = deque()  # in arrival order
+        self.ordered: list[float] = []  # the same, sorted
         self.median_s: float | None = None
 
-    def add(self, dt_s: float) -> None:
-        self.window.append(dt_s)
-        s = sorted(self.window)
-        n = len(s)
-        self.median_s = s[n // 2] if n % 2 else 0.5 * (s[n // 2 - 1] + s[n // 2])
+    def add(self, dt_s: float) -> bool:
+        """Add one interval; whether the median changed."""
+        w, o = self.window, self.ordered
+        if len(w) == INTERVAL_WINDOW:
+            del o[bisect_left(o, w.popleft())]
+        w.append(dt_s)
+        insort(o, dt_s)
+        n = len(o)
+        old, self.median_s = self.median_s, (o[n // 2] if n % 2 else 0.5 * (o[n // 2 - 1] + o[n // 2]))
+        return self.median_s != old
 
 
 class SampleHold:
@@ -103,6 +110,11 @@ class SampleHold:
         self._kinds: set[str] = {k for kinds in self.groups.values() for k in kinds}
         self._held: dict[str, Held] = {}
         self._iv: dict[str, _Interval] = {k: _Interval() for k in self._kinds}
+        self._groups_of = {k: tuple(g for g, kinds in self.groups.items() if k in kinds) for k in self._kinds}
+        # group → kind → limit (s), updated when a kind's median interval changes (best() runs ~10 times a cycle)
+        self._lim: dict[str, dict[str, float]] = {g: {} for g in self.groups}
+        for k in self._kinds:
+            self._update_limits(k)
 
     def accepts(self, kind: str) -> bool:
         return kind in self._kinds
@@ -113,17 +125,22 @@ class SampleHold:
 
     def limit_s(self, group: str, kind: str) -> float:
         """Staleness limit (s) of ``kind`` as a provider of ``group``, now."""
-        floor = self.staleness_s[group]
-        k = self.stale_intervals.get(group)
-        if k is None:
-            return floor
+        return self._lim[group][kind]
+
+    def _update_limits(self, kind: str) -> None:
+        """The limits of ``kind`` in each of its groups, from its median interval now."""
         iv = self._iv[kind].median_s
-        derived = k * (self.interval_guess_s if iv is None else iv)
-        return max(floor, min(derived, self.max_stale_s))
+        for g in self._groups_of[kind]:
+            floor, k = self.staleness_s[g], self.stale_intervals.get(g)
+            if k is None:
+                self._lim[g][kind] = floor
+            else:
+                self._lim[g][kind] = max(floor, min(k * (self.interval_guess_s if iv is None else iv),
+                                                    self.max_stale_s))
 
     def _kind_limit(self, kind: str) -> float:
         """The smallest limit of ``kind`` over the groups it provides."""
-        return min(self.limit_s(g, kind) for g, kinds in self.groups.items() if kind in kinds)
+        return min(self._lim[g][kind] for g in self._groups_of[kind])
 
     def put(self, kind: str, sample: Any, stamp_s: float, vehicle_now_s: float | None = None) -> None:
         """Hold ``sample`` (anything with ``time_s``). Raises :class:`SampleRejected` on a bad timestamp."""
@@ -132,8 +149,8 @@ class SampleHold:
             raise SampleRejected("time_backwards", f"{kind}: {sample.time_s:.6f} s < held {old.time_s:.6f} s")
         if vehicle_now_s is not None and sample.time_s > vehicle_now_s + self.max_future_s:
             raise SampleRejected("time_future", f"{kind}: {sample.time_s:.6f} s ahead of {vehicle_now_s:.6f} s")
-        if old is not None and sample.time_s > old.time_s:
-            self._iv[kind].add(sample.time_s - old.time_s)
+        if old is not None and sample.time_s > old.time_s and self._iv[kind].add(sample.time_s - old.time_s):
+            self._update_limits(kind)
         self._held[kind] = Held(kind, sample, stamp_s)
 
     def get(self, kind: str) -> Held | None:
@@ -141,9 +158,10 @@ class SampleHold:
 
     def best(self, group: str, now_s: float) -> Held | None:
         """The preferred fresh sample of ``group`` at ``now_s``, or None."""
+        lim = self._lim[group]
         for k in self.groups[group]:
             h = self._held.get(k)
-            if h is not None and now_s - h.stamp_s <= self.limit_s(group, k):
+            if h is not None and now_s - h.stamp_s <= lim[k]:
                 return h
         return None
 
