@@ -9,9 +9,10 @@ on the way out (:class:`SensorRateVehicle`): a DVL's rate is the sensor's, not t
 
 Measured (true position error, max over the last half, from the plant's truth log), full rate → these
 rates: paper-helix 20 s 0.0808 → 0.0855 m (×1.06), bluerov-helix 40 s 0.0668 → 0.0712 m (×1.07); with
-position at 25 Hz ×1.00 / ×1.06. At 5 Hz neither flies (paper-helix diverges, bluerov-helix 1.7 m): the
-velocity comes in the same message, and the velocity loops do not stand 200 ms of hold (see the report
-of issue 12; an IMU-aided velocity between the DVL's samples is what a real vehicle's EKF gives).
+position at 25 Hz ×1.00 / ×1.06. At 5 Hz neither flies (paper-helix diverges at 34 m, bluerov-helix
+1.7 m): the velocity comes in the same message, and the velocity loops do not stand its 0–200 ms hold
+(the position between samples is propagated; the velocity would need an IMU-aided or model-based
+estimate, as a real vehicle's EKF gives between DVL fixes).
 """
 import pytest
 
