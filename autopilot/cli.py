@@ -75,8 +75,10 @@ def parser() -> argparse.ArgumentParser:
     run.add_argument("--component-id", type=int, default=191, help="our component id (191 = onboard computer)")
     run.add_argument("--vehicle-system-id", type=int, default=1, help="only messages from this system are used")
     run.add_argument("--vehicle-component-id", type=int, default=1)
-    run.add_argument("--stale-periods", type=float, default=1.5,
-                     help="staleness limit of each input, in loop periods (default 1.5: FAILSAFE within 3 periods)")
+    run.add_argument("--stale-periods", type=float, default=None, metavar="N",
+                     help="fix every input's staleness limit at N loop periods (default: from each stream's "
+                          "measured interval: stale 2.5 median intervals after its newest sample, at least "
+                          "1.5 periods, at most 1 s; autopilot.loop.settings.STALENESS_RULE)")
     run.add_argument("--no-recover", action="store_true", help="stay in FAILSAFE once entered")
     run.add_argument("--no-arm", action="store_true", help="never send an arm command")
     run.add_argument("--frame-timeout", type=float, default=1.0, metavar="S", help="lockstep: FAILSAFE after this")

@@ -54,7 +54,7 @@ def _text(m):
 
 @pytest.mark.parametrize("recover", [True, False])
 def test_stream_stops_failsafe_after_its_limit_and_resumes(recover):
-    runner, link, clock = make_runner(recover=recover, recover_cycles=3)
+    runner, link, clock = make_runner(recover=recover, recover_cycles=3, stale_periods=1.5)  # the fixed limit
     step(runner, link, clock, 10)
     assert runner.mode is Mode.ACTIVE
     limit = runner.cfg.staleness()["position"]
