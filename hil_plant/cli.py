@@ -55,6 +55,9 @@ def parser() -> argparse.ArgumentParser:
     ap.add_argument("--system-id", type=int, default=1)
     ap.add_argument("--component-id", type=int, default=1)
     ap.add_argument("--substep-hz", type=float, default=1000.0, help="realtime integration rate")
+    ap.add_argument("--sensor-rate", type=_stream, action="append", default=[], metavar="NAME=HZ",
+                    help="the most often NAME can come, whatever is requested (a DVL's LOCAL_POSITION_NED=5, an "
+                         "ArduSub ATTITUDE=50); repeatable")
     ap.add_argument("--stream", type=_stream, action="append", default=[], metavar="NAME=HZ",
                     help="stream rate (0 = off); repeatable")
     ap.add_argument("--latency-ms", type=float, default=0.0, help="sensor latency (default 0)")
@@ -96,6 +99,10 @@ def main(argv: list[str] | None = None) -> int:
             wait_for_arm=not args.no_wait_arm, personality=args.personality, params=dict(args.param),
             signing_key=args.signing_key, signing_allow_unsigned=args.signing_allow_unsigned, can=args.can)
         server = PlantServer(cfg)
+        bad = [n for n, _ in args.sensor_rate if n not in server.link.intervals]
+        if bad:
+            raise ConfigError(f"--sensor-rate {bad[0]}: unknown stream (known: {', '.join(server.link.intervals)})")
+        server.link.sensor_hz.update({n: hz for n, hz in args.sensor_rate if hz and hz > 0})
     except (ConfigError, LinkSetupError) as exc:
         print(f"hil-plant: error: {exc}", file=sys.stderr)
         return 2

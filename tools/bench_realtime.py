@@ -112,7 +112,7 @@ def run_cell(cell: Cell, duration: float, workdir: Path) -> dict:
                      "--latency-ms", repr(cell.latency_ms), "--command-delay-ms", repr(cell.command_delay_ms)]
         if cell.rates == "ardusub":
             for s in ARDUSUB_STREAMS:
-                plant_cmd += ["--stream", s]
+                plant_cmd += ["--sensor-rate", s]
         plant = subprocess.Popen(plant_cmd, cwd=ROOT, env=env, stdout=subprocess.DEVNULL,
                                  stderr=open(workdir / "plant.log", "w"), stdin=subprocess.DEVNULL)
         procs.append(plant)

@@ -117,7 +117,7 @@ class PersonalityLink:
         return getattr(self.__dict__["inner"], name)
 
     def __setattr__(self, name, value):
-        if name in ("armed", "peer", "intervals", "clock_ns"):
+        if name in ("armed", "peer", "intervals", "clock_ns", "sensor_hz"):
             setattr(self.inner, name, value)
         else:
             self.__dict__[name] = value

@@ -129,6 +129,7 @@ class VehicleLink:
         self._delayed: deque = deque()
         self.armed = False
         self.clock_ns = None  # the vehicle's clock for TIMESYNC answers (set by the server), ns
+        self.sensor_hz: dict[str, float] = {}  # --sensor-rate: a message never faster than its sensor (a DVL at 5 Hz)
         self.counters: dict[str, int] = {"messages_in": 0, "messages_out": 0, "dropped": 0, "bad_frames": 0}
         self.log = log or (lambda s: print(f"hil-plant: {s}", file=sys.stderr))
 
@@ -146,6 +147,8 @@ class VehicleLink:
         """Streams due at frame ``k`` (in lockstep the marker is always sent)."""
         out = []
         for name, iv in self.intervals.items():
+            if iv is not None and name in self.sensor_hz:  # the sensor's own rate caps what is asked
+                iv = max(iv, 1.0 / self.sensor_hz[name])
             if iv is not None and k % max(1, round(iv / self.frame_dt)) == 0:
                 out.append(name)
         if lockstep and FRAME_MARKER not in out:
