@@ -92,7 +92,7 @@ class RunnerConfig:
     ref_origin: str = "vehicle"
     align_to_frames: bool = True
     align_margin_s: float = 0.001
-    command_delay_prior_s: float = 0.02
+    command_delay_prior_s: float = 0.01
     allow_unstable_gains: bool = False
     schedule_apply_cycles: int = 100
     timesync_interval_s: float = 0.5

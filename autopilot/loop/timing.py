@@ -38,11 +38,12 @@ def initial_timing(cfg, scenario) -> dict:
     """:class:`~autopilot.pipeline.ControlPipeline` timing arguments before anything is measured: in lockstep
     the scenario's fixed delay compensation, if it has one, else none (the plant steps on our answer), as the
     offline simulator assumes; live, a loop delay anywhere up to twice the command prior of the
-    :class:`~autopilot.loop.settings.RunnerConfig` ``cfg``, and no prediction yet."""
+    :class:`~autopilot.loop.settings.RunnerConfig` ``cfg``, predicted over the prior (the middle of the range:
+    on the paper vehicle λ3 × 0.40 for 10 ± 10 ms with the predictor at 10 ms, × 0.19 without it)."""
     if cfg.lockstep:
         return {} if scenario.delay_compensation_auto else {"loop_delay_s": scenario.delay_compensation_s}
     return {"loop_delay_s": cfg.command_delay_prior_s, "loop_delay_spread_s": cfg.command_delay_prior_s,
-            "horizon_s": 0.0}
+            "horizon_s": cfg.command_delay_prior_s}
 
 
 def _q(x: float) -> float:
@@ -178,7 +179,7 @@ class LoopTimingTracker:
         if n % self.every == 0 or not (self.estimate and self.estimate.converged):  # every cycle until measured
             est = self.estimate = self.delay.estimate()
             if self.pipeline.delay_auto:  # the predictor follows what is measured at once; the gains follow later
-                h = _q((est.age_s or 0.0) + (est.command_s or 0.0))
+                h = _q(est.delay_s)  # the command part is the prior until a report has matched
                 cur = self.pipeline.delay_compensation_s
                 if abs(h - cur) > max(QUANTUM_S, 0.05 * cur):
                     self.pipeline.set_delay_compensation(h)
@@ -201,7 +202,7 @@ class LoopTimingTracker:
                 return  # nothing seen outside the range the gains already cover
             lo = max(0.0, lo)
             d, s = _q(0.5 * (lo + hi)), _q(0.5 * (hi - lo))
-            horizon = _q((est.age_s or 0.0) + (est.command_s or 0.0))  # what is measured (the prior only widens)
+            horizon = _q(est.delay_s)
         future = None
         if self.nn:
             req = self.pipeline.schedule_request(d, s, horizon if self.pipeline.delay_auto else None)
