@@ -22,6 +22,14 @@ pymavlink does: it scans byte by byte for a MAVLink start byte after a timestamp
 within three days of the last good one, or of the record that follows (so a
 single corrupt timestamp cannot hide the rest of the file).
 
+Long runs: :meth:`TlogWriter.seal` closes the file as the next numbered segment
+and starts a new one (:mod:`autopilot.logs.segments`: ``mavlink.tlog`` holds the
+newest records, ``mavlink.000001.tlog.xz`` … the older ones, compressed); a
+finished run that was sealed at least once has them all in one
+``mavlink.tlog.xz`` (concatenated xz streams: ``xz -dk mavlink.tlog.xz`` gives the
+plain tlog). :func:`read_tlog_all` reads whichever of these a run directory holds,
+:func:`read_tlog` one file (plain, or ``.xz``).
+
 :func:`packet_header` reads the header of one raw packet (sender, sequence
 number, message id, payload) without decoding it: pymavlink reads the header only
 inside ``MAVLink.decode``, which also checks the CRC and unpacks the payload.
@@ -38,9 +46,10 @@ from pathlib import Path
 from typing import Iterator, NamedTuple
 
 from auv.wire.mavlink import mavlink2, new_codec
+from autopilot.logs.segments import read_segment, segment_name, segment_paths
 
-__all__ = ["TlogRecord", "TlogStats", "TlogWriter", "read_tlog", "iter_records", "decode_record",
-           "MAX_TS_JUMP_US", "PacketHeader", "packet_header"]
+__all__ = ["TlogRecord", "TlogStats", "TlogWriter", "read_tlog", "read_tlog_all", "tlog_files", "iter_records",
+           "decode_record", "MAX_TS_JUMP_US", "PacketHeader", "packet_header", "whole_xz_path"]
 
 _TS = struct.Struct(">Q")
 MAGIC_V1 = mavlink2.PROTOCOL_MARKER_V1  # 0xFE
@@ -208,8 +217,34 @@ def iter_records(data: bytes, stats: TlogStats | None = None) -> Iterator[TlogRe
 
 
 def read_tlog(path: str | Path) -> tuple[list[TlogRecord], TlogStats]:
-    """All records of the file at ``path`` and what was dropped (never raises on content)."""
-    data = Path(path).read_bytes()
+    """All records of the file at ``path`` (plain, or xz-compressed if it ends in ``.xz``) and what was dropped
+    (never raises on content)."""
+    p = Path(path)
+    data = read_segment(p) if p.suffix == ".xz" else p.read_bytes()
+    st = TlogStats()
+    return list(iter_records(data, st)), st
+
+
+def whole_xz_path(live: str | Path) -> Path:
+    """``mavlink.tlog`` → ``mavlink.tlog.xz``: where a finished, sealed run keeps its whole tlog."""
+    live = Path(live)
+    return live.with_name(live.name + ".xz")
+
+
+def tlog_files(live: str | Path) -> list[Path]:
+    """The files that hold a run's tlog, in order: ``mavlink.tlog.xz`` alone if it exists (a finished run),
+    else the sealed segments and the live file (:func:`autopilot.logs.segments.segment_paths`)."""
+    whole = whole_xz_path(live)
+    return [whole] if whole.is_file() else segment_paths(live)
+
+
+def read_tlog_all(live: str | Path) -> tuple[list[TlogRecord], TlogStats]:
+    """Every record of a run's tlog (see :func:`tlog_files`), as :func:`read_tlog` reads one file.
+
+    Segments are sealed at record boundaries, so their bytes are read as one stream
+    (offsets are into that stream).
+    """
+    data = b"".join(read_segment(p) for p in tlog_files(live))
     st = TlogStats()
     return list(iter_records(data, st)), st
 
@@ -247,6 +282,8 @@ class TlogWriter:
         self.epoch_offset_us = int(epoch_offset_us)
         self.records = 0
         self.bytes_written = 0
+        self.file_bytes = self.path.stat().st_size if self.path.is_file() else 0  #: bytes in the live file
+        self.segments = 0  #: files sealed so far (:meth:`seal`)
         self._buf = bytearray()
         self._fd: int | None = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_APPEND, 0o644)
 
@@ -271,7 +308,20 @@ class TlogWriter:
             while view:
                 view = view[os.write(self._fd, view):]
             self.bytes_written += len(self._buf)
+            self.file_bytes += len(self._buf)
             self._buf = bytearray()
+
+    def seal(self) -> Path:
+        """Flush, rename the file to its next segment (``mavlink.000001.tlog``, …) and go on in a new, empty file
+        at :attr:`path`; the sealed segment's path (whole records only: nothing is cut)."""
+        self.flush()
+        os.close(self._fd)
+        self.segments += 1
+        sealed = segment_name(self.path, self.segments)
+        os.replace(self.path, sealed)
+        self._fd = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC | os.O_APPEND, 0o644)
+        self.file_bytes = 0
+        return sealed
 
     def close(self) -> None:
         if self._fd is not None:
