@@ -21,13 +21,24 @@ it with, every message out, and (realtime) when each cycle ran. The pieces:
 :class:`RunRecorder`
     Owns the run directory's files (layout in :mod:`autopilot.logs`): writes
     ``config.json`` and the TOML copies at the start, flushes the tlog and the
-    cycle journal at least once per second of wall time (and every
+    cycle journals at least once per second of wall time (and every
     ``flush_rows`` cycles, so a lockstep run faster than real time loses no more
     than that), and at the end writes ``autopilot.npz`` and ``summary.json``.
+
+Constant memory and a small run directory, however long the run
+(:mod:`autopilot.logs`): the runner's :class:`~autopilot.logs.cycle_log.CycleLog`
+is bounded to a ring of its newest rows (:meth:`RunRecorder.attach`); at each
+flush the completed rows go to :class:`~autopilot.logs.cycle_stats.CycleStats`
+(the run's tracking figures), their times to ``cycle_times.npy`` and the rows the
+:class:`~autopilot.logs.cycle_log.LogRate` keeps to ``cycles.npy``; each stream is
+sealed into a segment every couple of MiB and compressed in the background
+(:mod:`autopilot.logs.segments`). At the end the segments become one
+``autopilot.npz`` and (if the tlog was sealed) one ``mavlink.tlog.xz``.
 """
 from __future__ import annotations
 
 import json
+import lzma
 import os
 import sys
 import threading
@@ -35,8 +46,30 @@ import time
 from pathlib import Path
 from typing import Callable
 
-from autopilot.logs.cycle_log import JOURNAL_NAME, NPZ_NAME, CycleJournal
-from autopilot.logs.tlog import TlogWriter
+import numpy as np
+
+from autopilot.logs.cycle_log import (
+    JOURNAL_NAME,
+    NPZ_NAME,
+    RING_ROWS,
+    TIMES_FIELDS,
+    TIMES_NAME,
+    CycleJournal,
+    LogRate,
+    _read_npy_records,
+    times_dtype,
+    write_npz,
+)
+from autopilot.logs.cycle_stats import CycleStats
+from autopilot.logs.segments import (
+    SEGMENT_BYTES,
+    XZ_FILTERS,
+    Compressor,
+    read_segment,
+    remove_segments,
+    segment_paths,
+)
+from autopilot.logs.tlog import TlogWriter, whole_xz_path
 
 __all__ = ["RecordingLink", "RunRecorder", "run_config", "write_json_atomic", "TLOG_NAME", "CONFIG_NAME",
            "SUMMARY_NAME", "CAN_NAME"]
@@ -125,22 +158,39 @@ class RunRecorder:
         watchdog clock in lockstep; see :meth:`runner_clocks`).
     flush_interval_s : wall time between flushes, at most (the most a kill can lose).
     flush_rows : also flush after this many new cycles (lockstep runs faster than real time).
+    log_rate : which cycles get a row in the cycle log (:class:`~autopilot.logs.cycle_log.LogRate`, or its
+        text: ``"full"``, ``"default"``, rows per second); None = the default.
+    segment_bytes : a live file (tlog, journal) is sealed and compressed once it holds this much (None: this
+        module's ``SEGMENT_BYTES``, read when the recorder is made).
+    ring_rows : rows of the cycle log kept in memory.
+
+    Attributes
+    ----------
+    stats : :class:`~autopilot.logs.cycle_stats.CycleStats` of every completed row (after :meth:`attach`).
     """
 
     def __init__(self, run_dir: str | Path, lockstep: bool, clock, flush_interval_s: float = 1.0,
-                 flush_rows: int = 100):
+                 flush_rows: int = 100, log_rate: LogRate | str | float | None = None,
+                 segment_bytes: int | None = None, ring_rows: int = RING_ROWS):
         self.dir = Path(run_dir)
         self.dir.mkdir(parents=True, exist_ok=True)
         self.lockstep = lockstep
         self.clock = clock
+        self.log_rate = log_rate if isinstance(log_rate, LogRate) else LogRate.parse(log_rate)
         self.epoch_offset_us = time.time_ns() // 1000 - self.clock.now_ns() // 1000
         self.tlog = TlogWriter(self.dir / TLOG_NAME, self.epoch_offset_us)
         self._flush_clock = _WallClock()  # never the stamping clock: reading it would move its last reading
         self._flush_ns = round(flush_interval_s * 1e9)
         self._flush_rows = flush_rows
+        self._segment_bytes = int(SEGMENT_BYTES if segment_bytes is None else segment_bytes)
+        self._ring_rows = int(ring_rows)
         self._last_flush = self._flush_clock.now_ns()
         self._log = None
+        self._rate_hz: float | None = None
         self._journal: CycleJournal | None = None
+        self._times: CycleJournal | None = None
+        self._compressor = Compressor()
+        self.stats = CycleStats()
         self._can = None
         self._lock = threading.Lock()  # the loop and a watchdog thread may both send
         self.finished = False
@@ -168,7 +218,8 @@ class RunRecorder:
         cfg["recording"] = {"tlog": TLOG_NAME, "tlog_epoch_offset_us": self.epoch_offset_us,
                             "tlog_stamps": "wall-clock arrival (lockstep)" if self.lockstep
                             else "loop clock the loop stamped each message with",
-                            "cycle_log": NPZ_NAME, "cycle_journal": JOURNAL_NAME,
+                            "cycle_log": NPZ_NAME, "cycle_journal": JOURNAL_NAME, "cycle_times": TIMES_NAME,
+                            "log_rate": self.log_rate.as_dict(), "segment_bytes": self._segment_bytes,
                             "scenario_file": SCENARIO_COPY if scenario_source else None,
                             "vehicle_file": VEHICLE_COPY if vehicle_source else None,
                             "can_log": CAN_NAME, "flush_interval_s": self._flush_ns / 1e9,
@@ -177,9 +228,13 @@ class RunRecorder:
         return cfg
 
     def attach(self, runner) -> None:
-        """Journal the runner's per-cycle log (``cycles.npy``) from now on."""
+        """Journal the runner's per-cycle log from now on (``cycles.npy``, ``cycle_times.npy``) and bound it to a
+        ring of :attr:`ring_rows` rows in memory."""
         self._log = runner.log
+        self._rate_hz = float(runner.cfg.rate_hz)
+        runner.log.bound(self._ring_rows, on_full=self.flush)
         self._journal = CycleJournal(self.dir / JOURNAL_NAME, runner.log.dtype)
+        self._times = CycleJournal(self.dir / TIMES_NAME, times_dtype())
 
     def can_log(self):
         """The run's CAN log (``can.blf``, opened on first use): see :class:`autopilot.logs.can_log.CanLog`."""
@@ -194,21 +249,40 @@ class RunRecorder:
     def maybe_flush(self) -> None:
         now = self._flush_clock.now_ns()
         rows_due = self._log is not None and self._journal is not None and \
-            self._log.n - 1 - self._journal.rows >= self._flush_rows
+            self._log.n - 1 - self._log.taken >= self._flush_rows
         if rows_due or now - self._last_flush >= self._flush_ns:
             self.flush(now)
 
     def flush(self, now_ns: int | None = None) -> None:
-        """Write the queued tlog records and the complete cycle rows (all but the one being filled)."""
+        """Write the queued tlog records and the complete cycle rows (all but the one being filled); seal a live
+        file that has grown past the segment size."""
         with self._lock:
             self.tlog.flush()
+            if not self.finished and self.tlog.file_bytes >= self._segment_bytes:
+                self._compressor.submit(self.tlog.seal())
             if self._journal is not None and self._log is not None:
-                done = self._log.n - (0 if self.finished else 1)
-                if done > self._journal.rows:
-                    self._journal.append(self._log.records(self._journal.rows, done))
+                self._drain(self._log.n - (0 if self.finished else 1))
             if self._can is not None:
                 self._can.flush()
         self._last_flush = self._flush_clock.now_ns() if now_ns is None else now_ns
+
+    def _drain(self, done: int) -> None:
+        """Rows up to ``done``: into the statistics, their times into ``cycle_times.npy`` (first, so that the times
+        never lag the rows), the rows the log rate keeps into ``cycles.npy``."""
+        _, rows = self._log.take(done)
+        if rows.shape[0] == 0:
+            return
+        self.stats.update(rows)
+        times = np.empty(rows.shape[0], self._times.dtype)
+        for f in TIMES_FIELDS:
+            times[f] = rows[f]
+        self._times.append(times)
+        keep = self.log_rate.keep(rows["cycle"], self._rate_hz)
+        self._journal.append(rows if keep.all() else rows[keep])
+        if not self.finished:
+            for j in (self._times, self._journal):
+                if j.file_bytes >= self._segment_bytes:
+                    self._compressor.submit(j.seal())
 
     # ------------------------------------------------------------ end
 
@@ -221,16 +295,68 @@ class RunRecorder:
             self._can.close()
 
     def finish(self, meta: dict, summary: dict | None) -> None:
-        """Write ``autopilot.npz`` (then drop the journal) and ``summary.json``; idempotent streams."""
+        """Write ``autopilot.npz`` (then drop the journals and their segments), the whole tlog as
+        ``mavlink.tlog.xz`` if it was sealed, and ``summary.json``; idempotent streams."""
         if not self.finished:
             self.close_streams()
-        if self._log is not None:
-            self._log.save(self.dir / NPZ_NAME, meta)
-            if self._journal is not None:
-                self._journal.close(remove=True)
-                self._journal = None
+        self._compressor.wait()
+        if self._log is not None and self._journal is not None:
+            rows_path, tmp_rows = self._assembled(self._journal)
+            times_path, tmp_times = self._assembled(self._times)
+            rows = np.load(rows_path, mmap_mode="r")
+            times = np.load(times_path, mmap_mode="r")
+            write_npz(self.dir / NPZ_NAME, rows, {f: times[f] for f in TIMES_FIELDS}, self._log.n_thrusters, meta,
+                      self.log_rate.as_dict(self._rate_hz))
+            del rows, times
+            for j, tmp in ((self._journal, tmp_rows), (self._times, tmp_times)):
+                j.close(remove=True)
+                remove_segments(j.path)
+                if tmp is not None:
+                    tmp.unlink(missing_ok=True)
+            self._journal = self._times = None
+        if self.tlog.segments:
+            self._merge_tlog()
+        self._compressor.close()
         if summary is not None:
             write_json_atomic(self.dir / SUMMARY_NAME, summary)
+
+    def _assembled(self, journal: CycleJournal) -> tuple[Path, Path | None]:
+        """One plain ``.npy`` of a journal's segments and live file (the live file itself if never sealed), and
+        the temporary file to remove afterwards (None). One segment in memory at a time."""
+        if journal.segments == 0:
+            return journal.path, None
+        tmp = journal.path.with_name(journal.path.stem + ".all.npy")
+        out = CycleJournal(tmp, journal.dtype)
+        for p in segment_paths(journal.path):
+            a, _ = _read_npy_records(read_segment(p), str(p))
+            out.append(a)
+            del a
+        out.close()
+        return tmp, tmp
+
+    def _merge_tlog(self) -> None:
+        """``mavlink.tlog.xz``: the compressed segments one after the other (concatenated xz streams are one xz
+        file) and the live file compressed; written beside and renamed, then the parts are removed."""
+        live = self.tlog.path
+        whole = whole_xz_path(live)
+        tmp = whole.with_name(whole.name + ".tmp")
+        with open(tmp, "wb") as out:
+            for p in segment_paths(live):
+                if p.suffix == ".xz":
+                    with open(p, "rb") as f:
+                        while chunk := f.read(1 << 20):
+                            out.write(chunk)
+                else:  # the live file (or a segment the compressor could not do): one more xz stream
+                    comp = lzma.LZMACompressor(format=lzma.FORMAT_XZ, filters=XZ_FILTERS)
+                    with open(p, "rb") as f:
+                        while chunk := f.read(1 << 20):
+                            out.write(comp.compress(chunk))
+                    out.write(comp.flush())
+            out.flush()
+            os.fsync(out.fileno())
+        os.replace(tmp, whole)
+        remove_segments(live)
+        live.unlink(missing_ok=True)
 
 
 def run_config(command: str, *, options: dict, scenario, vehicle, pipeline: dict, runner_config,

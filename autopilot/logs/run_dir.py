@@ -14,7 +14,8 @@ from pathlib import Path
 
 from autopilot.logs.cycle_log import JOURNAL_NAME, NPZ_NAME, load_cycles
 from autopilot.logs.recorder import CAN_NAME, CONFIG_NAME, SUMMARY_NAME, TLOG_NAME, RunRecorder, run_config
-from autopilot.logs.tlog import TlogStats, read_tlog
+from autopilot.logs.segments import segment_paths
+from autopilot.logs.tlog import TlogStats, read_tlog_all, tlog_files
 
 __all__ = ["default_run_dir", "record_cli_run", "write_cli_config", "RunDir", "open_run_dir"]
 
@@ -33,7 +34,7 @@ def record_cli_run(args, clock) -> RunRecorder:
     call :func:`write_cli_config` once the settings are final.
     """
     d = Path(args.log_dir) if args.log_dir else default_run_dir(args.scenario, args.controller, kind="run")
-    return RunRecorder(d, lockstep=args.lockstep, clock=clock)
+    return RunRecorder(d, lockstep=args.lockstep, clock=clock, log_rate=getattr(args, "log_rate", None))
 
 
 def write_cli_config(rec: RunRecorder, args, scenario, vehicle, runner_config, initial_thrust_N=None) -> dict:
@@ -67,7 +68,13 @@ class RunDir:
 
     @property
     def tlog_path(self) -> Path:
+        """The live tlog (``mavlink.tlog``): the whole tlog of a short run, the newest records of a long one
+        (see :meth:`tlog_files`)."""
         return self.path / TLOG_NAME
+
+    def tlog_files(self) -> list[Path]:
+        """Every file of the tlog, in order (:func:`autopilot.logs.tlog.tlog_files`)."""
+        return tlog_files(self.tlog_path)
 
     @property
     def can_path(self) -> Path:
@@ -85,10 +92,11 @@ class RunDir:
         return load_cycles(self.path)
 
     def has_cycles(self) -> bool:
-        return (self.path / NPZ_NAME).is_file() or (self.path / JOURNAL_NAME).is_file()
+        return (self.path / NPZ_NAME).is_file() or bool(segment_paths(self.path / JOURNAL_NAME))
 
     def tlog(self) -> tuple[list, TlogStats]:
-        return read_tlog(self.tlog_path)
+        """Every record of the tlog (all its files: :func:`autopilot.logs.tlog.read_tlog_all`)."""
+        return read_tlog_all(self.tlog_path)
 
 
 def open_run_dir(path: str | Path) -> RunDir:

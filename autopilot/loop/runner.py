@@ -55,6 +55,7 @@ from autopilot.loop.settings import DATA_STREAMS, GROUPS, REQUIRED, STREAMS, Run
 from autopilot.loop.state import Mode, StateMachine, Transition
 from autopilot.loop.thrust import hover_trim_N, initial_thrust_of
 from autopilot.logs.cycle_log import CycleLog
+from autopilot.logs.events import EventLog
 from autopilot.routes.hil import HilRoute
 from mixers.curves import curve_groups
 
@@ -102,7 +103,7 @@ class Runner:
         self.log = CycleLog(len(thr))
         self.loop_stats = LoopStats()
         self.make_scheduler = Scheduler  # replay substitutes one that wakes at the recorded times (autopilot.replay.run)
-        self.events: list[tuple[float, str]] = []
+        self.events = EventLog()  # (t_s, text): the first and the newest announcements (autopilot.logs.events)
         self.vehicle_seen = False
         self.vehicle_armed = False
         self.diverged_at_s: float | None = None
