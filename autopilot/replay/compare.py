@@ -153,17 +153,28 @@ def compare_commands(recorded: list[Command], replayed: list[Command], tolerance
 
 
 def compare_rows(recorded: dict, replayed: dict, tolerance: float = 0.0) -> dict:
-    """Per-cycle rows, field by field (NaN equals NaN); the first row and field that differ."""
-    n = min(len(recorded.get("t_clock", ())), len(replayed.get("t_clock", ())))
+    """Per-cycle rows, field by field (NaN equals NaN); the first cycle and field that differ.
+
+    ``recorded`` holds the rows the recording logged, each at its ``cycle``
+    (:func:`autopilot.logs.cycle_log.load_cycles`; every cycle when it has no ``cycle``);
+    ``replayed`` a row for every cycle (the replay's unbounded log). Each recorded row
+    is compared with the replayed row of its cycle, as far as the replay went.
+    """
+    n_rec = len(recorded.get("t_clock", ()))
+    n_rep = len(replayed.get("t_clock", ()))
+    at = np.asarray(recorded["cycle"], np.int64) if "cycle" in recorded else np.arange(n_rec)
+    sel = np.nonzero(at < n_rep)[0]
+    n = int(sel.size)
     if n == 0:
         return {"rows_compared": 0, "rows_identical": 0, "first_row_divergence": None}
+    cyc = at[sel]
     bad_rows = np.zeros(n, bool)
     first = None
     for name, b in replayed.items():
         if name in ROW_FIELDS_SKIPPED or name not in recorded:
             continue
-        a = np.asarray(recorded[name][:n], float)
-        c = np.asarray(b[:n], float)
+        a = np.asarray(recorded[name], float)[sel]
+        c = np.asarray(b, float)[cyc]
         if a.shape != c.shape:
             continue
         same = (a == c) | (np.isnan(a) & np.isnan(c)) | (np.abs(a - c) <= tolerance)
@@ -173,6 +184,6 @@ def compare_rows(recorded: dict, replayed: dict, tolerance: float = 0.0) -> dict
             continue
         bad_rows |= ~same
         k = int(np.argmin(same))
-        if first is None or k < first["cycle"]:
-            first = {"cycle": k, "field": name, "recorded": a[k].tolist(), "replayed": c[k].tolist()}
+        if first is None or int(cyc[k]) < first["cycle"]:
+            first = {"cycle": int(cyc[k]), "field": name, "recorded": a[k].tolist(), "replayed": c[k].tolist()}
     return {"rows_compared": n, "rows_identical": int(n - bad_rows.sum()), "first_row_divergence": first}

@@ -17,7 +17,7 @@ from pathlib import Path
 from auv.config import load_scenario, load_vehicle
 from autopilot.logs.cycle_log import load_cycles
 from autopilot.logs.recorder import CONFIG_NAME, SUMMARY_NAME, TLOG_NAME
-from autopilot.logs.tlog import decode_record, packet_header, read_tlog
+from autopilot.logs.tlog import decode_record, packet_header, read_tlog_all, whole_xz_path
 from autopilot.pipeline import ControlPipeline
 from autopilot.replay.compare import Command, _is_command_packet
 
@@ -25,10 +25,14 @@ __all__ = ["is_run_dir"]
 
 
 def is_run_dir(path: str | Path) -> Path | None:
-    """The run directory ``path`` is (or whose tlog it is), or None for a foreign log."""
+    """The run directory ``path`` is (or whose tlog it is), or None for a foreign log.
+
+    A finished long run keeps its tlog as ``mavlink.tlog.xz`` only (:mod:`autopilot.logs.tlog`).
+    """
     p = Path(path)
     d = p if p.is_dir() else p.parent
-    return d if (d / CONFIG_NAME).is_file() and (d / TLOG_NAME).is_file() else None
+    has_tlog = (d / TLOG_NAME).is_file() or whole_xz_path(d / TLOG_NAME).is_file()
+    return d if (d / CONFIG_NAME).is_file() and has_tlog else None
 
 
 def _known_fields(cls, d: dict) -> dict:
@@ -98,7 +102,7 @@ def _load_recording(rd: Path) -> _Recording:
     rcfg = RunnerConfig(**_known_fields(RunnerConfig, config["runner"]))
     offset_us = int(recording.get("tlog_epoch_offset_us", 0))
     ours = (rcfg.system_id, rcfg.component_id)
-    records, tstats = read_tlog(rd / TLOG_NAME)
+    records, tstats = read_tlog_all(rd / TLOG_NAME)  # every segment (a long run), else the one file
     rec = _Recording(rd, config, (rd / SUMMARY_NAME).is_file(), sc, veh, rcfg, offset_us, [], [], {}, tstats)
     for r in records:
         stamp = (r.t_us - offset_us) * 1000

@@ -14,8 +14,9 @@ run over a :class:`~autopilot.replay.link.ReplayLink` on a simulated clock:
 * realtime runs — every inbound message is delivered at the loop-clock time the
   live loop stamped it with (the tlog holds it to the µs, as the live clock was
   quantised to µs), and the cycles run at their recorded times
-  (:class:`ReplayScheduler`, from the per-cycle log's ``t_clock_ns`` and
-  ``deadline_ns``) instead of on a fresh deadline grid. The shutdown's one clock
+  (:class:`ReplayScheduler`, from the per-cycle log's ``all_t_clock_ns`` and
+  ``all_deadline_ns``: every cycle has them, also when only every k-th has a row)
+  instead of on a fresh deadline grid. The shutdown's one clock
   reading is put at the recorded time of its commands. Wall-clock safety timeouts
   (vehicle heartbeat) are replayed on the loop clock: equal to the µs, not to the ns.
 
@@ -25,7 +26,9 @@ recorded one, payload byte for payload byte (so float32 bits); with
 ``--tolerance X`` numeric fields may differ by up to ``X`` in their wire units
 (and the per-cycle fields by ``X`` in their SI units).
 The per-cycle rows (float64: thrust, wrench, errors …) are compared too when the
-recording has them. A recording cut short by a kill is compared as far as it
+recording has them: every row it logged (by default every cycle of the first 30 s,
+then one in 50 at 100 Hz: :class:`autopilot.logs.cycle_log.LogRate`), at its cycle.
+A recording cut short by a kill is compared as far as it
 goes (``truncated`` in the result).
 
 **A foreign tlog** (someone else's vehicle, e.g. ArduSub or ArduCopter). The
@@ -100,8 +103,8 @@ def replay_run(run_dir: str | Path, tolerance: float = 0.0, speed: float | None 
     writer = _out_writer(out, offset_us)
     pacer = Pacer(speed) if speed else None
     t0 = inbound[0][0] if inbound else 0
-    if not rcfg.lockstep and len(rec_cycles.get("t_clock_ns", ())):
-        t0 = min(t0, int(rec_cycles["t_clock_ns"][0])) if inbound else int(rec_cycles["t_clock_ns"][0])
+    if not rcfg.lockstep and len(rec_cycles.get("all_t_clock_ns", ())):
+        t0 = min(t0, int(rec_cycles["all_t_clock_ns"][0])) if inbound else int(rec_cycles["all_t_clock_ns"][0])
     replayed: list[Command] = []
 
     def on_send(s: SentMessage) -> None:
@@ -137,17 +140,18 @@ def replay_run(run_dir: str | Path, tolerance: float = 0.0, speed: float | None 
     if rcfg.lockstep:
         stop_when = lambda: link.exhausted  # noqa: E731
     else:
-        need = ("t_clock_ns", "deadline_ns", "overrun")
-        if not all(k in rec_cycles for k in need) or len(rec_cycles["t_clock_ns"]) == 0:
+        need = ("all_t_clock_ns", "all_deadline_ns", "all_overrun")
+        if not all(k in rec_cycles for k in need) or len(rec_cycles["all_t_clock_ns"]) == 0:
             raise ValueError(f"{rd}: a realtime run needs its per-cycle log with {', '.join(need)} to replay")
-        t_cyc = rec_cycles["t_clock_ns"]
+        t_cyc = rec_cycles["all_t_clock_ns"]
         last_in = inbound[-1][0] if inbound else 0
         keep = len(t_cyc) if complete else int(np.searchsorted(t_cyc, last_in, side="right"))
         truncated = keep < len(t_cyc)
 
         def make_scheduler(clock, period_ns, stats):
             s = ReplayScheduler(clock, period_ns, stats, t_clock_ns=t_cyc[:keep],
-                                deadline_ns=rec_cycles["deadline_ns"][:keep], overrun=rec_cycles["overrun"][:keep],
+                                deadline_ns=rec_cycles["all_deadline_ns"][:keep],
+                                overrun=rec_cycles["all_overrun"][:keep],
                                 link=link, end_ns=lambda: shutdown_ns() if complete else None)
             sched_box.append(s)
             return s
@@ -179,7 +183,8 @@ def replay_run(run_dir: str | Path, tolerance: float = 0.0, speed: float | None 
     sim_s = _sim_span(runner)
     result = {
         "source": "run", "path": str(rd), "mode": "lockstep" if rcfg.lockstep else "realtime",
-        "cycles": runner.log.n, "recorded_cycles": len(rec_cycles.get("t_clock", ())),
+        "cycles": runner.log.n, "recorded_cycles": len(rec_cycles.get("all_t_clock_ns", ())),
+        "recorded_rows": len(rec_cycles.get("t_clock", ())),
         **cmp, **rows, "tolerance": tolerance, "complete": complete,
         "truncated": (not complete) or truncated, "undecodable": rec.undecodable,
         "tlog": rec.tlog_stats.as_dict(), "bad_timestamps": rec.bad_timestamps,
