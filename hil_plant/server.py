@@ -76,7 +76,7 @@ from hil_plant.physics.build import Plant, build_plant
 from hil_plant.link.can_bus import CanEscInput, CanSetupError
 from hil_plant.physics.dynamics import rk4_step
 from hil_plant.physics.sensors import measure
-from hil_plant.truth_log import TruthLog
+from hil_plant.truth_log import TruthLog, parse_rows_hz
 from hil_plant.firmware import personalities
 from hil_plant.link.vehicle_link import EscInput, VehicleLink
 
@@ -119,6 +119,9 @@ class PlantConfig:
     signing_key: str | None = None
     signing_allow_unsigned: bool = False
     can: str | None = None  # CAN channel: the thrusters follow RawCommands on it (hil_plant.link.can_bus)
+    # truth log rows after its first 30 s (hil_plant.truth_log): "default" (2 a second), "full" or rows a second;
+    # `autopilot demo --log-rate` sets it through HIL_TRUTH_LOG_RATE until hil-plant has an option for it
+    truth_log_rate: str = field(default_factory=lambda: os.environ.get("HIL_TRUTH_LOG_RATE", "default"))
 
     def __post_init__(self) -> None:
         if self.mode not in ("lockstep", "realtime"):
@@ -128,6 +131,10 @@ class PlantConfig:
         for name in ("latency_s", "esc_timeout_s", "resend_s", "peer_timeout_s"):
             if not getattr(self, name) >= 0.0:
                 raise ConfigError(f"{name} must be >= 0 (got {getattr(self, name)})")
+        try:
+            parse_rows_hz(self.truth_log_rate)
+        except ValueError as exc:
+            raise ConfigError(str(exc)) from None
 
 
 # ------------------------------------------------------------------ server
@@ -164,7 +171,8 @@ class PlantServer:
         self.truth = TruthLog(len(self.channels), {
             "scenario": sc.name, "scenario_source": sc.source, "vehicle": p.veh.name, "mode": cfg.mode,
             "rate_hz": 1.0 / p.dt, "seed": sc.seed, "thrusters": [t.name for t in p.veh.thrusters],
-            "channels": list(self.channels), "plant_substeps": sc.plant_substeps, "substep_hz": cfg.substep_hz})
+            "channels": list(self.channels), "plant_substeps": sc.plant_substeps, "substep_hz": cfg.substep_hz},
+            run_dir=cfg.run_dir, rate_hz=1.0 / p.dt, rows_hz=parse_rows_hz(cfg.truth_log_rate), dt_s=p.dt)
         self.counters = {"frames": 0, "resends": 0, "stale_commands": 0, "overruns": 0, "thrust_stops": 0}
         self._stop = False
         self._ppid = os.getppid()
@@ -195,7 +203,7 @@ class PlantServer:
             if c.run_dir:
                 self.truth.meta["counters"] = {**self.counters, **self.link.counters}
                 path = self.truth.save(Path(c.run_dir) / "truth.npz")
-                self.log(f"truth log: {path} ({self.truth.n} rows)")
+                self.log(f"truth log: {path} ({self.truth.n} frames, {self.truth.rows_kept} rows)")
             self.link.close()
 
     # ---------------------------------------------------------------- shared
@@ -249,7 +257,7 @@ class PlantServer:
 
     def _take(self, cmds) -> None:
         for _, _, rx in cmds:
-            self.truth.cmd_rx_ns.append(rx)
+            self.truth.command_received(rx)
 
     # ---------------------------------------------------------------- lockstep
 
