@@ -47,6 +47,13 @@ def _common(p: argparse.ArgumentParser) -> None:
                    help="run under SCHED_FIFO priority N (1-99; needs CAP_SYS_NICE; the demo's plant inherits it)")
 
 
+def _log_rate(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--log-rate", default=None, metavar="full|HZ",
+                   help="rows of the per-cycle log (and, demo, of the plant's truth log) after the first 30 s: "
+                        "'full' for every cycle, or rows per second (default 2; autopilot.logs.cycle_log.LogRate). "
+                        "The tlog always holds every message, so replay rebuilds every row")
+
+
 def _delay_compensation(p: argparse.ArgumentParser) -> None:
     p.add_argument("--delay-compensation", type=float, default=None, metavar="S",
                    help="predict the state over S seconds of command delay (overrides the scenario's "
@@ -79,6 +86,7 @@ def parser() -> argparse.ArgumentParser:
     run.add_argument("--log-dir", "--run-dir", dest="log_dir", default=None,
                      help="run directory (default runs/<UTC timestamp>-<scenario>-<controller>-run/; "
                           "layout in autopilot.logs)")
+    _log_rate(run)
     run.add_argument("--quiet", action="store_true", help="no console messages")
     from autopilot.routes.options import add_output_argument, add_run_arguments
     add_run_arguments(run)
@@ -88,6 +96,7 @@ def parser() -> argparse.ArgumentParser:
     _delay_compensation(demo)
     demo.add_argument("--realtime", action="store_true", help="wall-clock pacing (default: lockstep)")
     demo.add_argument("--run-dir", default=None, help="default runs/<UTC timestamp>-<scenario>-<controller>/")
+    _log_rate(demo)
     add_output_argument(demo)  # the plant runs the route's personality (lockstep unless --realtime)
     demo.add_argument("--can", default=None, metavar="CHANNEL",
                       help="with --output can: the CAN bus to use (default: a loopback hub started for the demo)")
@@ -122,6 +131,13 @@ def _check(ap: argparse.ArgumentParser, args) -> None:
         ap.error("--duration must be > 0")
     if args.rt_priority is not None and not 1 <= args.rt_priority <= 99:
         ap.error("--rt-priority must be between 1 and 99")
+    lr = getattr(args, "log_rate", None)
+    if lr is not None:
+        from autopilot.logs.cycle_log import LogRate
+        try:
+            LogRate.parse(lr)
+        except ValueError as exc:
+            ap.error(f"--log-rate: {exc}")
     dc = getattr(args, "delay_compensation", None)
     if dc is not None and not 0.0 <= dc <= 2.0:
         ap.error("--delay-compensation must be between 0 and 2 s")
@@ -172,7 +188,7 @@ def _demo(ap, args) -> int:
     opts = DemoOptions(scenario=args.scenario, controller=args.controller, vehicle=args.vehicle,
                        duration_s=args.duration or 120.0, realtime=args.realtime, rate_hz=args.rate,
                        run_dir=args.run_dir, output=args.output, can=args.can,
-                       delay_compensation_s=args.delay_compensation)
+                       delay_compensation_s=args.delay_compensation, log_rate=args.log_rate)
     prog = _Progress(f"{Path(args.scenario).stem}/{args.controller}", True)
     demo = Demo(opts, console=_stderr, progress=prog)
     _install_signals(demo.request_stop)

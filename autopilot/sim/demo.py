@@ -15,6 +15,16 @@ by :class:`autopilot.logs.recorder.RunRecorder` (layout in :mod:`autopilot.logs`
 the plant's command line) with ``scenario.toml`` and ``vehicle.toml``,
 ``summary.json`` (the summary printed by ``--json``), and the plant's
 ``truth.npz`` (:mod:`hil_plant.truth_log`) and ``plant.log`` (its stderr).
+``log_rate`` (``--log-rate``) says which cycles get a row in the autopilot's cycle
+log and frames in the plant's truth log (:class:`autopilot.logs.cycle_log.LogRate`:
+every one of the first 30 s, then 2 a second by default; ``full``: every one).
+
+Summary: from the whole per-cycle log and truth log (:func:`autopilot.report.summarize`)
+when both hold every cycle (a run shorter than the head of the logs and the
+autopilot's ring); otherwise from the recorder's running statistics of every cycle
+(:class:`autopilot.logs.cycle_stats.CycleStats`) and the truth log's per-frame
+position errors, with the same definitions (:func:`_long_run_summary`; on a run
+where both are possible they agree bit for bit, ``tests/test_log_size.py``).
 With ``--output can`` also ``can.blf`` (every CAN frame in and out) and, when the
 demo starts its own loopback hub (no ``--can``), ``can_hub.log``; the JSON then has
 ``can: {frames_tx, frames_rx, esc_status_rx, errors, …, plant: {…}}``.
@@ -33,6 +43,8 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Callable
 
+import numpy as np
+
 from auv.config import load_scenario, load_vehicle
 from autopilot.io.mavlink_link import MavlinkLink
 from autopilot.logs.recorder import RunRecorder, run_config
@@ -41,6 +53,7 @@ from autopilot.loop.runner import Runner
 from autopilot.loop.settings import RunnerConfig
 from autopilot.loop.thrust import initial_thrust_of
 from autopilot.pipeline import ControlPipeline
+from autopilot.metrics import time_to_converge, ultimate_bound
 from autopilot.report import DIVERGE_POS_ERR_M, summarize
 from autopilot.routes.registry import demo_plan
 
@@ -68,6 +81,7 @@ class DemoOptions:
     delay_compensation_s: float | None = None  # overrides the scenario's [controller] delay_compensation_s
     frame_timeout_s: float = 2.0
     terminate_timeout_s: float = 3.0
+    log_rate: object = None  # cycle and truth log rows after the head: None/"default", "full", rows a second, a LogRate
 
 
 def default_run_dir(scenario: str, controller: str, root: str | Path = "runs") -> Path:
@@ -104,7 +118,7 @@ class Demo:
         o.realtime = o.realtime or plan.realtime
         rate = float(o.rate_hz or sc.rate_hz)
         run_dir = Path(o.run_dir) if o.run_dir else default_run_dir(o.scenario, o.controller)
-        recorder = RunRecorder(run_dir, lockstep=not o.realtime, clock=StampingClock())
+        recorder = RunRecorder(run_dir, lockstep=not o.realtime, clock=StampingClock(), log_rate=o.log_rate)
         self.recorder = recorder
         pipe_args = {"controller": o.controller, "dt": 1.0 / rate, "actuators": "thrusters", "thrust_scale": 1.0,
                      "lag_compensation": True, "anti_windup": "compensate",
@@ -142,6 +156,7 @@ class Demo:
             self.runner.request_stop()
         env = dict(os.environ)
         env["PYTHONPATH"] = os.pathsep.join(p for p in (str(PROJECT_ROOT), env.get("PYTHONPATH")) if p)
+        env["HIL_TRUTH_LOG_RATE"] = recorder.log_rate.plant_text()  # the plant's truth log (hil_plant.server)
         wall0 = time.perf_counter()
         try:
             with open(run_dir / "plant.log", "w") as plant_log:
@@ -214,11 +229,14 @@ class Demo:
             raise DemoError(f"the plant wrote no truth log (exit status {plant_rc}; see {run_dir / 'plant.log'})")
         truth, truth_meta = load_truth(truth_path)
         rs = r.summary()
-        s = summarize(r.log.arrays(), truth, scenario=sc.name, controller=self.opts.controller, rate_hz=rate,
-                      duration_s=self.opts.duration_s, wall_s=wall,
-                      weights_within_bounds=r.pipeline.law.weights_within_bounds(), loop=rs["loop"],
-                      messages_in=rs["messages_in"], messages_out=rs["messages_out"],
-                      diverged_at_s=r.diverged_at_s, run_dir=str(run_dir))
+        kw = dict(scenario=sc.name, controller=self.opts.controller, rate_hz=rate, duration_s=self.opts.duration_s,
+                  wall_s=wall, weights_within_bounds=r.pipeline.law.weights_within_bounds(), loop=rs["loop"],
+                  messages_in=rs["messages_in"], messages_out=rs["messages_out"], diverged_at_s=r.diverged_at_s,
+                  run_dir=str(run_dir))
+        if r.log.complete and truth_meta.get("complete", True):
+            s = summarize(r.log.arrays(), truth, **kw)  # every cycle and frame at hand
+        else:
+            s = _long_run_summary(self.recorder.stats.figures(), truth, truth_meta, **kw)
         s["mode"] = "realtime" if self.opts.realtime else "lockstep"
         s["plant_returncode"] = plant_rc
         s["counters"] = rs["counters"]
@@ -228,6 +246,40 @@ class Demo:
                                               if k.startswith(("can_", "esc_"))}}
         self.recorder.finish(meta, s)
         return s
+
+
+def _long_run_summary(fig: dict, truth: dict, truth_meta: dict, **kw) -> dict:
+    """The demo's summary from running statistics (:meth:`autopilot.logs.cycle_stats.CycleStats.figures`) and the
+    truth log's per-frame times and position errors, with :func:`autopilot.report.summarize`'s definitions.
+
+    ``summarize`` gives the keys that do not depend on the logs; the figures are then filled in: UB, RMSE,
+    max |T|, max |τ| and the saturated fraction over every cycle in which the law ran; the true position error
+    (its UB, time to converge, divergence) over every frame up to the last such cycle; max |thrust| over
+    every frame (the truth log's ``meta``).
+    """
+    empty = {"stepped": np.zeros(0), "e_norms": np.zeros((0, 3)), "t_ref": np.zeros(0), "wrench": np.zeros((0, 5)),
+             "saturated_any": np.zeros(0)}
+    rate_hz, diverged = kw["rate_hz"], kw["diverged_at_s"]
+    s = summarize(empty, None, **kw)
+    for k in ("ub", "rmse", "max_abs_T_N", "max_abs_tau_Nm"):
+        s[k] = fig[k]
+    if fig["cycles_stepped"]:
+        s["thruster_saturation_fraction"] = fig["thruster_saturation_fraction"]
+        keep = truth["all_t"] <= fig["t_last_stepped_s"] + 0.5 / rate_hz
+        t_s, pe = truth["all_t"][keep], truth["all_pos_err_m"][keep]
+        bad = np.nonzero(~(pe < DIVERGE_POS_ERR_M))[0]
+        if bad.size and diverged is None:
+            diverged = float(t_s[bad[0]])
+    else:
+        t_s, pe = np.zeros(0), np.zeros(0)
+    ttc = time_to_converge(t_s, pe) if pe.size else None
+    s["max_pos_err_last_half_m"] = float(ultimate_bound(pe)) if pe.size else None
+    s["diverged_at_s"] = diverged
+    s["converged"] = bool(diverged is None and ttc is not None)
+    s["time_to_converge_s"] = ttc
+    if truth_meta.get("max_abs_thrust_N") is not None and truth_meta.get("frames", 0):
+        s["max_abs_thrust_N"] = [float(v) for v in truth_meta["max_abs_thrust_N"]]
+    return s
 
 
 def _signal_group(pid: int, sig: int) -> None:
