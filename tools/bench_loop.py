@@ -53,7 +53,8 @@ def _wire_latency_us(truth: dict) -> np.ndarray:
 
 
 def _run(tmp: Path, name: str, **opts) -> tuple[dict, Demo]:
-    d = Demo(DemoOptions(run_dir=str(tmp / name), **opts))
+    # every cycle's row and every frame's truth row, whatever the duration (the statistics below need them)
+    d = Demo(DemoOptions(run_dir=str(tmp / name), log_rate="full", **opts))
     return d.run(), d
 
 

@@ -14,7 +14,10 @@ PNGs into ``RUN_DIR/plots`` (or ``--out``):
 The vehicle's path is the plant's true state when the directory has the HIL
 plant's ``truth.npz`` (and then f1, f2 are the Table 2 disturbance at the true
 state, as in the offline simulator's figures), otherwise the position the law was
-given. Works on a run whose autopilot was killed (the ``cycles.npy`` journal).
+given. Works on a run whose autopilot was killed (the ``cycles.npy`` journal and its
+segments) and on a long run logged at the default rate (every cycle of the first 30 s,
+then 2 rows a second: the curves are drawn through the logged rows; ``--log-rate
+full`` logs every cycle, and ``autopilot replay RUN --out DIR`` rebuilds every row).
 """
 from __future__ import annotations
 
@@ -52,12 +55,12 @@ def _vehicle(run_dir: Path, cfg: dict):
 
 
 def _truth(run_dir: Path):
-    p = run_dir / "truth.npz"
-    if not p.is_file():
-        return None
-    from hil_plant.truth_log import load_truth
+    """The plant's truth log (``truth.npz``, or the journals of a plant that was killed), or None."""
+    from hil_plant.truth_log import ROWS_NAME, load_truth
 
-    return load_truth(p)[0]
+    if not ((run_dir / "truth.npz").is_file() or (run_dir / ROWS_NAME).is_file()):
+        return None
+    return load_truth(run_dir)[0]
 
 
 def _disturbance(run_dir: Path, cfg: dict, truth: dict):
