@@ -49,7 +49,7 @@ def _common(p: argparse.ArgumentParser) -> None:
 
 def _log_rate(p: argparse.ArgumentParser) -> None:
     p.add_argument("--log-rate", default=None, metavar="full|HZ",
-                   help="rows of the per-cycle log (and, demo, of the plant's truth log) after the first 30 s: "
+                   help="rows of the per-cycle log (and, demo, of the plant's truth log) after the first 20 s: "
                         "'full' for every cycle, or rows per second (default 2; autopilot.logs.cycle_log.LogRate). "
                         "The tlog always holds every message, so replay rebuilds every row")
 

@@ -119,7 +119,7 @@ class PlantConfig:
     signing_key: str | None = None
     signing_allow_unsigned: bool = False
     can: str | None = None  # CAN channel: the thrusters follow RawCommands on it (hil_plant.link.can_bus)
-    # truth log rows after its first 30 s (hil_plant.truth_log): "default" (2 a second), "full" or rows a second;
+    # truth log rows after its first 20 s (hil_plant.truth_log): "default" (2 a second), "full" or rows a second;
     # `autopilot demo --log-rate` sets it through HIL_TRUTH_LOG_RATE until hil-plant has an option for it
     truth_log_rate: str = field(default_factory=lambda: os.environ.get("HIL_TRUTH_LOG_RATE", "default"))
 

@@ -20,7 +20,7 @@ all_t      (N,)      every frame: its plant time (s); stored only if it is not `
 all_pos_err_m (N,)   every frame: true position error ‖η1 − η_d‖ (m), as ``autopilot.report`` computes it
 ========== ========= ==========================================================
 
-Which frames get a row: every frame of the first ``head_s`` (30 s) of plant time,
+Which frames get a row: every frame of the first ``head_s`` (20 s) of plant time,
 then one frame in ``round(rate / rows_hz)`` (2 rows a second by default; ``full``:
 every frame), as the autopilot's cycle log does (:mod:`autopilot.logs.cycle_log`),
 so that a long run takes constant memory and a small file. Every frame has its time
@@ -29,11 +29,12 @@ time to converge) cover every frame; ``meta`` holds the largest |thrust| of each
 thruster over every frame (``max_abs_thrust_N``), the frame and row counts and the
 log rate.
 
-While the plant runs, the rows go to ``truth_rows.npy`` and the per-frame columns to
-``truth_frames.npy`` (append-only journals, flushed every :data:`FLUSH_ROWS` frames:
-each a valid ``.npy`` at every instant, so a plant killed with SIGKILL leaves a truth
-log that :func:`load_truth` reads, up to its last flush); ``truth.npz`` replaces
-them when the plant stops. A truth log of version 1 (every frame a row, no
+While the plant runs, the rows go to ``truth_rows.npy`` and every frame's position
+error to ``truth_frames.npy`` (append-only journals, flushed every :data:`FLUSH_ROWS`
+frames: each a valid ``.npy`` at every instant), with ``meta`` and the frame period in
+``truth_meta.json``, so a plant killed with SIGKILL leaves a truth log that
+:func:`load_truth` reads, up to its last flush; ``truth.npz`` replaces them when the
+plant stops. A truth log of version 1 (every frame a row, no
 ``frame``/``all_*``) loads with those added.
 """
 from __future__ import annotations
@@ -56,8 +57,9 @@ _READS = ("hil_truth/1", "hil_truth/2")
 NPZ_NAME = "truth.npz"
 ROWS_NAME = "truth_rows.npy"
 FRAMES_NAME = "truth_frames.npy"
+META_NAME = "truth_meta.json"
 FLUSH_ROWS = 100
-HEAD_S = 30.0
+HEAD_S = 20.0
 DEFAULT_ROWS_HZ = 2.0
 _BUF_ROWS = 256  # rows held in memory between flushes (at most FLUSH_ROWS + 1 are ever pending)
 
@@ -137,7 +139,7 @@ class TruthLog:
         self.row_dtype = np.dtype([("frame", "<i8"), ("t", "<f8"), ("x", "<f8", (13,)), ("eta_d", "<f8", (3,)),
                                    ("thrust_N", "<f8", (n_thrusters,)), ("command", "<f8", (n_thrusters,)),
                                    ("armed", "u1"), ("sent_ns", "<i8")])
-        self.frame_dtype = np.dtype([("t", "<f8"), ("pos_err_m", "<f8")])
+        self.frame_dtype = np.dtype([("pos_err_m", "<f8")])  # frame k is at k·dt_s
         self._buf = np.zeros(_BUF_ROWS, self.row_dtype)
         self._pe = np.zeros(_BUF_ROWS, self.frame_dtype)
         self.n = 0  #: frames so far
@@ -157,6 +159,7 @@ class TruthLog:
             self.dir.mkdir(parents=True, exist_ok=True)
             self._rows = _Journal(self.dir / ROWS_NAME, self.row_dtype)
             self._frames = _Journal(self.dir / FRAMES_NAME, self.frame_dtype)
+            (self.dir / META_NAME).write_text(json.dumps(self._meta()))
 
     def append(self, t: float, x: np.ndarray, eta_d: np.ndarray, thrust_N: np.ndarray, sent_ns: int) -> int:
         """Start the row of frame time ``t``; the command and arming are filled in by :meth:`set_command`."""
@@ -169,7 +172,7 @@ class TruthLog:
         b["thrust_N"][k], b["sent_ns"][k], b["command"][k], b["armed"][k] = thrust_N, sent_ns, 0.0, 0
         d0, d1, d2 = float(x[0]) - float(eta_d[0]), float(x[1]) - float(eta_d[1]), float(x[2]) - float(eta_d[2])
         # as np.linalg.norm(x[:, 0:3] - eta_d, axis=1) computes it (autopilot.report): squares summed in order
-        self._pe["t"][k], self._pe["pos_err_m"][k] = t, math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+        self._pe["pos_err_m"][k] = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
         np.maximum(self.max_abs_thrust_N, np.abs(thrust_N), out=self.max_abs_thrust_N)
         self.n += 1
         return i
@@ -236,13 +239,12 @@ class TruthLog:
             for name in self.row_dtype.names:
                 put(name, rows[name].astype(bool) if name == "armed" else rows[name])
             put("cmd_rx_ns", np.array(self.cmd_rx_ns, dtype=np.int64))
-            if not np.array_equal(frames["t"], np.arange(frames.shape[0]) * self.dt_s):  # else rebuilt on load
-                put("all_t", frames["t"])
-            put("all_pos_err_m", frames["pos_err_m"])
+            put("all_pos_err_m", frames["pos_err_m"])  # all_t is k·dt_s (meta): rebuilt on load
         del rows, frames
         os.replace(tmp, path)
         self._rows.path.unlink(missing_ok=True)
         self._frames.path.unlink(missing_ok=True)
+        (self.dir / META_NAME).unlink(missing_ok=True)
         return path
 
 
@@ -268,11 +270,16 @@ def load_truth(path: str | Path) -> tuple[dict[str, np.ndarray], dict]:
             p = p / NPZ_NAME
         elif (p / ROWS_NAME).is_file():
             rows, frames = _read_journal(p / ROWS_NAME), _read_journal(p / FRAMES_NAME)
+            meta = json.loads((p / META_NAME).read_text()) if (p / META_NAME).is_file() else {}
             arrays = {name: rows[name].copy() for name in rows.dtype.names}
             arrays["armed"] = arrays["armed"].astype(bool)
-            arrays["all_t"], arrays["all_pos_err_m"] = frames["t"].copy(), frames["pos_err_m"].copy()
+            n = frames.shape[0]
+            arrays["all_pos_err_m"] = frames["pos_err_m"].copy()
+            arrays["all_t"] = np.arange(n) * float(meta.get("dt_s", math.nan))
             arrays["cmd_rx_ns"] = np.zeros(0, np.int64)
-            return arrays, {"journal": True}
+            keep = ("dt_s", "rate_hz", "scenario", "vehicle", "mode", "log_rate")
+            return arrays, {**{k: meta[k] for k in keep if k in meta}, "journal": True, "frames": n,
+                            "rows": int(rows.shape[0]), "complete": rows.shape[0] == n}
         else:
             raise FileNotFoundError(f"{path}: no {NPZ_NAME} or {ROWS_NAME}")
     with np.load(p, allow_pickle=False) as z:

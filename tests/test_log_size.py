@@ -1,7 +1,7 @@
 """Long runs must not grow on disk: the default log's size, full-rate logging on request, segments, replay.
 
 Before (issue 12): every cycle's row (945 B with eight thrusters) and a plain tlog, 7.2 MB a minute of
-bluerov-helix at 100 Hz. Now (autopilot.logs): every row of the first 30 s, then 2 a second, every
+bluerov-helix at 100 Hz. Now (autopilot.logs): every row of the first 20 s, then 2 a second, every
 cycle's times, the tlog in xz-compressed segments; target: the run directory under 1 MB a minute.
 The oracles: the replay of the recording (every command and logged row bit for bit), pymavlink's
 reader, and :func:`autopilot.report.summarize` over the complete logs of the same run.
@@ -101,11 +101,10 @@ def test_full_rate_run_replays_bit_for_bit(full_run):
 
 
 def test_default_log_bytes_per_cycle_below_the_target(tmp_path, monkeypatch):
-    """bluerov-helix at 100 Hz (the issue's case), lockstep, default log rate: two runs past the 30 s head; the
+    """bluerov-helix at 100 Hz (the issue's case), lockstep, default log rate: two runs past the 20 s head; the
     difference of their run directories over the difference of their cycles is what a minute more costs.
 
-    Measured: 146 B a cycle (0.88 MB a minute: tlog 0.73, the plant's truth log 0.08, the cycle log 0.07);
-    before, 1085 B a cycle. Bound: the target, 1 MB a minute (167 B a cycle). Segments of 512 kB (the default
+    Measured: 144 B a cycle (0.87 MB a minute, most of it the compressed tlog); before, 1085 B a cycle. Bound: the target, 1 MB a minute (167 B a cycle). Segments of 512 kB (the default
     is 2 MiB; smaller segments compress slightly worse, so this errs on the large side).
     """
     sizes, cycles = [], []
@@ -115,7 +114,7 @@ def test_default_log_bytes_per_cycle_below_the_target(tmp_path, monkeypatch):
         assert s["diverged_at_s"] is None
         cyc, _ = load_cycles(d)
         n = cyc["all_t_clock_ns"].shape[0]
-        assert cyc["t_clock"].shape == (3000 + math.ceil((n - 3000) / 50),)  # the head, then one in 50
+        assert cyc["t_clock"].shape == (2000 + math.ceil((n - 2000) / 50),)  # the head, then one in 50
         sizes.append(_dir_bytes(d))
         cycles.append(n)
     per_cycle = (sizes[1] - sizes[0]) / (cycles[1] - cycles[0])
@@ -184,10 +183,10 @@ def test_killed_long_run_with_segments_opens_and_replays(tmp_path):
     assert any(re.match(r"cycles\.\d{6}\.npy", n) for n in names) and "cycles.npy" in names
     cyc, meta = load_cycles(run_dir)
     n = cyc["all_t_clock_ns"].shape[0]
-    assert meta["journal"] and n >= 4000 and 3000 < cyc["t_clock"].shape[0] < 3000 + (n - 3000) / 40
+    assert meta["journal"] and n >= 4000 and 2000 < cyc["t_clock"].shape[0] < 2000 + (n - 2000) / 40
     assert cyc["cycle"][-1] < n
     recs, st = rd.tlog()
     assert len(recs) > 4 * n and st.resyncs == 0
     r = replay_run(run_dir).result
     assert r["truncated"] and r["first_divergence"] is None and r["identical"] == r["compared"] >= 4000
-    assert r["first_row_divergence"] is None and r["rows_identical"] == r["rows_compared"] >= 3000
+    assert r["first_row_divergence"] is None and r["rows_identical"] == r["rows_compared"] >= 2000

@@ -146,13 +146,18 @@ def test_truth_log_keeps_constant_python_memory(tmp_path):
     finally:
         tracemalloc.stop()
     assert grown < 256 << 10, f"{grown} bytes"
+    t.flush()  # as if the plant were killed now: the journals read as a truth log
+    j, jmeta = load_truth(tmp_path)
+    assert jmeta["journal"] and jmeta["frames"] == 23_999 and not jmeta["complete"]
+    np.testing.assert_array_equal(j["all_t"], np.arange(23_999) * 0.01)
+    np.testing.assert_array_equal(j["all_pos_err_m"], 0.001 * np.arange(23_999))
     t.save()
     a, meta = load_truth(tmp_path / "truth.npz")
     assert a["all_t"].shape == (24_000,) and meta["frames"] == 24_000 and meta["cmd_rx_total"] == 24_000
     np.testing.assert_array_equal(a["all_t"], np.arange(24_000) * 0.01)
     np.testing.assert_array_equal(a["all_pos_err_m"], 0.001 * np.arange(24_000))
-    assert a["t"].shape == (3000 + math.ceil(21_000 / 50),)  # 30 s head, then one in 50
-    assert a["cmd_rx_ns"].shape == (3000,)  # the arrivals during the head
+    assert a["t"].shape == (2000 + math.ceil(22_000 / 50),)  # 20 s head, then one in 50
+    assert a["cmd_rx_ns"].shape == (2000,)  # the arrivals during the head
 
 
 def test_event_log_keeps_the_first_and_the_newest():

@@ -15,7 +15,7 @@ The vehicle's path is the plant's true state when the directory has the HIL
 plant's ``truth.npz`` (and then f1, f2 are the Table 2 disturbance at the true
 state, as in the offline simulator's figures), otherwise the position the law was
 given. Works on a run whose autopilot was killed (the ``cycles.npy`` journal and its
-segments) and on a long run logged at the default rate (every cycle of the first 30 s,
+segments) and on a long run logged at the default rate (every cycle of the first 20 s,
 then 2 rows a second: the curves are drawn through the logged rows; ``--log-rate
 full`` logs every cycle, and ``autopilot replay RUN --out DIR`` rebuilds every row).
 """

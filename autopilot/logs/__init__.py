@@ -31,7 +31,7 @@ most the last second, and what is left opens with :func:`~autopilot.logs.run_dir
 (which drop a cut last record), and ``autopilot replay`` replays it as far as it goes.
 
 Long runs: constant memory and a small directory (:class:`~autopilot.logs.recorder.RunRecorder`).
-The cycle log keeps a row for every cycle of the first 30 s and then 2 a second
+The cycle log keeps a row for every cycle of the first 20 s and then 2 a second
 (``--log-rate full`` or ``--log-rate HZ`` for more; :class:`~autopilot.logs.cycle_log.LogRate`),
 and every cycle's times; the tlog keeps every message, so ``autopilot replay`` re-runs the loop
 on every input and compares every command and every logged row bit for bit, and with ``--out``

@@ -37,7 +37,7 @@ Files, each loaded by numpy in one call:
     a valid ``.npy`` holding every record up to the last flush. A writer killed
     between the two steps leaves records beyond the header's count;
     :func:`load_cycles` recovers them (whole records only). A journal that
-    reaches :data:`autopilot.logs.segments.SEGMENT_BYTES` is sealed as
+    reaches :data:`autopilot.logs.segments.JOURNAL_SEGMENT_BYTES` is sealed as
     ``cycles.000001.npy`` (…) and compressed to ``cycles.000001.npy.xz`` in the
     background (:mod:`autopilot.logs.segments`); :func:`load_cycles` reads the
     segments and the live journal in order. Removed once ``autopilot.npz`` exists.
@@ -79,7 +79,7 @@ NPZ_NAME = "autopilot.npz"
 JOURNAL_NAME = "cycles.npy"
 TIMES_NAME = "cycle_times.npy"
 
-HEAD_S = 30.0
+HEAD_S = 20.0
 """Seconds of loop time from the start of a run logged at every cycle whatever the log rate."""
 DEFAULT_ROWS_HZ = 2.0
 """Rows per second after the head, by default (one in 50 cycles at 100 Hz): with the tlog (about 0.73 MB a

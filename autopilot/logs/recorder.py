@@ -62,6 +62,7 @@ from autopilot.logs.cycle_log import (
 )
 from autopilot.logs.cycle_stats import CycleStats
 from autopilot.logs.segments import (
+    JOURNAL_SEGMENT_BYTES,
     SEGMENT_BYTES,
     XZ_FILTERS,
     Compressor,
@@ -160,8 +161,9 @@ class RunRecorder:
     flush_rows : also flush after this many new cycles (lockstep runs faster than real time).
     log_rate : which cycles get a row in the cycle log (:class:`~autopilot.logs.cycle_log.LogRate`, or its
         text: ``"full"``, ``"default"``, rows per second); None = the default.
-    segment_bytes : a live file (tlog, journal) is sealed and compressed once it holds this much (None: this
-        module's ``SEGMENT_BYTES``, read when the recorder is made).
+    segment_bytes : the live tlog is sealed and compressed once it holds this much (None: this module's
+        ``SEGMENT_BYTES``, read when the recorder is made); the journals at this or ``JOURNAL_SEGMENT_BYTES``,
+        whichever is smaller.
     ring_rows : rows of the cycle log kept in memory.
 
     Attributes
@@ -183,6 +185,7 @@ class RunRecorder:
         self._flush_ns = round(flush_interval_s * 1e9)
         self._flush_rows = flush_rows
         self._segment_bytes = int(SEGMENT_BYTES if segment_bytes is None else segment_bytes)
+        self._journal_bytes = min(self._segment_bytes, JOURNAL_SEGMENT_BYTES)
         self._ring_rows = int(ring_rows)
         self._last_flush = self._flush_clock.now_ns()
         self._log = None
@@ -281,7 +284,7 @@ class RunRecorder:
         self._journal.append(rows if keep.all() else rows[keep])
         if not self.finished:
             for j in (self._times, self._journal):
-                if j.file_bytes >= self._segment_bytes:
+                if j.file_bytes >= self._journal_bytes:
                     self._compressor.submit(j.seal())
 
     # ------------------------------------------------------------ end
@@ -314,7 +317,7 @@ class RunRecorder:
                 if tmp is not None:
                     tmp.unlink(missing_ok=True)
             self._journal = self._times = None
-        if self.tlog.segments:
+        if self.tlog.segments and not whole_xz_path(self.tlog.path).is_file():  # once (finish is idempotent)
             self._merge_tlog()
         self._compressor.close()
         if summary is not None:

@@ -11,7 +11,11 @@ compresses each sealed segment to ``NAME.xz`` (written beside it, then renamed:
 never half-written) and only then removes the plain segment. So at every instant
 each record is in exactly one of: a ``.xz`` segment, a plain segment (sealed, not
 yet compressed, or both while the rename happens: the ``.xz`` wins), or the live
-file.
+file. The compression itself runs in a short-lived child process (``python -c``, at
+the lowest CPU priority, started from the background thread): the encoder's few MB
+are returned to the system when it exits, instead of staying in a thread's malloc
+arena of the autopilot (measured: a 2.5 MB step of the autopilot's resident memory
+at the first segment of the tlog otherwise).
 
 Order: segments by number, then the live file (:func:`segment_paths`).
 ``xz -dc mavlink.000001.tlog.xz`` (or Python's :mod:`lzma`) reads a segment.
@@ -28,14 +32,19 @@ import lzma
 import os
 import queue
 import re
+import subprocess
+import sys
 import threading
 from pathlib import Path
 
-__all__ = ["SEGMENT_BYTES", "XZ_FILTERS", "segment_name", "segment_paths", "read_segment", "Compressor",
+__all__ = ["SEGMENT_BYTES", "JOURNAL_SEGMENT_BYTES", "XZ_FILTERS", "segment_name", "segment_paths", "read_segment", "Compressor",
            "remove_segments"]
 
 SEGMENT_BYTES = 2 << 20
-"""A live file is sealed once it holds at least this many bytes (2 MiB: about a minute of the tlog at 100 Hz)."""
+"""A live tlog is sealed once it holds at least this many bytes (2 MiB: about a minute at 100 Hz)."""
+JOURNAL_SEGMENT_BYTES = 256 << 10
+"""A live cycle journal is sealed at this size (256 KiB: a few minutes of decimated rows or of every cycle's times;
+so that little of a long run sits uncompressed)."""
 
 XZ_FILTERS = [{"id": lzma.FILTER_LZMA2, "preset": 6, "dict_size": 1 << 18, "mf": lzma.MF_HC4}]
 """The xz settings of every compressed segment (see the module docstring)."""
@@ -88,20 +97,46 @@ def remove_segments(live: Path) -> None:
             p.unlink(missing_ok=True)
 
 
-def compress_file(path: Path) -> Path:
-    """``path`` → ``path.xz`` (via a temporary file and a rename), then remove ``path``; the new path."""
-    out = path.with_name(path.name + ".xz")
-    tmp = path.with_name(path.name + ".xz.tmp")
+def _compress_here(path: str) -> None:
+    """The compression (see :func:`compress_file`), in this process."""
+    tmp, out = path + ".xz.tmp", path + ".xz"
     comp = lzma.LZMACompressor(format=lzma.FORMAT_XZ, filters=XZ_FILTERS)
     with open(path, "rb") as src, open(tmp, "wb") as dst:
-        while chunk := src.read(1 << 20):
+        while chunk := src.read(1 << 16):
             dst.write(comp.compress(chunk))
         dst.write(comp.flush())
         dst.flush()
         os.fsync(dst.fileno())
     os.replace(tmp, out)
-    path.unlink()
-    return out
+    os.unlink(path)
+
+
+_ROOT = str(Path(__file__).resolve().parents[2])
+_CHILD = ("import os, sys\n"
+          "try:\n    os.nice(19)\nexcept OSError:\n    pass\n"
+          f"sys.path.insert(0, {_ROOT!r})\n"
+          "from autopilot.logs.segments import _compress_here\n"
+          "_compress_here(sys.argv[1])\n")
+
+
+def compress_file(path: Path, in_process: bool = False) -> Path:
+    """``path`` → ``path.xz`` (via a temporary file and a rename), then remove ``path``; the new path.
+
+    In a child process (see the module docstring) unless ``in_process`` or the child cannot be started.
+    """
+    path = Path(path)
+    if not in_process:
+        try:
+            r = subprocess.run([sys.executable, "-c", _CHILD, str(path)], stdin=subprocess.DEVNULL,
+                               stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, timeout=600)
+        except (OSError, subprocess.SubprocessError):
+            r = None
+        if r is not None:
+            if r.returncode != 0:
+                raise OSError(f"compressing {path.name}: {r.stderr.decode(errors='replace').strip()[-300:]}")
+            return path.with_name(path.name + ".xz")
+    _compress_here(str(path))
+    return path.with_name(path.name + ".xz")
 
 
 class Compressor:
@@ -124,7 +159,7 @@ class Compressor:
         self._q.put(Path(path))
 
     def _work(self) -> None:
-        try:  # Linux: a thread's nice value is its own (the loop thread keeps its priority)
+        try:  # Linux: a thread's nice value is its own (the loop thread keeps its priority); the child inherits it
             os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), 19)
         except (OSError, AttributeError):
             pass

@@ -26,7 +26,7 @@ recorded one, payload byte for payload byte (so float32 bits); with
 ``--tolerance X`` numeric fields may differ by up to ``X`` in their wire units
 (and the per-cycle fields by ``X`` in their SI units).
 The per-cycle rows (float64: thrust, wrench, errors …) are compared too when the
-recording has them: every row it logged (by default every cycle of the first 30 s,
+recording has them: every row it logged (by default every cycle of the first 20 s,
 then one in 50 at 100 Hz: :class:`autopilot.logs.cycle_log.LogRate`), at its cycle.
 A recording cut short by a kill is compared as far as it
 goes (``truncated`` in the result).

@@ -17,7 +17,7 @@ the plant's command line) with ``scenario.toml`` and ``vehicle.toml``,
 ``truth.npz`` (:mod:`hil_plant.truth_log`) and ``plant.log`` (its stderr).
 ``log_rate`` (``--log-rate``) says which cycles get a row in the autopilot's cycle
 log and frames in the plant's truth log (:class:`autopilot.logs.cycle_log.LogRate`:
-every one of the first 30 s, then 2 a second by default; ``full``: every one).
+every one of the first 20 s, then 2 a second by default; ``full``: every one).
 
 Summary: from the whole per-cycle log and truth log (:func:`autopilot.report.summarize`)
 when both hold every cycle (a run shorter than the head of the logs and the
@@ -218,16 +218,15 @@ class Demo:
         return p.returncode
 
     def _finish(self, run_dir: Path, sc, rate: float, wall: float, plant_rc: int | None) -> dict:
-        from hil_plant.truth_log import load_truth
+        from hil_plant.truth_log import ROWS_NAME, load_truth
 
         r = self.runner
         meta = {"scenario": sc.name, "controller": self.opts.controller, "rate_hz": rate,
                 "runner": r.summary(), "plant_returncode": plant_rc}
-        truth_path = run_dir / "truth.npz"
-        if not truth_path.exists():
+        if not ((run_dir / "truth.npz").exists() or (run_dir / ROWS_NAME).exists()):
             self.recorder.finish(meta, None)
             raise DemoError(f"the plant wrote no truth log (exit status {plant_rc}; see {run_dir / 'plant.log'})")
-        truth, truth_meta = load_truth(truth_path)
+        truth, truth_meta = load_truth(run_dir)  # truth.npz, or the journals of a plant that was killed
         rs = r.summary()
         kw = dict(scenario=sc.name, controller=self.opts.controller, rate_hz=rate, duration_s=self.opts.duration_s,
                   wall_s=wall, weights_within_bounds=r.pipeline.law.weights_within_bounds(), loop=rs["loop"],
@@ -279,6 +278,8 @@ def _long_run_summary(fig: dict, truth: dict, truth_meta: dict, **kw) -> dict:
     s["time_to_converge_s"] = ttc
     if truth_meta.get("max_abs_thrust_N") is not None and truth_meta.get("frames", 0):
         s["max_abs_thrust_N"] = [float(v) for v in truth_meta["max_abs_thrust_N"]]
+    elif truth["thrust_N"].shape[0]:  # a killed plant's journals: over the rows it logged
+        s["max_abs_thrust_N"] = [float(v) for v in np.abs(truth["thrust_N"]).max(axis=0)]
     return s
 
 
