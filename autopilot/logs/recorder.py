@@ -283,8 +283,12 @@ class RunRecorder:
         keep = self.log_rate.keep(rows["cycle"], self._rate_hz)
         self._journal.append(rows if keep.all() else rows[keep])
         if not self.finished:
-            for j in (self._times, self._journal):
-                if j.file_bytes >= self._journal_bytes:
+            # the rows of the head stay in one live cycles.npy (a short or killed run: one numpy call reads them
+            # all) unless they outgrow a tlog segment; after the head, journals are sealed at the journal size
+            in_head = int(rows["cycle"][-1]) < self.log_rate.head_cycles(self._rate_hz)
+            for j, limit in ((self._times, self._journal_bytes),
+                             (self._journal, self._segment_bytes if in_head else self._journal_bytes)):
+                if j.file_bytes >= limit:
                     self._compressor.submit(j.seal())
 
     # ------------------------------------------------------------ end

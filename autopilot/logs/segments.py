@@ -44,7 +44,7 @@ SEGMENT_BYTES = 2 << 20
 """A live tlog is sealed once it holds at least this many bytes (2 MiB: about a minute at 100 Hz)."""
 JOURNAL_SEGMENT_BYTES = 256 << 10
 """A live cycle journal is sealed at this size (256 KiB: a few minutes of decimated rows or of every cycle's times;
-so that little of a long run sits uncompressed)."""
+so that little of a long run sits uncompressed); the rows of the head of the log at :data:`SEGMENT_BYTES`."""
 
 XZ_FILTERS = [{"id": lzma.FILTER_LZMA2, "preset": 6, "dict_size": 1 << 18, "mf": lzma.MF_HC4}]
 """The xz settings of every compressed segment (see the module docstring)."""
