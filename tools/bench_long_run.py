@@ -4,8 +4,8 @@ Starts ``python -m autopilot demo`` (the autopilot in that process, the HIL plan
 the resident memory of both (``VmRSS`` in ``/proc/PID/status``) and the run directory's size every
 ``--every`` seconds of wall time, and reports
 
-* memory: RSS at the end of the first minute of flight and at the end, and the growth rate after the
-  first minute (least-squares slope, MB per hour of flight), for the autopilot and the plant;
+* memory: RSS (MiB) at the end of the first minute of flight and at the end, and the growth rate after
+  the first minute (least-squares slope, MiB per hour of flight), for the autopilot and the plant;
 * run directory: bytes at the end, and its growth rate after the first minute (least-squares slope
   of the size while the run goes, MB per minute of flight) and overall (final size / flight time).
 
@@ -146,9 +146,9 @@ def run(args) -> dict:
         "scenario": args.scenario, "controller": args.controller, "mode": "realtime" if args.realtime else "lockstep",
         "duration_s": flight_s, "log_rate": args.log_rate or "default", "samples": len(samples),
         "wall_s": round(samples[-1][0], 1) if samples else None, "run_dir": str(run_dir), "exit_status": p.returncode,
-        "autopilot_rss_mb": {"at_1_min": at_minute(2), "end": last(2), "growth_mb_per_h": mb_per_h(2),
+        "autopilot_rss_mib": {"at_1_min": at_minute(2), "end": last(2), "growth_mib_per_h": mb_per_h(2),
                              "peak": peak(2)},
-        "plant_rss_mb": {"at_1_min": at_minute(3), "end": last(3), "growth_mb_per_h": mb_per_h(3), "peak": peak(3)},
+        "plant_rss_mib": {"at_1_min": at_minute(3), "end": last(3), "growth_mib_per_h": mb_per_h(3), "peak": peak(3)},
         "timeline": [(round(w, 1), round(f, 1), a, b, d) for w, f, a, b, d in samples] if args.timeline else None,
         "run_dir_mb": {"final": final_bytes / 1e6, "growth_mb_per_min": None if k_dir is None else k_dir * 60.0,
                        "overall_mb_per_min": final_bytes / 1e6 / (flight_s / 60.0)},
@@ -177,14 +177,14 @@ def main(argv=None) -> int:
     if args.json:
         print(json.dumps(r))
         return 0
-    a, b, d = r["autopilot_rss_mb"], r["plant_rss_mb"], r["run_dir_mb"]
+    a, b, d = r["autopilot_rss_mib"], r["plant_rss_mib"], r["run_dir_mb"]
     print(f"{r['scenario']}/{r['controller']} {r['mode']} {r['duration_s']:.0f} s of flight, log rate {r['log_rate']}, "
           f"wall {r['wall_s']} s, {r['samples']} samples, exit {r['exit_status']}")
-    print("| | RSS at 1 min (MB) | RSS at the end of flight (MB) | peak (MB) | growth after 1 min (MB/h) |")
+    print("| | RSS at 1 min (MiB) | RSS at the end of flight (MiB) | peak (MiB) | growth after 1 min (MiB/h) |")
     print("|---|---|---|---|---|")
     for name, m in (("autopilot", a), ("plant", b)):
         print(f"| {name} | {_fmt(m['at_1_min'], '.1f')} | {_fmt(m['end'], '.1f')} | {_fmt(m['peak'], '.1f')} | "
-              f"{_fmt(m['growth_mb_per_h'])} |")
+              f"{_fmt(m['growth_mib_per_h'])} |")
     print(f"run directory: {d['final']:.2f} MB at the end; growth after 1 min {_fmt(d['growth_mb_per_min'], '.3f')} "
           f"MB/min while running; {d['overall_mb_per_min']:.3f} MB per minute of flight overall")
     for name, size in r["files"]:

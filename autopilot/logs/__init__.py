@@ -37,9 +37,14 @@ and every cycle's times; the tlog keeps every message, so ``autopilot replay`` r
 on every input and compares every command and every logged row bit for bit, and with ``--out``
 writes every row. In memory: the newest 4096 rows (:class:`~autopilot.logs.cycle_log.CycleLog`),
 the run's tracking figures as running statistics (:mod:`~autopilot.logs.cycle_stats`), the first
-and newest announcements (:mod:`~autopilot.logs.events`). Each stream is sealed into segments of
-2 MiB, compressed with xz in a background thread (:mod:`~autopilot.logs.segments`). Measured
-(``tools/bench_long_run.py``, bluerov-helix at 100 Hz): under 1 MB a minute, most of it the tlog.
+and newest announcements (:mod:`~autopilot.logs.events`). Each stream is sealed into segments
+(2 MiB of tlog, 256 KiB of journal), compressed with xz by a background thread's child process
+(:mod:`~autopilot.logs.segments`); a run shorter than one tlog segment (about a minute at 100 Hz)
+keeps its plain ``mavlink.tlog``. Measured (``tools/bench_long_run.py --realtime --duration 1200``,
+bluerov-helix at 100 Hz, against the HIL plant): the autopilot's resident memory 127.20 MiB after the
+first minute and 127.21 MiB at the end of 20 minutes (0.03 MiB/h), the plant's flat at 64.02 MiB;
+the run directory 19.2 MB (0.96 MB a minute; 0.93 MB a minute while running), of which the tlog
+0.74 MB a minute. Before: 135 → 249 MB, 67 → 104 MB and 7.2 MB a minute.
 
 Modules: :mod:`~autopilot.logs.tlog` (tlog framing, writer, robust reader),
 :mod:`~autopilot.logs.cycle_log` (schema, in-memory log, journal, reader, log rate),

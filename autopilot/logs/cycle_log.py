@@ -66,7 +66,7 @@ from typing import Callable
 
 import numpy as np
 
-from autopilot.logs.segments import read_segment, segment_name, segment_paths
+from autopilot.logs.segments import next_segment_number, read_segment, segment_name, segment_paths
 
 __all__ = ["SCHEMA", "SCHEMA_NAME", "SCHEMA_VERSION", "FIELDS", "ESC_FIELDS", "TIMES_FIELDS", "CycleLog",
            "CycleJournal", "LogRate", "load_cycles", "schema_json", "write_npz", "NPZ_NAME", "JOURNAL_NAME",
@@ -82,8 +82,9 @@ TIMES_NAME = "cycle_times.npy"
 HEAD_S = 20.0
 """Seconds of loop time from the start of a run logged at every cycle whatever the log rate."""
 DEFAULT_ROWS_HZ = 2.0
-"""Rows per second after the head, by default (one in 50 cycles at 100 Hz): with the tlog (about 0.73 MB a
-minute of bluerov-helix at 100 Hz, compressed) the run directory stays under 1 MB a minute."""
+"""Rows per second after the head, by default (one in 50 cycles at 100 Hz): with the tlog (0.74 MB a minute of
+bluerov-helix at 100 Hz, compressed) the run directory stays under 1 MB a minute (measured 0.96 over 20 minutes
+of realtime flight, ``tools/bench_long_run.py``)."""
 RING_ROWS = 4096
 """Rows a recorded run keeps in memory (41 s at 100 Hz; 3.6 MB with 6 thrusters)."""
 
@@ -468,7 +469,7 @@ class CycleJournal:
         """Rename the file to its next segment (``cycles.000001.npy``, …) and go on in a new, empty one."""
         os.close(self._fd)
         self.segments += 1
-        sealed = segment_name(self.path, self.segments)
+        sealed = segment_name(self.path, next_segment_number(self.path))
         os.replace(self.path, sealed)
         self._open()
         return sealed

@@ -38,7 +38,6 @@ sealed into a segment every couple of MiB and compressed in the background
 from __future__ import annotations
 
 import json
-import lzma
 import os
 import sys
 import threading
@@ -64,10 +63,12 @@ from autopilot.logs.cycle_stats import CycleStats
 from autopilot.logs.segments import (
     JOURNAL_SEGMENT_BYTES,
     SEGMENT_BYTES,
-    XZ_FILTERS,
     Compressor,
+    compress_file,
+    next_segment_number,
     read_segment,
     remove_segments,
+    segment_name,
     segment_paths,
 )
 from autopilot.logs.tlog import TlogWriter, whole_xz_path
@@ -342,23 +343,23 @@ class RunRecorder:
         return tmp, tmp
 
     def _merge_tlog(self) -> None:
-        """``mavlink.tlog.xz``: the compressed segments one after the other (concatenated xz streams are one xz
-        file) and the live file compressed; written beside and renamed, then the parts are removed."""
+        """``mavlink.tlog.xz``: the live file sealed as the last segment, every segment compressed (as in the run:
+        :func:`~autopilot.logs.segments.compress_file`), the segments one after the other (concatenated xz streams
+        are one xz file); written beside and renamed, then the parts are removed."""
         live = self.tlog.path
+        if live.is_file() and live.stat().st_size:
+            os.replace(live, segment_name(live, next_segment_number(live)))
+        for p in segment_paths(live):
+            if p.suffix != ".xz" and p != live:
+                compress_file(p)
         whole = whole_xz_path(live)
         tmp = whole.with_name(whole.name + ".tmp")
         with open(tmp, "wb") as out:
             for p in segment_paths(live):
-                if p.suffix == ".xz":
+                if p != live:
                     with open(p, "rb") as f:
                         while chunk := f.read(1 << 20):
                             out.write(chunk)
-                else:  # the live file (or a segment the compressor could not do): one more xz stream
-                    comp = lzma.LZMACompressor(format=lzma.FORMAT_XZ, filters=XZ_FILTERS)
-                    with open(p, "rb") as f:
-                        while chunk := f.read(1 << 20):
-                            out.write(comp.compress(chunk))
-                    out.write(comp.flush())
             out.flush()
             os.fsync(out.fileno())
         os.replace(tmp, whole)

@@ -37,8 +37,8 @@ import sys
 import threading
 from pathlib import Path
 
-__all__ = ["SEGMENT_BYTES", "JOURNAL_SEGMENT_BYTES", "XZ_FILTERS", "segment_name", "segment_paths", "read_segment", "Compressor",
-           "remove_segments"]
+__all__ = ["SEGMENT_BYTES", "JOURNAL_SEGMENT_BYTES", "XZ_FILTERS", "segment_name", "segment_paths", "read_segment",
+           "next_segment_number", "compress_file", "Compressor", "remove_segments"]
 
 SEGMENT_BYTES = 2 << 20
 """A live tlog is sealed once it holds at least this many bytes (2 MiB: about a minute at 100 Hz)."""

@@ -46,7 +46,7 @@ from pathlib import Path
 from typing import Iterator, NamedTuple
 
 from auv.wire.mavlink import mavlink2, new_codec
-from autopilot.logs.segments import read_segment, segment_name, segment_paths
+from autopilot.logs.segments import next_segment_number, read_segment, segment_name, segment_paths
 
 __all__ = ["TlogRecord", "TlogStats", "TlogWriter", "read_tlog", "read_tlog_all", "tlog_files", "iter_records",
            "decode_record", "MAX_TS_JUMP_US", "PacketHeader", "packet_header", "whole_xz_path"]
@@ -317,7 +317,7 @@ class TlogWriter:
         self.flush()
         os.close(self._fd)
         self.segments += 1
-        sealed = segment_name(self.path, self.segments)
+        sealed = segment_name(self.path, next_segment_number(self.path))
         os.replace(self.path, sealed)
         self._fd = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC | os.O_APPEND, 0o644)
         self.file_bytes = 0
