@@ -65,7 +65,7 @@ _BUF_ROWS = 256  # rows held in memory between flushes (at most FLUSH_ROWS + 1 a
 
 
 def parse_rows_hz(text: str | float | None) -> float | None:
-    """``"full"`` → None (every frame); ``"default"`` / None → :data:`DEFAULT_ROWS_HZ`; else rows per second (> 0)."""
+    """``"full"`` → None (every frame); ``"default"`` / None → :data:`DEFAULT_ROWS_HZ`; else rows a second (> 0)."""
     if text is None or text == "default":
         return DEFAULT_ROWS_HZ
     if isinstance(text, str) and text.strip().lower() == "full":
@@ -88,7 +88,8 @@ class _Journal:
     def _header(self, rows: int) -> bytes:
         text = repr({"descr": np.lib.format.dtype_to_descr(self.dtype), "fortran_order": False, "shape": (rows,)})
         size = getattr(self, "_hlen", None) or 64 * ((10 + len(text) + 1 + 63) // 64 + 1)
-        return b"\x93NUMPY\x01\x00" + (size - 10).to_bytes(2, "little") + (text.ljust(size - 11) + "\n").encode("latin1")
+        body = (text.ljust(size - 11) + "\n").encode("latin1")
+        return b"\x93NUMPY\x01\x00" + (size - 10).to_bytes(2, "little") + body
 
     def append(self, a: np.ndarray) -> None:
         if self._fd is None or a.shape[0] == 0:

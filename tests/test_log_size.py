@@ -104,8 +104,9 @@ def test_default_log_bytes_per_cycle_below_the_target(tmp_path, monkeypatch):
     """bluerov-helix at 100 Hz (the issue's case), lockstep, default log rate: two runs past the 20 s head; the
     difference of their run directories over the difference of their cycles is what a minute more costs.
 
-    Measured: 144 B a cycle (0.87 MB a minute, most of it the compressed tlog); before, 1085 B a cycle. Bound: the target, 1 MB a minute (167 B a cycle). Segments of 512 kB (the default
-    is 2 MiB; smaller segments compress slightly worse, so this errs on the large side).
+    Measured: 144 B a cycle (0.87 MB a minute, most of it the compressed tlog); before, 1085 B a cycle (a
+    10-minute run's directory over its cycles). Bound: the target, 1 MB a minute (167 B a cycle). Segments of
+    512 kB (the default is 2 MiB; smaller segments compress slightly worse, so this errs on the large side).
     """
     sizes, cycles = [], []
     for dur in (33.0, 48.0):
