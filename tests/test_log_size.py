@@ -32,7 +32,8 @@ from hil_plant.truth_log import load_truth
 ROOT = Path(__file__).resolve().parents[1]
 ENV = dict(os.environ, PYTHONPATH=str(ROOT))
 FIGURES = ("ub", "rmse", "max_abs_T_N", "max_abs_tau_Nm", "thruster_saturation_fraction", "max_pos_err_last_half_m",
-           "time_to_converge_s", "converged", "diverged_at_s", "max_abs_thrust_N")
+           "time_to_converge_s", "converged", "diverged_at_s", "max_abs_thrust_N", "pos_err_rmse_m", "active_s",
+           "active_fraction", "failsafes", "law_cycles", "path")
 TARGET_BYTES_PER_CYCLE = 1e6 / 6000  # 1 MB a minute at 100 Hz
 
 
@@ -80,15 +81,19 @@ def test_full_rate_on_request_keeps_every_row_and_the_whole_tlog_compressed(full
 
 
 def test_long_run_summary_equals_the_summary_of_the_complete_logs(full_run):
-    """The running statistics (the ring wrapped) give the figures summarize() gives from every row and frame."""
+    """The summary of a run longer than the autopilot's ring (running statistics, every cycle's times, every
+    frame's error) is the summary summarize() gives from every row and frame of the same run: every key."""
     d, s = full_run
     cyc, _ = load_cycles(d)
     truth, meta = load_truth(d / "truth.npz")
     assert meta["complete"] and truth["t"].shape == (4500,)
     ref = summarize(cyc, truth, scenario="paper-helix", controller="mlnn", rate_hz=100.0, duration_s=45.0,
-                    wall_s=1.0, weights_within_bounds=True, loop=s["loop"], messages_in=0, messages_out=0)
-    for k in FIGURES:
-        assert s.get(k) == ref.get(k), k
+                    wall_s=s["wall_s"], weights_within_bounds=s["weights_within_bounds"], loop=s["loop"],
+                    messages_in=s["messages_in"], messages_out=s["messages_out"], run_dir=s["run_dir"],
+                    floor_m=s["path"]["floor_m"], plant_diverged=s["plant_diverged"])
+    assert set(FIGURES) <= set(ref)
+    for k, v in ref.items():
+        assert s[k] == v, k
     np.testing.assert_array_equal(truth["all_pos_err_m"],  # the plant's per-frame error, as report computes it
                                   np.linalg.norm(truth["x"][:, 0:3] - truth["eta_d"], axis=1))
 

@@ -69,7 +69,7 @@ import numpy as np
 from autopilot.logs.segments import next_segment_number, read_segment, segment_name, segment_paths
 
 __all__ = ["SCHEMA", "SCHEMA_NAME", "SCHEMA_VERSION", "FIELDS", "ESC_FIELDS", "TIMES_FIELDS", "CycleLog",
-           "CycleJournal", "LogRate", "load_cycles", "schema_json", "write_npz", "NPZ_NAME", "JOURNAL_NAME",
+           "CycleJournal", "LogRate", "load_cycles", "load_times", "schema_json", "write_npz", "NPZ_NAME", "JOURNAL_NAME",
            "TIMES_NAME", "HEAD_S", "DEFAULT_ROWS_HZ", "RING_ROWS", "dtype_of", "times_dtype"]
 
 SCHEMA_NAME = "autopilot_cycles"
@@ -576,6 +576,28 @@ def load_cycles(path: str | Path) -> tuple[dict[str, np.ndarray], dict]:
         if d is not None:
             arrays["all_" + f] = np.cumsum(d, dtype=np.int64)
     return _with_times(arrays, None), meta
+
+
+def load_times(path: str | Path) -> dict[str, np.ndarray]:
+    """Every cycle's :data:`TIMES_FIELDS` and its loop-clock time in s, of a run directory (``autopilot.npz``, or
+    the ``cycle_times.npy`` journal and its segments while the run is being finished or after a kill) or an
+    ``autopilot.npz``: ``{"t_clock_ns", "t_clock", "deadline_ns", "overrun", "mode", "stepped"}`` (``(N,)`` each).
+
+    ``t_clock`` is ``t_clock_ns / 1e9``: what the loop logged as ``t_clock`` (it divides the same integer). This
+    reads only the per-cycle times (19 bytes a cycle), not the rows, so that figures over every cycle
+    (:func:`autopilot.report.flight_figures`) can be had at the end of a long run.
+    """
+    p = Path(path)
+    times = None
+    if p.is_dir() and not (p / NPZ_NAME).is_file():
+        t, _ = _read_journal_files(p / TIMES_NAME)
+        if t is not None:
+            times = {f: t[f].copy() for f in TIMES_FIELDS}
+    if times is None:
+        arrays, _ = load_cycles(p)
+        times = {f: arrays["all_" + f] for f in TIMES_FIELDS}
+    times["t_clock"] = times["t_clock_ns"] / 1e9
+    return times
 
 
 def log_rate_of(path: str | Path) -> dict | None:

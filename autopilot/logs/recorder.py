@@ -201,6 +201,11 @@ class RunRecorder:
 
     # ------------------------------------------------------------ start
 
+    @property
+    def log(self):
+        """The runner's :class:`~autopilot.logs.cycle_log.CycleLog` (after :meth:`attach`; None before)."""
+        return self._log
+
     def runner_clocks(self) -> dict:
         """Keyword arguments for :class:`~autopilot.loop.runner.Runner`: ``clock`` (realtime) or ``watchdog``."""
         return {"watchdog": self.clock} if self.lockstep else {"clock": self.clock}

@@ -19,16 +19,21 @@ the plant's command line) with ``scenario.toml`` and ``vehicle.toml``,
 log and frames in the plant's truth log (:class:`autopilot.logs.cycle_log.LogRate`:
 every one of the first 20 s, then 2 a second by default; ``full``: every one).
 
-Summary: from the whole per-cycle log and truth log (:func:`autopilot.report.summarize`)
-when both hold every cycle (a run shorter than the head of the logs and the
-autopilot's ring); otherwise from the recorder's running statistics of every cycle
-(:class:`autopilot.logs.cycle_stats.CycleStats`) and the truth log's per-frame
-position errors, with the same definitions (:func:`_long_run_summary`; on a run
-where both are possible they agree bit for bit, ``tests/test_log_size.py``).
 With ``--output can`` also ``can.blf`` (every CAN frame in and out) and, when the
 demo starts its own loopback hub (no ``--can``), ``can_hub.log``; the JSON then has
 ``can: {frames_tx, frames_rx, esc_status_rx, errors, …, plant: {…}}``.
 ``autopilot replay RUN_DIR`` re-runs it.
+
+The summary (:func:`autopilot.report.summarize`) says how the run flew: the autopilot's UB and RMSE
+of ‖e1‖, ‖e2‖, ‖e3‖, time ACTIVE, FAILSAFEs, the saturated fraction, the true position error from
+the plant's truth log, and the verdict ``path`` (on the path, left it, diverged; also when the plant
+exits with its "state diverged" status, which the demo reads from the plant's exit status and log).
+It comes from the whole per-cycle log and truth log when both hold every cycle (a run shorter
+than the head of the logs and the autopilot's ring of rows); otherwise from the recorder's
+running statistics of every cycle (:class:`autopilot.logs.cycle_stats.CycleStats`), every
+cycle's times and the truth log's per-frame position errors, with the same definitions
+(:func:`_long_run_summary`; on a run where both apply they agree bit for bit,
+``tests/test_log_size.py``).
 """
 from __future__ import annotations
 
@@ -53,8 +58,9 @@ from autopilot.loop.runner import Runner
 from autopilot.loop.settings import RunnerConfig
 from autopilot.loop.thrust import initial_thrust_of
 from autopilot.pipeline import ControlPipeline
-from autopilot.metrics import time_to_converge, ultimate_bound
-from autopilot.report import DIVERGE_POS_ERR_M, summarize
+from autopilot.logs.cycle_log import load_times
+from autopilot.metrics import rmse
+from autopilot.report import DIVERGE_POS_ERR_M, flight_figures, law_floor_m, path_verdict, run_summary, summarize
 from autopilot.routes.registry import demo_plan
 
 __all__ = ["DemoOptions", "Demo", "DemoError", "default_run_dir"]
@@ -231,11 +237,12 @@ class Demo:
         kw = dict(scenario=sc.name, controller=self.opts.controller, rate_hz=rate, duration_s=self.opts.duration_s,
                   wall_s=wall, weights_within_bounds=r.pipeline.law.weights_within_bounds(), loop=rs["loop"],
                   messages_in=rs["messages_in"], messages_out=rs["messages_out"], diverged_at_s=r.diverged_at_s,
-                  run_dir=str(run_dir))
+                  run_dir=str(run_dir), floor_m=law_floor_m(r.pipeline.law),
+                  plant_diverged=_plant_divergence(plant_rc, run_dir / "plant.log"))
         if r.log.complete and truth_meta.get("complete", True):
             s = summarize(r.log.arrays(), truth, **kw)  # every cycle and frame at hand
         else:
-            s = _long_run_summary(self.recorder.stats.figures(), truth, truth_meta, **kw)
+            s = _long_run_summary(self.recorder.stats.figures(), load_times(run_dir), truth, truth_meta, **kw)
         s["mode"] = "realtime" if self.opts.realtime else "lockstep"
         s["plant_returncode"] = plant_rc
         s["counters"] = rs["counters"]
@@ -247,40 +254,69 @@ class Demo:
         return s
 
 
-def _long_run_summary(fig: dict, truth: dict, truth_meta: dict, **kw) -> dict:
-    """The demo's summary from running statistics (:meth:`autopilot.logs.cycle_stats.CycleStats.figures`) and the
-    truth log's per-frame times and position errors, with :func:`autopilot.report.summarize`'s definitions.
+def _long_run_summary(fig: dict, times: dict, truth: dict, truth_meta: dict, *, scenario: str, controller: str,
+                      rate_hz: float, duration_s: float, wall_s: float, weights_within_bounds: bool, loop: dict,
+                      messages_in: int, messages_out: int, diverged_at_s: float | None = None,
+                      run_dir: str | None = None, floor_m: float | None = None,
+                      plant_diverged: str | None = None) -> dict:
+    """:func:`autopilot.report.summarize`'s summary of a run whose logs do not hold every row: the same keys, the
+    same definitions, built from what covers every cycle and frame.
 
-    ``summarize`` gives the keys that do not depend on the logs; the figures are then filled in: UB, RMSE,
-    max |T|, max |τ| and the saturated fraction over every cycle in which the law ran; the true position error
-    (its UB, time to converge, divergence) over every frame up to the last such cycle; max |thrust| over
-    every frame (the truth log's ``meta``).
+    ``fig``: the recorder's running statistics (:meth:`autopilot.logs.cycle_stats.CycleStats.figures`): UB, RMSE,
+    max |T|, max |τ| and the saturated fraction over every cycle in which the law ran; ``times``: every cycle's
+    ``all_*`` (:func:`autopilot.logs.cycle_log.load_times`) for :func:`autopilot.report.flight_figures`;
+    ``truth``: every frame's time and true position error (``all_t``, ``all_pos_err_m``) and, in its ``meta``,
+    max |thrust| over every frame. Step for step as ``summarize`` (keep the two in step:
+    ``tests/test_log_size.py`` compares them on a run where both apply).
     """
-    empty = {"stepped": np.zeros(0), "e_norms": np.zeros((0, 3)), "t_ref": np.zeros(0), "wrench": np.zeros((0, 5)),
-             "saturated_any": np.zeros(0)}
-    rate_hz, diverged = kw["rate_hz"], kw["diverged_at_s"]
-    s = summarize(empty, None, **kw)
-    for k in ("ub", "rmse", "max_abs_T_N", "max_abs_tau_Nm"):
-        s[k] = fig[k]
+    t_all, pe_all = truth["all_t"], truth["all_pos_err_m"]
+    pe, t_truth = np.zeros(0), np.zeros(0)
     if fig["cycles_stepped"]:
-        s["thruster_saturation_fraction"] = fig["thruster_saturation_fraction"]
-        keep = truth["all_t"] <= fig["t_last_stepped_s"] + 0.5 / rate_hz
-        t_s, pe = truth["all_t"][keep], truth["all_pos_err_m"][keep]
+        keep = t_all <= fig["t_last_stepped_s"] + 0.5 / rate_hz
+        t_truth, pe = t_all[keep], pe_all[keep]
         bad = np.nonzero(~(pe < DIVERGE_POS_ERR_M))[0]
-        if bad.size and diverged is None:
-            diverged = float(t_s[bad[0]])
-    else:
-        t_s, pe = np.zeros(0), np.zeros(0)
-    ttc = time_to_converge(t_s, pe) if pe.size else None
-    s["max_pos_err_last_half_m"] = float(ultimate_bound(pe)) if pe.size else None
-    s["diverged_at_s"] = diverged
-    s["converged"] = bool(diverged is None and ttc is not None)
-    s["time_to_converge_s"] = ttc
+        if bad.size and diverged_at_s is None:
+            diverged_at_s = float(t_truth[bad[0]])
+    if plant_diverged is not None and diverged_at_s is None and t_all.size:
+        diverged_at_s = float(t_all[-1])
+    out = run_summary(scenario=scenario, controller=controller, rate_hz=rate_hz, duration_s=duration_s,
+                      wall_s=wall_s, weights_within_bounds=weights_within_bounds, actuators="thrusters",
+                      e_norms=np.zeros((0, 3)), wrench=np.zeros((0, 5)), t_s=t_truth, pos_err_m=pe,
+                      diverged_at_s=diverged_at_s)
+    for k in ("ub", "rmse", "max_abs_T_N", "max_abs_tau_Nm"):  # over every cycle the law ran
+        out[k] = fig[k]
+    if fig["cycles_stepped"]:
+        out["thruster_saturation_fraction"] = fig["thruster_saturation_fraction"]
     if truth_meta.get("max_abs_thrust_N") is not None and truth_meta.get("frames", 0):
-        s["max_abs_thrust_N"] = [float(v) for v in truth_meta["max_abs_thrust_N"]]
+        out["max_abs_thrust_N"] = [float(v) for v in truth_meta["max_abs_thrust_N"]]
     elif truth["thrust_N"].shape[0]:  # a killed plant's journals: over the rows it logged
-        s["max_abs_thrust_N"] = [float(v) for v in np.abs(truth["thrust_N"]).max(axis=0)]
-    return s
+        out["max_abs_thrust_N"] = [float(v) for v in np.abs(truth["thrust_N"]).max(axis=0)]
+    out["messages_in"] = int(messages_in)
+    out["messages_out"] = int(messages_out)
+    out["loop"] = {k: loop[k] for k in ("rate_hz", "overruns", "jitter_p50_us", "jitter_p99_us")}
+    out["run_dir"] = run_dir
+    out["pos_err_rmse_m"] = float(rmse(pe)) if pe.size else None
+    out.update(flight_figures(times, rate_hz))
+    true = out["max_pos_err_last_half_m"]
+    out["plant_diverged"] = plant_diverged
+    out["path"] = path_verdict(error_m=true if true is not None else out["ub"][0], true_error=true is not None,
+                               floor_m=floor_m, diverged_at_s=out["diverged_at_s"], plant_diverged=plant_diverged,
+                               law_cycles=out["law_cycles"])
+    return out
+
+
+def _plant_divergence(plant_rc: int | None, plant_log: Path) -> str | None:
+    """None, or (the plant exited with its "state diverged" status) the plant's own words from its log."""
+    from hil_plant.server import EXIT_DIVERGED
+
+    if plant_rc != EXIT_DIVERGED:
+        return None
+    try:
+        said = [ln.strip() for ln in plant_log.read_text(errors="replace").splitlines() if "diverged" in ln]
+    except OSError:
+        said = []
+    words = said[-1].removeprefix("hil-plant:").strip() if said else None
+    return f"hil-plant exited with status {plant_rc}" + (f': "{words}"' if words else "")
 
 
 def _signal_group(pid: int, sig: int) -> None:
