@@ -288,16 +288,20 @@ def _run(ap, args) -> int:
         live.stop_watchdog()
         link.close()
         recorder.close_streams()
-    from autopilot.report import format_run_table, law_floor_m, run_tracking
+    from autopilot.logs.cycle_log import load_times
+    from autopilot.report import format_run_table, law_floor_m, run_tracking, run_tracking_long
     s = runner.summary()
     s["output"] = {"route": live.route.name, "dry_run": args.dry_run, "thrust_scale": args.thrust_scale,
                    "suppressed_messages": getattr(live.route, "suppressed", 0),
                    "watchdog_fired": live.watchdog.fired if live.watchdog else 0}
     s["run_dir"] = str(recorder.dir)
     s["scenario"], s["controller"] = sc.name, args.controller
-    s.update(run_tracking(runner.log.records(), rate_hz=rate, floor_m=law_floor_m(pipe.law),
-                          diverged_at_s=runner.diverged_at_s,  # how it flew, from its own estimates
-                          not_judged="dry run: nothing commanded the thrusters" if args.dry_run else None))
+    judge = dict(rate_hz=rate, floor_m=law_floor_m(pipe.law), diverged_at_s=runner.diverged_at_s,
+                 not_judged="dry run: nothing commanded the thrusters" if args.dry_run else None)
+    if runner.log.complete:  # how it flew, from its own estimates
+        s.update(run_tracking(runner.log.records(), **judge))
+    else:  # a long run: every row went through the recorder's statistics, every cycle's times are on disk
+        s.update(run_tracking_long(recorder.stats.figures(), load_times(recorder.dir), **judge))
     recorder.finish({"scenario": sc.name, "controller": args.controller, "runner": s}, s)
     if args.json:
         print(json.dumps(s, default=str))

@@ -33,6 +33,7 @@ from autopilot.metrics import (CONVERGED_POS_ERR_M, designed_floor_m, mode_entri
                                time_to_converge, ultimate_bound)
 
 __all__ = ["run_summary", "summarize", "format_table", "format_run_table", "flight_figures", "run_tracking",
+           "run_tracking_long",
            "path_verdict", "path_line", "law_floor_m", "path_threshold_m", "exit_status", "DIVERGE_POS_ERR_M",
            "LEFT_PATH_MIN_M", "LEFT_PATH_FLOOR_FACTOR", "EXIT_DIVERGED", "EXIT_LEFT_PATH"]
 
@@ -234,6 +235,20 @@ def run_tracking(cycles, *, rate_hz: float, floor_m: float | None, diverged_at_s
     out["thruster_saturation_fraction"] = (_saturated_fraction(np.asarray(cycles["saturated_any"])[stepped] > 0.5)
                                            if en.shape[0] else None)
     out.update(flight_figures(cycles, rate_hz))
+    out["path"] = path_verdict(error_m=out["ub"][0], true_error=False, floor_m=floor_m, diverged_at_s=diverged_at_s,
+                               law_cycles=out["law_cycles"], not_judged=not_judged)
+    return out
+
+
+def run_tracking_long(figures: dict, times: dict, *, rate_hz: float, floor_m: float | None,
+                      diverged_at_s: float | None, not_judged: str | None = None) -> dict:
+    """:func:`run_tracking` of a run whose rows are no longer all in memory (a recorded run longer than the
+    cycle log's ring, :mod:`autopilot.logs.cycle_log`): the error figures from the recorder's running
+    statistics of every row (:meth:`autopilot.logs.cycle_stats.CycleStats.figures`, the same numbers), the
+    flight figures from every cycle's times (:func:`autopilot.logs.cycle_log.load_times`)."""
+    out = {"ub": figures["ub"], "rmse": figures["rmse"],
+           "thruster_saturation_fraction": figures["thruster_saturation_fraction"]}
+    out.update(flight_figures(times, rate_hz))
     out["path"] = path_verdict(error_m=out["ub"][0], true_error=False, floor_m=floor_m, diverged_at_s=diverged_at_s,
                                law_cycles=out["law_cycles"], not_judged=not_judged)
     return out

@@ -246,3 +246,33 @@ def test_run_that_leaves_the_path_exits_4_and_its_summary_matches_its_log(tmp_pa
     assert s["path"]["verdict"] == "left_path" and s["path"]["error"] == "estimated"
     assert s["path"]["error_m"] == s["ub"][0] and 2.0 < s["ub"][0] < 10.0
     assert "LEFT THE PATH: estimated ‖e1‖ (max over the last half)" in err
+
+
+def test_a_run_longer_than_the_in_memory_log_reports_every_cycle(tmp_path):
+    """50 s at 100 Hz: more cycles than the cycle log keeps in memory (4096); the figures come from the
+    recorder's statistics of every row and every cycle's times, and equal those of the full-rate log."""
+    port = _free_port()
+    ap = subprocess.Popen([sys.executable, "-m", "autopilot", "run", "--connect", f"udpin:127.0.0.1:{port}",
+                           "--lockstep", "--duration", "50", "--exit-on-peer-loss", "--json", "--log-rate", "full",
+                           "--log-dir", str(tmp_path / "ap")], env=ENV, cwd=ROOT, stdin=subprocess.DEVNULL,
+                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    plant = None
+    try:
+        assert "lockstep 100 Hz on udpin" in ap.stderr.readline()
+        plant = subprocess.Popen([sys.executable, "-m", "hil_plant", "--scenario", "paper-helix",
+                                  "--url", f"udpout:127.0.0.1:{port}", "--mode", "lockstep", "--duration", "50"],
+                                 env=ENV, cwd=ROOT, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                                 stderr=subprocess.DEVNULL)
+        out, err = ap.communicate(timeout=240)
+        assert plant.wait(timeout=30) == 0
+    finally:
+        for p in (ap, plant):
+            if p is not None and p.poll() is None:
+                p.kill()
+                p.wait()
+    assert ap.returncode == 0, err
+    s = json.loads(out)
+    f = _figures_from_npz(tmp_path / "ap" / "autopilot.npz")
+    assert f["cycles"] == s["cycles"] == 5000 > 4096
+    assert np.allclose(s["ub"], f["ub"], rtol=1e-12, atol=0) and np.allclose(s["rmse"], f["rmse"], rtol=1e-12, atol=0)
+    assert s["law_cycles"] == f["law_cycles"] and s["active_s"] == pytest.approx(f["active_s"], abs=1e-9)
