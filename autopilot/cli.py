@@ -66,6 +66,13 @@ def _delay_arg(text: str) -> float | None:
     return v
 
 
+def _log_rate(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--log-rate", default=None, metavar="full|HZ",
+                   help="rows of the per-cycle log (and, demo, of the plant's truth log) after the first 20 s: "
+                        "'full' for every cycle, or rows per second (default 2; autopilot.logs.cycle_log.LogRate). "
+                        "The tlog always holds every message, so replay rebuilds every row")
+
+
 def _delay_compensation(p: argparse.ArgumentParser) -> None:
     p.add_argument("--delay-compensation", type=_delay_arg, default=argparse.SUPPRESS, metavar="auto|S",
                    help="predict the state over the loop delay: 'auto' (the default of the built-in scenarios) "
@@ -104,6 +111,7 @@ def parser() -> argparse.ArgumentParser:
     run.add_argument("--log-dir", "--run-dir", dest="log_dir", default=None,
                      help="run directory (default runs/<UTC timestamp>-<scenario>-<controller>-run/; "
                           "layout in autopilot.logs)")
+    _log_rate(run)
     run.add_argument("--quiet", action="store_true", help="no console messages")
     run.add_argument("--allow-unstable-gains", action="store_true",
                      help="with --gain-schedule off: fly gains the stability analysis calls unstable at the "
@@ -116,6 +124,7 @@ def parser() -> argparse.ArgumentParser:
     _delay_compensation(demo)
     demo.add_argument("--realtime", action="store_true", help="wall-clock pacing (default: lockstep)")
     demo.add_argument("--run-dir", default=None, help="default runs/<UTC timestamp>-<scenario>-<controller>/")
+    _log_rate(demo)
     add_output_argument(demo)  # the plant runs the route's personality (lockstep unless --realtime)
     demo.add_argument("--can", default=None, metavar="CHANNEL",
                       help="with --output can: the CAN bus to use (default: a loopback hub started for the demo)")
@@ -150,6 +159,13 @@ def _check(ap: argparse.ArgumentParser, args) -> None:
         ap.error("--duration must be > 0")
     if args.rt_priority is not None and not 1 <= args.rt_priority <= 99:
         ap.error("--rt-priority must be between 1 and 99")
+    lr = getattr(args, "log_rate", None)
+    if lr is not None:
+        from autopilot.logs.cycle_log import LogRate
+        try:
+            LogRate.parse(lr)
+        except ValueError as exc:
+            ap.error(f"--log-rate: {exc}")
 
 
 def set_rt_priority(priority: int) -> bool:
@@ -198,7 +214,7 @@ def _demo(ap, args) -> int:
                        duration_s=args.duration or 120.0, realtime=args.realtime, rate_hz=args.rate,
                        run_dir=args.run_dir, output=args.output, can=args.can,
                        delay_compensation_s=getattr(args, "delay_compensation", "scenario"),
-                       gain_schedule=args.gain_schedule)
+                       gain_schedule=args.gain_schedule, log_rate=args.log_rate)
     prog = _Progress(f"{Path(args.scenario).stem}/{args.controller}", True)
     demo = Demo(opts, console=_stderr, progress=prog)
     _install_signals(demo.request_stop)
@@ -298,16 +314,20 @@ def _run(ap, args) -> int:
         live.stop_watchdog()
         link.close()
         recorder.close_streams()
-    from autopilot.report import format_run_table, law_floor_m, run_tracking
+    from autopilot.logs.cycle_log import load_times
+    from autopilot.report import format_run_table, law_floor_m, run_tracking, run_tracking_long
     s = runner.summary()
     s["output"] = {"route": live.route.name, "dry_run": args.dry_run, "thrust_scale": args.thrust_scale,
                    "suppressed_messages": getattr(live.route, "suppressed", 0),
                    "watchdog_fired": live.watchdog.fired if live.watchdog else 0}
     s["run_dir"] = str(recorder.dir)
     s["scenario"], s["controller"] = sc.name, args.controller
-    s.update(run_tracking(runner.log.records(), rate_hz=rate, floor_m=law_floor_m(pipe.law),
-                          diverged_at_s=runner.diverged_at_s,  # how it flew, from its own estimates
-                          not_judged="dry run: nothing commanded the thrusters" if args.dry_run else None))
+    judge = dict(rate_hz=rate, floor_m=law_floor_m(pipe.law), diverged_at_s=runner.diverged_at_s,
+                 not_judged="dry run: nothing commanded the thrusters" if args.dry_run else None)
+    if runner.log.complete:  # how it flew, from its own estimates
+        s.update(run_tracking(runner.log.records(), **judge))
+    else:  # a long run: every row went through the recorder's statistics, every cycle's times are on disk
+        s.update(run_tracking_long(recorder.stats.figures(), load_times(recorder.dir), **judge))
     recorder.finish({"scenario": sc.name, "controller": args.controller, "runner": s}, s)
     if args.json:
         print(json.dumps(s, default=str))

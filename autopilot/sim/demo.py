@@ -15,6 +15,10 @@ by :class:`autopilot.logs.recorder.RunRecorder` (layout in :mod:`autopilot.logs`
 the plant's command line) with ``scenario.toml`` and ``vehicle.toml``,
 ``summary.json`` (the summary printed by ``--json``), and the plant's
 ``truth.npz`` (:mod:`hil_plant.truth_log`) and ``plant.log`` (its stderr).
+``log_rate`` (``--log-rate``) says which cycles get a row in the autopilot's cycle
+log and frames in the plant's truth log (:class:`autopilot.logs.cycle_log.LogRate`:
+every one of the first 20 s, then 2 a second by default; ``full``: every one).
+
 With ``--output can`` also ``can.blf`` (every CAN frame in and out) and, when the
 demo starts its own loopback hub (no ``--can``), ``can_hub.log``; the JSON then has
 ``can: {frames_tx, frames_rx, esc_status_rx, errors, …, plant: {…}}``.
@@ -24,6 +28,12 @@ The summary (:func:`autopilot.report.summarize`) says how the run flew: the auto
 of ‖e1‖, ‖e2‖, ‖e3‖, time ACTIVE, FAILSAFEs, the saturated fraction, the true position error from
 the plant's truth log, and the verdict ``path`` (on the path, left it, diverged; also when the plant
 exits with its "state diverged" status, which the demo reads from the plant's exit status and log).
+It comes from the whole per-cycle log and truth log when both hold every cycle (a run shorter
+than the head of the logs and the autopilot's ring of rows); otherwise from the recorder's
+running statistics of every cycle (:class:`autopilot.logs.cycle_stats.CycleStats`), every
+cycle's times and the truth log's per-frame position errors, with the same definitions
+(:func:`_long_run_summary`; on a run where both apply they agree bit for bit,
+``tests/test_log_size.py``).
 """
 from __future__ import annotations
 
@@ -38,6 +48,8 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Callable
 
+import numpy as np
+
 from auv.config import load_scenario, load_vehicle
 from autopilot.io.mavlink_link import MavlinkLink
 from autopilot.logs.recorder import RunRecorder, run_config
@@ -47,7 +59,9 @@ from autopilot.loop.settings import RunnerConfig
 from autopilot.loop.thrust import initial_thrust_of
 from autopilot.loop.timing import initial_timing
 from autopilot.pipeline import ControlPipeline
-from autopilot.report import DIVERGE_POS_ERR_M, law_floor_m, summarize
+from autopilot.logs.cycle_log import load_times
+from autopilot.metrics import rmse
+from autopilot.report import DIVERGE_POS_ERR_M, flight_figures, law_floor_m, path_verdict, run_summary, summarize
 from autopilot.routes.registry import demo_plan
 
 __all__ = ["DemoOptions", "Demo", "DemoError", "default_run_dir"]
@@ -75,6 +89,7 @@ class DemoOptions:
     gain_schedule: str | None = None  # "auto" / "off"; None: the scenario's
     frame_timeout_s: float = 2.0
     terminate_timeout_s: float = 3.0
+    log_rate: object = None  # cycle and truth log rows after the head: None/"default", "full", rows a second, a LogRate
 
 
 def default_run_dir(scenario: str, controller: str, root: str | Path = "runs") -> Path:
@@ -113,7 +128,7 @@ class Demo:
         o.realtime = o.realtime or plan.realtime
         rate = float(o.rate_hz or sc.rate_hz)
         run_dir = Path(o.run_dir) if o.run_dir else default_run_dir(o.scenario, o.controller)
-        recorder = RunRecorder(run_dir, lockstep=not o.realtime, clock=StampingClock())
+        recorder = RunRecorder(run_dir, lockstep=not o.realtime, clock=StampingClock(), log_rate=o.log_rate)
         self.recorder = recorder
         pipe_args = {"controller": o.controller, "dt": 1.0 / rate, "actuators": "thrusters", "thrust_scale": 1.0,
                      "lag_compensation": True, "anti_windup": "compensate",
@@ -153,6 +168,7 @@ class Demo:
             self.runner.request_stop()
         env = dict(os.environ)
         env["PYTHONPATH"] = os.pathsep.join(p for p in (str(PROJECT_ROOT), env.get("PYTHONPATH")) if p)
+        env["HIL_TRUTH_LOG_RATE"] = recorder.log_rate.plant_text()  # the plant's truth log (hil_plant.server)
         wall0 = time.perf_counter()
         try:
             with open(run_dir / "plant.log", "w") as plant_log:
@@ -214,23 +230,25 @@ class Demo:
         return p.returncode
 
     def _finish(self, run_dir: Path, sc, rate: float, wall: float, plant_rc: int | None) -> dict:
-        from hil_plant.truth_log import load_truth
+        from hil_plant.truth_log import ROWS_NAME, load_truth
 
         r = self.runner
         meta = {"scenario": sc.name, "controller": self.opts.controller, "rate_hz": rate,
                 "runner": r.summary(), "plant_returncode": plant_rc}
-        truth_path = run_dir / "truth.npz"
-        if not truth_path.exists():
+        if not ((run_dir / "truth.npz").exists() or (run_dir / ROWS_NAME).exists()):
             self.recorder.finish(meta, None)
             raise DemoError(f"the plant wrote no truth log (exit status {plant_rc}; see {run_dir / 'plant.log'})")
-        truth, truth_meta = load_truth(truth_path)
+        truth, truth_meta = load_truth(run_dir)  # truth.npz, or the journals of a plant that was killed
         rs = r.summary()
-        s = summarize(r.log.arrays(), truth, scenario=sc.name, controller=self.opts.controller, rate_hz=rate,
-                      duration_s=self.opts.duration_s, wall_s=wall,
-                      weights_within_bounds=r.pipeline.law.weights_within_bounds(), loop=rs["loop"],
-                      messages_in=rs["messages_in"], messages_out=rs["messages_out"],
-                      diverged_at_s=r.diverged_at_s, run_dir=str(run_dir), floor_m=law_floor_m(r.pipeline.law),
-                      plant_diverged=_plant_divergence(plant_rc, run_dir / "plant.log"))
+        kw = dict(scenario=sc.name, controller=self.opts.controller, rate_hz=rate, duration_s=self.opts.duration_s,
+                  wall_s=wall, weights_within_bounds=r.pipeline.law.weights_within_bounds(), loop=rs["loop"],
+                  messages_in=rs["messages_in"], messages_out=rs["messages_out"], diverged_at_s=r.diverged_at_s,
+                  run_dir=str(run_dir), floor_m=law_floor_m(r.pipeline.law),
+                  plant_diverged=_plant_divergence(plant_rc, run_dir / "plant.log"))
+        if r.log.complete and truth_meta.get("complete", True):
+            s = summarize(r.log.arrays(), truth, **kw)  # every cycle and frame at hand
+        else:
+            s = _long_run_summary(self.recorder.stats.figures(), load_times(run_dir), truth, truth_meta, **kw)
         s["mode"] = "realtime" if self.opts.realtime else "lockstep"
         s["plant_returncode"] = plant_rc
         s["counters"] = rs["counters"]
@@ -241,6 +259,57 @@ class Demo:
                                               if k.startswith(("can_", "esc_"))}}
         self.recorder.finish(meta, s)
         return s
+
+
+def _long_run_summary(fig: dict, times: dict, truth: dict, truth_meta: dict, *, scenario: str, controller: str,
+                      rate_hz: float, duration_s: float, wall_s: float, weights_within_bounds: bool, loop: dict,
+                      messages_in: int, messages_out: int, diverged_at_s: float | None = None,
+                      run_dir: str | None = None, floor_m: float | None = None,
+                      plant_diverged: str | None = None) -> dict:
+    """:func:`autopilot.report.summarize`'s summary of a run whose logs do not hold every row: the same keys, the
+    same definitions, built from what covers every cycle and frame.
+
+    ``fig``: the recorder's running statistics (:meth:`autopilot.logs.cycle_stats.CycleStats.figures`): UB, RMSE,
+    max |T|, max |τ| and the saturated fraction over every cycle in which the law ran; ``times``: every cycle's
+    ``all_*`` (:func:`autopilot.logs.cycle_log.load_times`) for :func:`autopilot.report.flight_figures`;
+    ``truth``: every frame's time and true position error (``all_t``, ``all_pos_err_m``) and, in its ``meta``,
+    max |thrust| over every frame. Step for step as ``summarize`` (keep the two in step:
+    ``tests/test_log_size.py`` compares them on a run where both apply).
+    """
+    t_all, pe_all = truth["all_t"], truth["all_pos_err_m"]
+    pe, t_truth = np.zeros(0), np.zeros(0)
+    if fig["cycles_stepped"]:
+        keep = t_all <= fig["t_last_stepped_s"] + 0.5 / rate_hz
+        t_truth, pe = t_all[keep], pe_all[keep]
+        bad = np.nonzero(~(pe < DIVERGE_POS_ERR_M))[0]
+        if bad.size and diverged_at_s is None:
+            diverged_at_s = float(t_truth[bad[0]])
+    if plant_diverged is not None and diverged_at_s is None and t_all.size:
+        diverged_at_s = float(t_all[-1])
+    out = run_summary(scenario=scenario, controller=controller, rate_hz=rate_hz, duration_s=duration_s,
+                      wall_s=wall_s, weights_within_bounds=weights_within_bounds, actuators="thrusters",
+                      e_norms=np.zeros((0, 3)), wrench=np.zeros((0, 5)), t_s=t_truth, pos_err_m=pe,
+                      diverged_at_s=diverged_at_s)
+    for k in ("ub", "rmse", "max_abs_T_N", "max_abs_tau_Nm"):  # over every cycle the law ran
+        out[k] = fig[k]
+    if fig["cycles_stepped"]:
+        out["thruster_saturation_fraction"] = fig["thruster_saturation_fraction"]
+    if truth_meta.get("max_abs_thrust_N") is not None and truth_meta.get("frames", 0):
+        out["max_abs_thrust_N"] = [float(v) for v in truth_meta["max_abs_thrust_N"]]
+    elif truth["thrust_N"].shape[0]:  # a killed plant's journals: over the rows it logged
+        out["max_abs_thrust_N"] = [float(v) for v in np.abs(truth["thrust_N"]).max(axis=0)]
+    out["messages_in"] = int(messages_in)
+    out["messages_out"] = int(messages_out)
+    out["loop"] = {k: loop[k] for k in ("rate_hz", "overruns", "jitter_p50_us", "jitter_p99_us")}
+    out["run_dir"] = run_dir
+    out["pos_err_rmse_m"] = float(rmse(pe)) if pe.size else None
+    out.update(flight_figures(times, rate_hz))
+    true = out["max_pos_err_last_half_m"]
+    out["plant_diverged"] = plant_diverged
+    out["path"] = path_verdict(error_m=true if true is not None else out["ub"][0], true_error=true is not None,
+                               floor_m=floor_m, diverged_at_s=out["diverged_at_s"], plant_diverged=plant_diverged,
+                               law_cycles=out["law_cycles"])
+    return out
 
 
 def _plant_divergence(plant_rc: int | None, plant_log: Path) -> str | None:
