@@ -34,6 +34,27 @@ and the NNs adapt on the compensated errors ``ē2 = e2 − ξ2``, ``ē3 = e3 −
 they do not learn (wind up on) what saturation took away. ``T_achieved``,
 ``τ_achieved`` come from the mixer one period late (``wrench_error``).
 
+Roll/pitch attitude feedback (``attitude_gain = (k_φ, k_θ)``; not in the paper): eqs. (29)–(31) leave roll
+and pitch to themselves. The weighted inverse makes p_d, q_d ≈ 0 (rates are expensive in D), so a steady
+moment the model lacks (a weak thruster, an offset centre of mass) leaves a steady rate error ``e3 ≈ f2 / λ3``
+that the vehicle integrates into a tilt until NN2 has learnt the moment, and the paper's vehicle (no restoring
+moment) has nothing else that levels it: measured with thrusters, the paper's law flies paper-helix at up to
+15° of tilt, and paper-mismatch (a heave thruster 30 % weak) pitches to 24° and diverges at 51 s. The law adds
+the reduced-attitude feedback ``δ = [−k_φ g_y, k_θ g_x, 0]`` (rad/s) to the rate demand, where ``g = Rᵀ u_z``
+is the direction of gravity in the body (``[−sin θ, cos θ sin φ, cos θ cos φ]``, so ``δ ≈ [−k_φ φ, −k_θ θ, 0]``;
+with ``ω = δ``, ``d/dt g_z = k_φ g_y² + k_θ g_x² ≥ 0``: the tilt falls whatever the heading, and no Euler angles
+are involved). It is added in the null space of Θ, so the design's e2 dynamics are unchanged::
+
+    ω_d = −L (bracket + A δ) + [0, 0, δ]        ⇒  Θ ω_d = −bracket     (Θ L = I)
+
+i.e. the surge/heave thrusts take the part of the rate demand that would move e2 (at the path speed a pitch
+rate turns the body-frame velocity: ``A δ`` is a heave force of ``(M_x (ρ1 + u) − M_z u) q``). ``v2d`` with δ
+goes through the command filter as before, so ``e3 = v2 − v2d_c`` and τ (eq. 49) track it with ν its
+derivative. Closed loop along one axis near level (``φ̇ = p``, ``I ṗ = τ + d``, eq. 49 with ν ≈ −k p):
+``(s + k)(I s + λ3) φ = d``: the tilt decays at ``k`` (1/s), the rate loop is unchanged, and a step moment
+``d`` leaves ``φ = d / (λ3 k)`` until NN2 has learnt ``d``. The rate-loop model of
+:mod:`autopilot.core.stability` carries the attitude state when ``attitude_gain > 0``.
+
 The same class gives the single-layer baselines (SLNN-S, SLNN-L) with
 ``gamma_v = 0`` (fixed random V̂, only Ŵ adapted).
 """
@@ -91,6 +112,9 @@ class LawConfig:
         Command-filtered form (see the module docstring); False is the paper's form.
     v2d_max, v2d_rate_max : (3,) tuples
         Magnitude (rad/s) and rate (rad/s²) limits of the filtered ``v2d`` (body p, q, r).
+    attitude_gain : (2,) tuple
+        ``(k_φ, k_θ)`` (1/s): roll and pitch attitude feedback into the rate demand (module docstring);
+        ``(0, 0)`` is the paper's law exactly.
     nn1, nn2 : NNConfig
         The two networks; the values they share (``w_max``, ``v_max``, ``varsigma`` …) are
         :class:`autopilot.core.nn.NNConfig`'s defaults.
@@ -111,6 +135,14 @@ class LawConfig:
     command_filter: bool = True
     v2d_max: tuple[float, float, float] = (1.0, 1.0, 10.0)
     v2d_rate_max: tuple[float, float, float] = (3.0, 3.0, 10.0)
+    # Attitude feedback k_φ = k_θ = 1/s: the tilt decays with a 1 s time constant, far below the rate loop
+    # (λ3/I ≈ 100–150 rad/s on the paper vehicle, 36 rad/s on bluerov); the rate loops' gain margin moves
+    # from 1.405 to 1.404 (paper, 50 ms lag) and the bluerov delay margin from 34.5 to 33.2 ms, while k itself
+    # could grow about 80-fold (autopilot.core.stability; tests/test_attitude_hold.py). Measured with
+    # thrusters: paper-mismatch no longer diverges (tilt ≤ 0.32° over 600 s), a 50 N·m step moment tilts
+    # paper-helix 1.7° instead of 11.6° (tests/test_attitude_hold.py). k = 2/s halves the steady tilt
+    # d/(λ3 k), but under that step it ran the thrusters saturated 99 % of the time (a yaw limit cycle).
+    attitude_gain: tuple[float, float] = (1.0, 1.0)
     # Estimation gains Γ_W1 = 10, Γ_V1 = 1, Γ_W2 = 5, Γ_V2 = 0.5. Larger Γ_W (100–300) gave slightly
     # smaller ideal-actuator errors but adapted violently on the initial e2 = −ρ (f̂1 spikes of ±60 N in
     # the first second), which through lagged, limited thrusters diverged within seconds (README).
@@ -216,6 +248,10 @@ class NNBacksteppingLaw:
         self._vmax = np.asarray(cfg.v2d_max, float)
         self._amax = np.asarray(cfg.v2d_rate_max, float)
         self._vmax_f, self._amax_f = tuple(self._vmax.tolist()), tuple(self._amax.tolist())
+        k_att = tuple(float(k) for k in cfg.attitude_gain)
+        if len(k_att) != 2 or not all(k >= 0.0 and math.isfinite(k) for k in k_att):
+            raise ValueError(f"attitude_gain needs two finite gains ≥ 0 (got {cfg.attitude_gain!r})")
+        self._k_att = k_att if any(k_att) else None  # None: the paper's law, bit for bit
         self.xi2 = np.zeros(3)
         self.xi3 = np.zeros(3)
         self.gain_scale = (1.0, 1.0)  #: (k2, k3): λ2 and λ3 in use are cfg.lambda2·k2, cfg.lambda3·k3
@@ -310,10 +346,16 @@ class NNBacksteppingLaw:
         # bracket = W Rᵀ[:, 2] − M (Rᵀ η̈_d) + λ1 (v1 − c) + λ2 e2 / M + e1 / M + f̂_n1
         acc = (Rt @ ref.ddeta_d).tolist()
         wn = self.model.net_weight_N
+        g_b = R[2].tolist()  # Rᵀ u_z: gravity's direction in the body
         bracket = [
             wn * r - m * a + l1 * (v - ci) + l2 * e / m + ee / m + f
-            for r, m, a, v, ci, e, ee, f in zip(R[2].tolist(), M, acc, v1, c, e2, e1, out1.f_hat.tolist())
+            for r, m, a, v, ci, e, ee, f in zip(g_b, M, acc, v1, c, e2, e1, out1.f_hat.tolist())
         ]
+        if self._k_att is not None:
+            # attitude feedback δ = [−k_φ g_y, k_θ g_x, 0] in the null space of Θ: bracket + A δ, then + δ
+            d_p, d_q = -self._k_att[0] * g_b[1], self._k_att[1] * g_b[0]
+            Al = A.tolist()
+            bracket = [b + row[0] * d_p + row[1] * d_q for b, row in zip(bracket, Al)]
         # ω_d = −L bracket with L = D²Θᵀ(ΘD²Θᵀ)⁻¹, Θ = [u_x, u_z, A], D² = diag(t², t², w², w², w²):
         # G = ΘD²Θᵀ = t² diag(1, 0, 1) + w² A Aᵀ (symmetric, invertible when ρ1 > 0).
         t2, w2 = self._t2, self._w2
@@ -326,6 +368,9 @@ class NNBacksteppingLaw:
         y = _solve_sym3(G, bracket)
         T = [-t2 * y[0], -t2 * y[2]]
         v2d_v = -w2 * (A.T @ np.array(y))
+        if self._k_att is not None:
+            v2d_v[0] += d_p
+            v2d_v[1] += d_q
         if cfg.command_filter:
             v2d_c_v, nu_v = self.td_nu.step_limited_floats(v2d_v.tolist(), self._vmax_f, self._amax_f)
             e3_v = est.v2 - v2d_c_v

@@ -9,6 +9,11 @@ Loops (body FRD, SI; each a linear model, NN estimates held constant, no saturat
 
 ``rate p``, ``rate q``, ``rate r``
     ``I ω̇ = f``, ``τ_a ḟ = u(t − d) − f``; the law ``f_d = −λ3 ω̂`` (e3 with v2d = 0); gain ``λ3``.
+    With the law's roll/pitch attitude feedback (``attitude_gain`` k > 0, rate p and q;
+    autopilot/core/law.py): the tilt ``φ̇ = ω`` is a state too, measured unfiltered (the attitude passes
+    the measurement filter) and predicted with the rate; the demand ``ω_d = −k φ̂`` goes through the command
+    filter (bandwidth ``ν_k``, derivative state ν), and ``f_d = −λ3 (ω̂ − ω_dc) + I ν`` (eq. 49 along one
+    axis). Continuous poles near ``−k`` and ``−λ3/I``. Gain ``λ3`` (k held).
 ``surge``, ``heave``
     ``ṗ = v``, ``M v̇ = f`` (lagged, delayed); ``e1 = p̂``, ``e2 = v̂ + λ1 e1/M``,
     ``f_d = −λ1 v̂ − λ2 e2/M − e1/M`` (the bracket of eq. 29 along one axis); gains ``λ1`` (position) and
@@ -122,6 +127,8 @@ class LoopGains:
     damping : (6,) the plant's linear damping per DOF (X_u, Y_v, Z_w, K_p, M_q, N_r; N/(m/s), N·m/(rad/s)),
         quadratic damping linearised at the operating point (surge at ``U``): the vehicle file's, when the
         plant has them; the law's own model (and the predictor) has none.
+    attitude_gain : (2,) the law's roll/pitch attitude feedback ``(k_φ, k_θ)`` (1/s; ``LawConfig.attitude_gain``);
+        ``(0, 0)``: the rate loops without it (the paper's law).
     """
 
     M: tuple[float, float, float]
@@ -133,6 +140,7 @@ class LoopGains:
     nu_k: float
     speed_mps: float
     damping: tuple[float, float, float, float, float, float] = (0.0,) * 6
+    attitude_gain: tuple[float, float] = (0.0, 0.0)
 
 
 @dataclass
@@ -390,9 +398,10 @@ class _Loop:
 
 
 class _RateLoop(_Loop):
-    def __init__(self, I: float, lam3: float, timing: LoopTiming, flt: FilterModel, damping: float = 0.0):
-        A = np.array([[-damping / I]])
-        B = np.array([[1.0 / I]])
+    """One body rate; with ``k_att > 0`` (rate p, q) also its tilt angle and the attitude feedback (module docstring)."""
+
+    def __init__(self, I: float, lam3: float, timing: LoopTiming, flt: FilterModel, damping: float = 0.0,
+                 k_att: float = 0.0, nu_k: float = 100.0, command_filter: bool = True):
         dt = timing.dt
         if flt.kind == "td":
             f = _Filter("td", dt, k=flt.k_v2)
@@ -400,12 +409,23 @@ class _RateLoop(_Loop):
             f = _Filter("kalman", dt, r_p=flt.r_v2, q=flt.q_v2)
         else:
             f = _Filter("none", dt)
-        self.lam3 = lam3
+        self.lam3, self.I, self.k_att, self.command_filter = lam3, I, k_att, command_filter
+        if k_att > 0.0:  # state [φ, ω]: φ̇ = ω, I ω̇ = f − d ω
+            A0 = np.array([[0.0, 1.0], [0.0, 0.0]])
+            A = A0.copy()
+            A[1, 1] = -damping / I
+            B = np.array([[0.0], [1.0 / I]])
+            self.pred_keys = ["a", "w"]
+            fs = {"w": f, "cmd": _Filter("td", dt, k=nu_k)}  # ν differentiator / command filter on ω_d
+            super().__init__(A, B, timing, fs, (A0, B) if timing.predictor_s > 0 else None)
+            return
+        A = np.array([[-damping / I]])
+        B = np.array([[1.0 / I]])
         self.pred_keys = ["w"]
         super().__init__(A, B, timing, {"w": f}, (np.zeros((1, 1)), B) if timing.predictor_s > 0 else None)
 
     def measure(self, x):
-        return {"w": x[0]}
+        return {"a": x[0], "w": x[1]} if self.k_att > 0.0 else {"w": x[0]}
 
     def filter_step(self, X, meas):
         f = self.filters["w"]
@@ -413,10 +433,19 @@ class _RateLoop(_Loop):
         s_new, out = f.step(s, [meas["w"]])
         if s_new is not None:
             X["filt:w"] = s_new
-        return {"w": out[0]}
+        self._X = X
+        return {"a": meas["a"], "w": out[0]} if self.k_att > 0.0 else {"w": out[0]}
 
     def law(self, est):
-        return -self.lam3 * est["w"]
+        if self.k_att <= 0.0:
+            return -self.lam3 * est["w"]
+        w_d = -self.k_att * est["a"]
+        X = self._X
+        cmd = self.filters["cmd"]
+        s = cmd.phi @ X["filt:cmd"] + np.outer(cmd.gam, w_d)
+        X["filt:cmd"] = s
+        w_dc, nu = (s[0], s[1]) if self.command_filter else (w_d, s[1])
+        return -self.lam3 * (est["w"] - w_dc) + self.I * nu
 
 
 class _TranslationLoop(_Loop):
@@ -531,7 +560,8 @@ class _SwayLoop(_Loop):
 def _build(loop: str, g: LoopGains, timing: LoopTiming, flt: FilterModel, command_filter: bool) -> _Loop:
     if loop.startswith("rate "):
         i = "pqr".index(loop[-1])
-        return _RateLoop(g.I[i], g.lambda3, timing, flt, g.damping[3 + i])
+        k_att = float(g.attitude_gain[i]) if i < 2 else 0.0
+        return _RateLoop(g.I[i], g.lambda3, timing, flt, g.damping[3 + i], k_att, g.nu_k, command_filter)
     if loop in ("surge", "heave"):
         i = 0 if loop == "surge" else 2
         return _TranslationLoop(g.M[i], g.lambda1, g.lambda2, timing, flt, g.damping[i])
