@@ -159,11 +159,12 @@ def _run_with_step_moment(law: dict, moment_Nm, t_on: float = 20.0, duration_s: 
 def test_a_step_moment_tilts_the_vehicle_far_less_with_attitude_feedback():
     """50 N·m in roll and in pitch from t = 20 s (a third of the paper vehicle's roll authority), thrusters.
 
-    Measured: with the paper's law (no feedback) the tilt reaches 11.6° after the step (the Table 2
+    Measured: with the paper's law (no feedback, no leakage) the tilt reaches 11.6° after the step (the Table 2
     moments alone: 3.4° before it) and the position error over the last half 0.91 m; with the shipped law
-    (k = 1) 1.74° (0.21° before) and 0.067 m.
+    (k = 1, σ-leakage) 1.74° (0.21° before) and 0.067 m. (The paper's law with leakage but no attitude feedback
+    diverges here at 60 s: without the feedback only NN2 holds the attitude, and a leaking NN2 lets go.)
     """
-    paper_law = {"attitude_gain": [0.0, 0.0]}
+    paper_law = {"attitude_gain": [0.0, 0.0], "nn1": {"leakage": "none"}, "nn2": {"leakage": "none"}}
     before, res0 = _run_with_step_moment(paper_law, np.array([50.0, 50.0, 0.0]))
     after, res1 = _run_with_step_moment({}, np.array([50.0, 50.0, 0.0]))  # the shipped law
     on = slice(2000, None)

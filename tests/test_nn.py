@@ -52,12 +52,13 @@ def test_unknown_activation():
     dt=st.floats(1e-4, 1.0),
     seed=st.integers(0, 2**31 - 1),
     w_max=st.floats(1e-3, 1e4),
+    leak=st.sampled_from([("none", 0.0), ("sigma", 1e-3), ("sigma", 1e3), ("e", 1e-2), ("e", 1e6)]),
 )
-def test_projection_never_leaves_the_ball(scale, e_scale, dt, seed, w_max):
-    """Adversarial inputs and errors, huge steps: tr(ŴᵀŴ) ≤ W_m and tr(V̂ᵀV̂) ≤ V_m after every step."""
+def test_projection_never_leaves_the_ball(scale, e_scale, dt, seed, w_max, leak):
+    """Adversarial inputs and errors, huge steps, any leakage: tr(ŴᵀŴ) ≤ W_m and tr(V̂ᵀV̂) ≤ V_m after every step."""
     rng = np.random.default_rng(seed)
     cfg = NNConfig(n_in=3, n_hidden=3, gamma_w=1e3, gamma_v=1e2, w_max=w_max, v_max=w_max / 2,
-                   a1=1e9, a2=2e9, zeta=(1.0, 1.0, 1.0))
+                   a1=1e9, a2=2e9, zeta=(1.0, 1.0, 1.0), leakage=leak[0], leakage_gain=leak[1])
     nn = MultilayerNN(cfg, rng)
     for _ in range(20):
         x = np.concatenate(([1.0], scale * rng.normal(size=3)))
@@ -66,6 +67,7 @@ def test_projection_never_leaves_the_ball(scale, e_scale, dt, seed, w_max):
         nn.update(out, e, dt)
         assert float(np.vdot(nn.W, nn.W)) <= cfg.w_max
         assert float(np.vdot(nn.V, nn.V)) <= cfg.v_max
+        assert np.isfinite(nn.W).all() and np.isfinite(nn.V).all()
 
 
 def test_project_frobenius_is_identity_inside_and_radial_outside():
