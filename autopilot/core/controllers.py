@@ -3,8 +3,9 @@
 ``mlnn`` is the paper's multilayer-NN law; ``slnn-s`` / ``slnn-l`` the
 single-layer baselines (fixed random V̂, only Ŵ adapted) with smaller / larger
 estimation gains; ``pid`` the cascaded PID. All four share λ1, λ2, λ3, ρ, the
-right-inverse weights and the ν differentiator, so the comparison isolates the
-approximators. The default gains are written once, as the defaults of
+right-inverse weights and the ν differentiator, and the three NN laws also the
+roll/pitch attitude feedback and the weights' leakage (σ acts on Ŵ alone where V̂ is
+fixed), so the comparison isolates the approximators. The default gains are written once, as the defaults of
 :class:`autopilot.core.law.LawConfig` (the ``mlnn`` gains) and
 :class:`autopilot.core.pid.PIDConfig`; this module only states how the baselines differ.
 """
