@@ -159,17 +159,20 @@ def _run_with_step_moment(law: dict, moment_Nm, t_on: float = 20.0, duration_s: 
 def test_a_step_moment_tilts_the_vehicle_far_less_with_attitude_feedback():
     """50 N·m in roll and in pitch from t = 20 s (a third of the paper vehicle's roll authority), thrusters.
 
-    Measured: with the paper's law (no feedback, no leakage) the tilt reaches 11.6° after the step (the Table 2
-    moments alone: 3.4° before it) and the position error over the last half 0.91 m; with the shipped law
-    (k = 1, σ-leakage) 1.74° (0.21° before) and 0.067 m. (The paper's law with leakage but no attitude feedback
+    Measured (the plant's thrusters delivering the exact impulse of their lag, the gain schedule on): with the
+    paper's law (no feedback, no leakage) the tilt, 3.4° before the step (the Table 2 moments alone), grows
+    after it until the vehicle turns over (141°) and the run diverges at 75 s (with the earlier plant, which
+    applied the thrust at the end of its lag, it reached 11.6° and 0.91 m of error); with the shipped law
+    (k = 1, σ-leakage) 1.76° (0.21° before) and 0.067 m. (The paper's law with leakage but no attitude feedback
     diverges here at 60 s: without the feedback only NN2 holds the attitude, and a leaking NN2 lets go.)
     """
     paper_law = {"attitude_gain": [0.0, 0.0], "nn1": {"leakage": "none"}, "nn2": {"leakage": "none"}}
     before, res0 = _run_with_step_moment(paper_law, np.array([50.0, 50.0, 0.0]))
     after, res1 = _run_with_step_moment({}, np.array([50.0, 50.0, 0.0]))  # the shipped law
     on = slice(2000, None)
-    assert res0.diverged_at_s is None and res1.diverged_at_s is None
-    assert before[on].max() > 8.0
-    assert after[on].max() < 3.5
-    assert after[:2000].max() < 0.5  # level before the step, too (Table 2 moments only)
-    assert res1.summary()["max_pos_err_last_half_m"] < 0.1 and res0.summary()["max_pos_err_last_half_m"] > 0.5
+    assert res1.diverged_at_s is None
+    assert before[on].max() > 8.0  # measured 141° (turned over)
+    assert after[on].max() < 3.5  # measured 1.76°: 2x margin
+    assert after[:2000].max() < 0.5  # level before the step, too (Table 2 moments only; measured 0.21°)
+    assert res1.summary()["max_pos_err_last_half_m"] < 0.1  # measured 0.067 m
+    assert res0.diverged_at_s is not None or res0.summary()["max_pos_err_last_half_m"] > 0.5

@@ -40,14 +40,15 @@ SHIPPED = {
     "lambda1": 32.0, "lambda2": 3.0e4, "lambda3": 2000.0, "rho": (0.048, 0.0, 0.0),
     "t_ref_N": 1000.0, "w_ref_radps": 0.1, "nu_k": 100.0,
     "command_filter": True, "v2d_max": (1.0, 1.0, 10.0), "v2d_rate_max": (3.0, 3.0, 10.0), "seed": 0,
+    "attitude_gain": (1.0, 1.0),
 }
 SHIPPED_NN = {
     "nn1": {"n_in": 3, "n_hidden": 3, "n_out": 3, "activation": "sigmoid", "gamma_w": 10.0, "gamma_v": 1.0,
             "w_max": 1e5, "v_max": 1e3, "a1": 20.0, "a2": 30.0, "zeta": (100.0, 100.0, 100.0),
-            "varsigma": 0.1, "v_init_scale": 0.5},
+            "varsigma": 0.1, "v_init_scale": 0.5, "leakage": "sigma", "leakage_gain": 1e-3},
     "nn2": {"n_in": 24, "n_hidden": 10, "n_out": 3, "activation": "sigmoid", "gamma_w": 5.0, "gamma_v": 0.5,
             "w_max": 1e5, "v_max": 1e3, "a1": 200.0, "a2": 300.0, "zeta": (50.0, 50.0, 50.0),
-            "varsigma": 0.1, "v_init_scale": 0.5},
+            "varsigma": 0.1, "v_init_scale": 0.5, "leakage": "sigma", "leakage_gain": 1e-3},
 }
 
 

@@ -81,7 +81,8 @@ def test_solve_sym3_of_a_singular_matrix_is_not_finite_and_does_not_raise():
 
 
 def test_thrust_and_rate_demand_are_the_weighted_minimum_norm_solution():
-    """Eq. 29–31: ω_d = [T_x, T_z, v2d] solves Θ ω_d = −bracket with the least D⁻¹-weighted norm.
+    """Eq. 29–31: ω_d = [T_x, T_z, v2d] solves Θ ω_d = −bracket with the least D⁻¹-weighted norm (after the
+    attitude term, which is added in Θ's null space).
 
     The second formulation: ω_d = D pinv(Θ D) (−bracket) by numpy's SVD pseudo-inverse, with Θ = [u_x, u_z, A]
     built from matrices, against the law's hand-solved ``L = D²Θᵀ(ΘD²Θᵀ)⁻¹`` (one step from random states).
@@ -102,7 +103,12 @@ def test_thrust_and_rate_demand_are_the_weighted_minimum_norm_solution():
                    + cfg.lambda2 * d.e2 / Mv + d.e1 / Mv + d.f1_hat)
         Theta = np.column_stack([[1.0, 0, 0], [0, 0, 1.0], _A_numpy(Mv, np.array(cfg.rho), c)])
         D = np.diag([cfg.t_ref_N] * 2 + [cfg.w_ref_radps] * 3)
-        omega = D @ np.linalg.pinv(Theta @ D) @ -bracket
+        # the roll/pitch attitude term δ (law docstring) rides in Θ's null space: ω_d − [0, 0, δ] is the
+        # weighted minimum-norm solution of Θ x = −bracket − Θ [0, 0, δ]
+        g = R.T @ np.array([0.0, 0.0, 1.0])  # gravity's direction in the body
+        k_phi, k_theta = cfg.attitude_gain
+        att = np.array([0.0, 0.0, -k_phi * g[1], k_theta * g[0], 0.0])
+        omega = D @ np.linalg.pinv(Theta @ D) @ (-bracket - Theta @ att) + att
         np.testing.assert_allclose(np.concatenate([wrench[:2], d.v2d]), omega, rtol=1e-8,
                                    atol=1e-9 * np.abs(omega).max())
         np.testing.assert_allclose(Theta @ np.concatenate([wrench[:2], d.v2d]), -bracket, rtol=0,

@@ -173,7 +173,9 @@ def test_the_schedule_keeps_a_gain_margin_of_2_and_lowers_the_gains_as_the_delay
     for d in (0.0, 0.02, 0.05, 0.1):
         res = schedule(ScheduleRequest(PAPER, LoopTiming(0.01, d, lag_s=0.05), flt, spread_s=0.001))
         assert res.met, res.reason
-        assert all(m >= 2.0 for m in res.worst_gain_margin.values())
+        # the schedule checks stability at exactly 2x; the reported margin is a geometric bisection over
+        # [1, 10] in 8 steps, the lower end of a bracket 10^(1/256) wide (measured: 1.9989 where 2x holds)
+        assert all(m >= 2.0 / 10 ** (1 / 256) for m in res.worst_gain_margin.values())
         ks.append((res.k3, res.k2))
     assert all(a[0] >= b[0] and a[1] >= b[1] for a, b in zip(ks, ks[1:]))  # never raised with more delay
     assert ks[-1][0] < 0.3  # 0.23 at 100 ms
