@@ -29,11 +29,11 @@ SC = load_scenario("paper-helix")
 VEH = load_vehicle("paper")
 
 
-def _fly(controller: str, n: int = 30) -> Runner:
+def _fly(controller: str, n: int = 30, sc=SC) -> Runner:
     """``n`` realtime cycles of 10 ms on a simulated clock, the vehicle exactly on the helix (FakeLink)."""
     clock = SimulatedClock(1_000_000_000)
     link = FakeLink(clock=clock)
-    pipe = ControlPipeline(VEH, SC, controller, 0.01, actuators="thrusters")
+    pipe = ControlPipeline(VEH, sc, controller, 0.01, actuators="thrusters")
     r = Runner(link, pipe, VEH, RunnerConfig(rate_hz=100.0), clock=clock, watchdog=clock)
     for _ in range(n):
         t = clock.now_ns() / 1e9 - 1.0
@@ -73,8 +73,19 @@ def test_runner_fills_inputs_estimates_errors_and_nn_diagnostics():
         np.testing.assert_allclose(a["e_norms"][st, j], np.linalg.norm(a[key][st], axis=1), rtol=1e-12, atol=1e-15)
     assert np.isfinite(a["f1_hat"][st]).all() and np.isfinite(a["w_norms"][st]).all()
     assert (a["w_norms"][st] > 0).all()
-    # filter kind "none" in paper-helix: the estimate is the input
-    np.testing.assert_array_equal(a["est_eta1"][st], a["eta1"][st])
+    # filter kind "none" in paper-helix, and in real time the shipped predictor carries the input over the
+    # live prior's 10 ms horizon: on the helix (0.314 m/s horizontally) the estimate leads the input by the
+    # path's own 10 ms step (from the second law cycle: the first has no command of its own to carry forward
+    # and predicts nothing)
+    idx = np.flatnonzero(st)
+    np.testing.assert_array_equal(a["est_eta1"][idx[0]], a["eta1"][idx[0]])
+    idx = idx[1:]
+    lead = np.array([reference_of(SC)(tt - 1.0)[1] for tt in a["t_clock"][idx]])[:, :2] * 0.01
+    np.testing.assert_allclose(a["est_eta1"][idx, :2] - a["eta1"][idx, :2], lead, rtol=0, atol=1e-4 * 0.314)
+    # with the predictor off (a fixed horizon of 0) the estimate is the input
+    a0 = _fly("mlnn", sc=SC.with_delay_compensation(0.0)).log.arrays()
+    st0 = a0["stepped"] == 1
+    np.testing.assert_array_equal(a0["est_eta1"][st0], a0["eta1"][st0])
     # the integer clock equals the float one, and deadlines are 0 when cycle() is driven directly
     np.testing.assert_array_equal(a["t_clock_ns"], np.round(a["t_clock"] * 1e9).astype(np.int64))
     assert (a["deadline_ns"] == 0).all()
