@@ -17,7 +17,7 @@ from hil_plant.physics.disturbances import Table2Disturbance, table2_paper_frame
 from hil_plant.physics.dynamics import PlantParams, make_state, rk4_step
 
 
-PAPER = dataclasses.replace(load_scenario("paper-helix"), gain_schedule="off")
+PAPER = load_scenario("paper-helix").with_paper_law()
 """paper-helix with the paper's gains as they are (no gain schedule): the paper's numerical study."""
 
 HELIX_S = 110.0
@@ -89,7 +89,7 @@ def test_mlnn_below_both_baselines_on_all_six_numbers(helix):
 def test_paper_helix_noise_still_bounded():
     """Seeded noise, 60 s. Measured: max position error over the last half 0.05995 m, UB ‖e1‖ 0.05901 m (the
     noise gains' floor M ρ1 / λ1 = 54.55·0.15/136 = 0.060 m); bounds = measured + 10 %."""
-    s = simulate(dataclasses.replace(load_scenario("paper-helix-noise"), gain_schedule="off"), "mlnn",
+    s = simulate(load_scenario("paper-helix-noise").with_paper_law(), "mlnn",
                  duration_s=60.0, record=False).summary()
     assert s["diverged_at_s"] is None
     assert s["weights_within_bounds"]

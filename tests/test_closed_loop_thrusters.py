@@ -1,10 +1,12 @@
 """Closed loop through the mixer and the plant's thrusters (limits, lag, dead band)."""
+import dataclasses
 import tomllib
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+from auv.config import load_scenario
 from autopilot.metrics import rmse
 from autopilot.sim.offline import simulate
 
@@ -25,23 +27,29 @@ def _effectiveness(vehicle_toml: Path) -> np.ndarray:
 def test_paper_helix_through_thrusters_matches_ideal_actuators():
     """Through the mixer, the lag inverse and the plant's ±250 N lagged thrusters, 60 s of paper-helix.
 
-    Measured (relative to the ideal-actuator run): UB within 7e-6; RMSE over the whole run e1 −0.021 %, e2 +6.6 %,
-    e3 +1.1 %, all of it from the first four periods, the only saturated ones: from the trim (surge thrusters at
-    zero) the law asks at once for 138 N·m of yaw moment and 26 N of surge, more than the 50 ms lag lets the
-    ±250 N thrusters deliver in one period (the lag inverse is clipped). From 0.5 s on, RMSE within 2.6e-4. The
-    README's "within 1 %" is for 600 s, where those four periods weigh 10× less.
+    Both runs fly the paper's gains (``gain_schedule = off``: the schedule would give the lagged thrusters
+    lower gains than the ideal actuators, and the comparison is of the actuator path alone). The plant delivers
+    each period the exact impulse of its thrusters' lag, so within a period the wrench is the lag's ramp, not
+    the ideal step. Measured (relative to the ideal-actuator run): UB e1 −3.5e-7, e2 +0.59 %, e3 +2.3 %; RMSE
+    over the whole run e1 −0.057 %, e2 +2.4 %, e3 +6.8 %, most of it from the first twelve periods, the only
+    saturated ones: from the trim (surge thrusters at zero) the law asks at once for 138 N·m of yaw moment and
+    26 N of surge, more than the 50 ms lag lets the ±250 N thrusters deliver in one period (the lag inverse is
+    clipped). From 0.5 s on, RMSE within 0.52 %. The README's "within 1 %" is for 600 s.
     """
-    ideal = simulate("paper-helix", "mlnn", duration_s=60.0, record=False, actuators="ideal")
-    thr = simulate("paper-helix", "mlnn", duration_s=60.0, record=False, actuators="thrusters")
+    sc = dataclasses.replace(load_scenario("paper-helix"), gain_schedule="off")
+    ideal = simulate(sc, "mlnn", duration_s=60.0, record=False, actuators="ideal")
+    thr = simulate(sc, "mlnn", duration_s=60.0, record=False, actuators="thrusters")
     si, st = ideal.summary(), thr.summary()
     assert st["diverged_at_s"] is None
-    np.testing.assert_allclose(st["ub"], si["ub"], rtol=1e-4)
-    np.testing.assert_allclose(st["rmse"][0], si["rmse"][0], rtol=1e-3)
+    np.testing.assert_allclose(st["ub"][0], si["ub"][0], rtol=1e-5)  # measured 3.5e-7
+    np.testing.assert_allclose(st["ub"][1:], si["ub"][1:], rtol=0.03)  # measured 0.59 %, 2.3 %
+    np.testing.assert_allclose(st["rmse"][0], si["rmse"][0], rtol=1e-3)  # measured 5.7e-4
     k0 = 50  # 0.5 s
-    np.testing.assert_allclose(rmse(thr.arrays["e_norms"][k0:]), rmse(ideal.arrays["e_norms"][k0:]), rtol=1e-3)
-    # Saturation: only at the start (periods 0–3 measured, 4 of 6000).
+    np.testing.assert_allclose(rmse(thr.arrays["e_norms"][k0:]), rmse(ideal.arrays["e_norms"][k0:]),
+                               rtol=0.01)  # measured 0.52 % at most (e3)
+    # Saturation: only at the start (9 of the periods 0–11 measured, of 6000).
     sat = np.flatnonzero(thr.arrays["saturated_any"])
-    assert 1 <= sat.size <= 6 and sat.max() < 10
+    assert 1 <= sat.size <= 12 and sat.max() < 15
     assert st["thruster_saturation_fraction"] == sat.size / 6000
     # Unsaturated, the plant's thrusters deliver the commanded wrench by the end of the period (the lag inverse
     # is deadbeat): the thrust the plant holds at the start of period k + 1, through the vehicle file's geometry,
@@ -50,20 +58,21 @@ def test_paper_helix_through_thrusters_matches_ideal_actuators():
     delivered = thr.arrays["thrust"][1:] @ B.T
     ok = ~thr.arrays["saturated_any"][:-1]
     np.testing.assert_allclose(delivered[ok], thr.arrays["wrench"][:-1][ok], rtol=0, atol=1e-9)
-    # Far inside the ±250 N limits (measured 127.8 N at most), which the clipping alone would not show.
-    assert max(st["max_abs_thrust_N"]) < 127.8 * 1.05
+    # Far inside the ±250 N limits (measured 132.5 N at most), which the clipping alone would not show.
+    assert max(st["max_abs_thrust_N"]) < 132.5 * 1.05
 
 
 def test_far_start_1_converges_with_limits_enforced():
-    """30 m off the path at rest, 400 s. Measured: converged at 199.11 s, 11 of 40,000 periods saturated
-    (0.0275 %), 202.2 N the largest thrust, 0.1804 m the largest position error over the last half (the
-    convergence threshold 0.2 m is crossed at 199 s); bounds = measured + 10 %."""
+    """30 m off the path at rest, 400 s, the shipped law (gain schedule, attitude feedback, leakage). Measured:
+    converged at 201.69 s, 47 of 40,000 periods saturated (0.1175 %), 234.0 N the largest thrust; bounds =
+    measured + 10 % (the thrust + 5 %, below the 250 N clip). (With the paper's gains and no schedule the plant
+    that delivers its thrusters' exact impulse diverges here.)"""
     s = simulate("paper-far-1", "mlnn", duration_s=400.0, record=False, actuators="thrusters").summary()
     assert s["diverged_at_s"] is None and s["converged"]
     assert s["time_to_converge_s"] < 199.11 * 1.1
     assert s["weights_within_bounds"]
-    assert 0 < s["thruster_saturation_fraction"] < 0.000275 * 1.1
-    assert max(s["max_abs_thrust_N"]) < 202.2 * 1.1
+    assert 0 < s["thruster_saturation_fraction"] < 0.001175 * 1.1
+    assert max(s["max_abs_thrust_N"]) < 234.0 * 1.05
 
 
 @pytest.mark.slow
@@ -75,18 +84,20 @@ def test_far_starts_2_3_converge(sc):
 
 
 def test_mismatch_plant_still_converges():
-    """Plant 20 % heavier and a heave thruster 30 % weak: the NNs absorb it."""
+    """Plant 20 % heavier and a heave thruster 30 % weak: the NNs absorb it. (The paper's law, without the
+    leakage and the attitude feedback, pitches up and diverges here: at 51 s with the gain schedule, at 258 s
+    without it.)"""
     r = simulate("paper-mismatch", "mlnn", duration_s=60.0, record=False, actuators="thrusters")
     s = r.summary()
     assert s["diverged_at_s"] is None and s["weights_within_bounds"]
-    # Measured: 0.08229 m, the nominal plant's floor (0.0818 m); bound = measured + 10 %.
-    assert s["max_pos_err_last_half_m"] < 0.08229 * 1.1
+    # Measured: 0.08158 m, the nominal plant's floor (0.0816 m); bound = measured + 10 %.
+    assert s["max_pos_err_last_half_m"] < 0.08158 * 1.1
     # The weak thruster is the one the loop leans on: over the last half the front-port heave thruster carries
-    # the most of the four (measured means −172.9, −152.6, −147.4, −127.2 N), although the nominal trim
+    # the most of the four (measured means −182.7, −164.8, −154.2, −136.4 N), although the nominal trim
     # spreads the 481.6 N net weight evenly (120.4 N each).
     heave = r.arrays["thrust"][3000:, 2:].mean(axis=0)
-    assert np.argmin(heave) == 0 and heave[0] < 1.1 * heave[1:].min()  # ≥ 10 % more than any other (13 %)
-    assert max(s["max_abs_thrust_N"]) < 196.1 * 1.1  # measured 196.1 N
+    assert np.argmin(heave) == 0 and heave[0] < 1.05 * heave[1:].min()  # ≥ 5 % more than any other (10.8 %)
+    assert max(s["max_abs_thrust_N"]) < 198.1 * 1.1  # measured 198.1 N
 
 
 @pytest.mark.slow
@@ -137,11 +148,11 @@ def test_bluerov_helix_tracks_with_t200_limits_and_noise():
     """A BlueROV-sized vehicle with T200s at 16 V, sensor noise and a damped plant: within 0.25 m."""
     s = simulate("bluerov-helix", "mlnn", duration_s=60.0, record=False, actuators="thrusters").summary()
     assert s["diverged_at_s"] is None
-    # Measured: 0.06798 m, 26.17 N the largest thrust (the T200's limit at 16 V is 51.44 N), 20 of 6000 periods
-    # saturated (0.33 %); bounds = measured + 10 %.
+    # Measured: 0.06798 m, 27.16 N the largest thrust (the T200's limit at 16 V is 51.44 N), 24 of 6000 periods
+    # saturated (0.40 %); bounds = measured + 10 %.
     assert s["max_pos_err_last_half_m"] < 0.06798 * 1.1
-    assert max(s["max_abs_thrust_N"]) < 26.17 * 1.1
-    assert 0 < s["thruster_saturation_fraction"] < 0.00333 * 1.1
+    assert max(s["max_abs_thrust_N"]) < 27.16 * 1.1
+    assert 0 < s["thruster_saturation_fraction"] < 0.004 * 1.1
 
 
 def test_command_delay_is_applied():

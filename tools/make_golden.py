@@ -72,7 +72,8 @@ def _demo(name: str, run: Path, env: dict) -> None:
     after = INTERRUPT_AFTER_S.get(name)
     if after is None:
         r = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=120)
-        if r.returncode != 0:
+        # 4: flew, but left the path (a far start recorded for 2 s is still 30 m off it, as it should be)
+        if r.returncode not in (0, 4):
             raise RuntimeError(f"{name}: demo failed ({r.returncode}): {r.stderr[-2000:]}")
         return
     p = subprocess.Popen(cmd, cwd=ROOT, env=env, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,

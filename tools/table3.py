@@ -12,7 +12,6 @@ UB = max of ‖e‖ over the last half of the run; RMSE over the whole run
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import sys
 from pathlib import Path
@@ -72,9 +71,10 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     results = {}
     measured = {}
-    # The paper's gains as they are: the gain schedule (which lowers λ3 to keep a gain margin of 2 in the
-    # sampled loop, autopilot/core/schedule.py) is for flying, not for reproducing the paper's study.
-    paper = dataclasses.replace(load_scenario(args.scenario), gain_schedule="off")
+    # The paper's law as it is: the gain schedule (which lowers λ3 to keep a gain margin of 2 in the sampled
+    # loop, autopilot/core/schedule.py), the roll/pitch attitude feedback and the weights' leakage are for
+    # flying, not for reproducing the paper's study.
+    paper = load_scenario(args.scenario).with_paper_law()
     for c in ("mlnn", "slnn-l", "slnn-s"):
         if not args.json:
             print(f"running {c} ...", file=sys.stderr, flush=True)
@@ -87,7 +87,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.plots:
         from figures import plot_table3
 
-        noisy = simulate("paper-helix-noise", "mlnn", duration_s=args.duration, record=True)
+        noisy = simulate(load_scenario("paper-helix-noise").with_paper_law(), "mlnn", duration_s=args.duration, record=True)
         plots = [str(p) for p in plot_table3(results, noisy, Path(args.plots))]
     if args.json:
         print(json.dumps({"paper": PAPER, "measured": measured, "comparisons": comparisons(measured), "plots": plots}))
