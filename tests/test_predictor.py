@@ -159,7 +159,7 @@ def test_pipeline_predictor_only_when_asked():
 
 def test_compensation_holds_a_delay_that_diverges_without_it():
     """paper-helix (paper gains) with a 20 ms command delay: diverges within 10 s, stays on the path with the predictor."""
-    sc = dataclasses.replace(load_scenario("paper-helix"), plant_command_delay_s=0.02, gain_schedule="off")
+    sc = dataclasses.replace(load_scenario("paper-helix").with_paper_law(), plant_command_delay_s=0.02)
     raw = simulate(sc.with_delay_compensation(0.0), actuators="thrusters", duration_s=10.0, record=False).summary()
     assert raw["diverged_at_s"] is not None and raw["diverged_at_s"] < 10.0
     comp = simulate(sc.with_delay_compensation(0.02), actuators="thrusters", duration_s=10.0,

@@ -49,8 +49,23 @@ def _scenario(tmp_path: Path, name: str, *, extra: str = "", replace: tuple[str,
     return path
 
 
+PAPER_LAW = """
+[controller]
+gain_schedule = "off"
+[controller.all]
+attitude_gain = [0.0, 0.0]
+[controller.all.nn1]
+leakage = "none"
+[controller.all.nn2]
+leakage = "none"
+"""
+
+
 def _weak_surge(tmp_path: Path) -> Path:
-    return _scenario(tmp_path, "weak-surge", extra="\n[plant.thruster_gains]\nsurge_port = 0.5\n")
+    """The port surge thruster at half its thrust, flown with the paper's law (Scenario.with_paper_law: its gains,
+    no attitude feedback, no leakage), which leaves the path on it. (The shipped law holds it: 0.078 m over 8 s,
+    and 0.103 m with the thruster at a tenth.)"""
+    return _scenario(tmp_path, "weak-surge", extra="\n[plant.thruster_gains]\nsurge_port = 0.5\n" + PAPER_LAW)
 
 
 def _figures_from_npz(path: Path, rate_hz: float = 100.0) -> dict:
@@ -216,14 +231,15 @@ def _free_port() -> int:
 def test_run_that_leaves_the_path_exits_4_and_its_summary_matches_its_log(tmp_path):
     """``autopilot run --lockstep`` against a plant with a weak surge thruster the autopilot does not know of."""
     port = _free_port()
+    sc = _weak_surge(tmp_path)  # the autopilot flies its law; its vehicle model does not know of the weak thruster
     ap = subprocess.Popen([sys.executable, "-m", "autopilot", "run", "--connect", f"udpin:127.0.0.1:{port}",
-                           "--lockstep", "--duration", "8", "--exit-on-peer-loss", "--json",
+                           "--scenario", str(sc), "--lockstep", "--duration", "8", "--exit-on-peer-loss", "--json",
                            "--log-dir", str(tmp_path / "ap")], env=ENV, cwd=ROOT, stdin=subprocess.DEVNULL,
                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     plant = None
     try:
         assert "lockstep 100 Hz on udpin" in ap.stderr.readline()  # listening
-        plant = subprocess.Popen([sys.executable, "-m", "hil_plant", "--scenario", str(_weak_surge(tmp_path)),
+        plant = subprocess.Popen([sys.executable, "-m", "hil_plant", "--scenario", str(sc),
                                   "--url", f"udpout:127.0.0.1:{port}", "--mode", "lockstep", "--duration", "8",
                                   "--run-dir", str(tmp_path / "plant")], env=ENV, cwd=ROOT,
                                  stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)

@@ -144,11 +144,14 @@ def test_lockstep_measures_the_plants_command_delay_and_predicts_over_it(tmp_pat
                        actuators="thrusters", record=False).summary()
     # measured: 0.0883 m (lockstep, auto) against 0.0881 m (offline, fixed): the first 4 frames fly unpredicted
     assert s["max_pos_err_last_half_m"] == pytest.approx(offline["max_pos_err_last_half_m"], rel=0.05)
-    without = simulate(load_scenario(str(sc_path)).with_delay_compensation(0.0), "mlnn", duration_s=8.0,
-                       actuators="thrusters", record=False).summary()
-    # what the prediction buys: without it the schedule has to lower λ3 for 30 ms and the error grows
-    # (measured 0.338 m against 0.088 m)
-    assert without["max_pos_err_last_half_m"] > 3.0 * offline["max_pos_err_last_half_m"]
+    # what the prediction buys, for the paper's law (schedule on): without it the schedule has to lower λ3 for
+    # 30 ms and the error grows (measured 0.376 m against 0.071 m; over 60 s 664 m against 0.084 m). The shipped
+    # law's attitude feedback holds the lowered gains without it (0.055 m; 60 s: 0.069 m, where the prediction
+    # gives 0.090 m: issue 12's note).
+    paper = dataclasses.replace(load_scenario(str(sc_path)).with_paper_law(), gain_schedule="auto")
+    runs = [simulate(paper.with_delay_compensation(d), "mlnn", duration_s=8.0, actuators="thrusters",
+                     record=False).summary()["max_pos_err_last_half_m"] for d in (0.0, 0.03)]
+    assert runs[0] > 3.0 * runs[1]
 
 
 def test_unstable_gains_with_the_schedule_off_are_refused_naming_the_gain(tmp_path):
