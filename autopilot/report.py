@@ -32,8 +32,8 @@ from autopilot.loop.state import Mode
 from autopilot.metrics import (CONVERGED_POS_ERR_M, designed_floor_m, mode_entries, rmse, time_in_mode_s,
                                time_to_converge, ultimate_bound)
 
-__all__ = ["run_summary", "summarize", "format_table", "format_run_table", "flight_figures", "run_tracking",
-           "run_tracking_long",
+__all__ = ["run_summary", "summarize", "finish_summary", "format_table", "format_run_table", "flight_figures",
+           "run_tracking", "run_tracking_long",
            "path_verdict", "path_line", "law_floor_m", "path_threshold_m", "exit_status", "DIVERGE_POS_ERR_M",
            "LEFT_PATH_MIN_M", "LEFT_PATH_FLOOR_FACTOR", "EXIT_DIVERGED", "EXIT_LEFT_PATH"]
 
@@ -172,11 +172,34 @@ def summarize(cycles: dict[str, np.ndarray], truth: dict[str, np.ndarray] | None
                       e_norms=en, wrench=cycles["wrench"][stepped], t_s=t_truth, pos_err_m=pe,
                       diverged_at_s=diverged_at_s, saturated_any=cycles["saturated_any"][stepped] > 0.5,
                       thrust_N=truth["thrust_N"] if truth is not None else None)
+    return finish_summary(out, cycles, pe, rate_hz=rate_hz, loop=loop, messages_in=messages_in,
+                          messages_out=messages_out, run_dir=run_dir, floor_m=floor_m, plant_diverged=plant_diverged)
+
+
+def finish_summary(out: dict, cycles, pos_err_m: np.ndarray, *, rate_hz: float, loop: dict, messages_in: int,
+                   messages_out: int, run_dir: str | None, floor_m: float | None, plant_diverged: str | None) -> dict:
+    """The keys :func:`summarize` and the demo's long-run summary (``autopilot.sim.demo``) both add to
+    :func:`run_summary`'s, in place: ``messages_in``, ``messages_out``, ``loop``, ``run_dir``,
+    ``pos_err_rmse_m``, :func:`flight_figures`' keys, ``plant_diverged`` and ``path``.
+
+    Parameters
+    ----------
+    out : :func:`run_summary`'s dict (its ``max_pos_err_last_half_m``, ``ub``, ``diverged_at_s`` and
+        ``law_cycles`` feed the verdict).
+    cycles : per-cycle times for :func:`flight_figures` (``t_clock``, ``mode``, ``stepped``, or their ``all_*``).
+    pos_err_m : the true position errors the RMSE is taken over (empty: ``pos_err_rmse_m`` is None).
+    The other parameters as :func:`summarize`'s.
+
+    Returns
+    -------
+    dict
+        ``out``.
+    """
     out["messages_in"] = int(messages_in)
     out["messages_out"] = int(messages_out)
     out["loop"] = {k: loop[k] for k in ("rate_hz", "overruns", "jitter_p50_us", "jitter_p99_us")}
     out["run_dir"] = run_dir
-    out["pos_err_rmse_m"] = float(rmse(pe)) if pe.size else None
+    out["pos_err_rmse_m"] = float(rmse(pos_err_m)) if pos_err_m.size else None
     out.update(flight_figures(cycles, rate_hz))
     true = out["max_pos_err_last_half_m"]
     out["plant_diverged"] = plant_diverged

@@ -59,8 +59,7 @@ from autopilot.loop.settings import RunnerConfig
 from autopilot.loop.thrust import initial_thrust_of
 from autopilot.pipeline import ControlPipeline
 from autopilot.logs.cycle_log import load_times
-from autopilot.metrics import rmse
-from autopilot.report import DIVERGE_POS_ERR_M, flight_figures, law_floor_m, path_verdict, run_summary, summarize
+from autopilot.report import DIVERGE_POS_ERR_M, finish_summary, law_floor_m, run_summary, summarize
 from autopilot.routes.registry import demo_plan
 
 __all__ = ["DemoOptions", "Demo", "DemoError", "default_run_dir"]
@@ -291,18 +290,8 @@ def _long_run_summary(fig: dict, times: dict, truth: dict, truth_meta: dict, *, 
         out["max_abs_thrust_N"] = [float(v) for v in truth_meta["max_abs_thrust_N"]]
     elif truth["thrust_N"].shape[0]:  # a killed plant's journals: over the rows it logged
         out["max_abs_thrust_N"] = [float(v) for v in np.abs(truth["thrust_N"]).max(axis=0)]
-    out["messages_in"] = int(messages_in)
-    out["messages_out"] = int(messages_out)
-    out["loop"] = {k: loop[k] for k in ("rate_hz", "overruns", "jitter_p50_us", "jitter_p99_us")}
-    out["run_dir"] = run_dir
-    out["pos_err_rmse_m"] = float(rmse(pe)) if pe.size else None
-    out.update(flight_figures(times, rate_hz))
-    true = out["max_pos_err_last_half_m"]
-    out["plant_diverged"] = plant_diverged
-    out["path"] = path_verdict(error_m=true if true is not None else out["ub"][0], true_error=true is not None,
-                               floor_m=floor_m, diverged_at_s=out["diverged_at_s"], plant_diverged=plant_diverged,
-                               law_cycles=out["law_cycles"])
-    return out
+    return finish_summary(out, times, pe, rate_hz=rate_hz, loop=loop, messages_in=messages_in,
+                          messages_out=messages_out, run_dir=run_dir, floor_m=floor_m, plant_diverged=plant_diverged)
 
 
 def _plant_divergence(plant_rc: int | None, plant_log: Path) -> str | None:
