@@ -365,6 +365,13 @@ def _flight_lines(s: dict) -> list[str]:
             f"FAILSAFE {s['failsafes']} time{'' if s['failsafes'] == 1 else 's'}, the law ran {s['law_cycles']} cycles"]
 
 
+def _closing_lines(s: dict) -> list[str]:
+    """The last lines of both tables: the run directory and the verdict, each where the summary has it."""
+    lines = [f"run directory: {s['run_dir']}"] if s.get("run_dir") else []
+    verdict = path_line(s)
+    return lines + ([verdict] if verdict is not None else [])
+
+
 def _fmt(values, spec: str) -> str:
     return ", ".join("-" if v is None else format(v, spec) for v in values)
 
@@ -406,12 +413,7 @@ def format_table(s: dict) -> str:
                      f"{c.get('esc_status_rx', 0)}, errors {c.get('errors', 0)}, link errors {c.get('link_errors', 0)}"
                      + (f"; plant ESCs obeyed {plant['esc_commands_rx']} commands, sync timeouts "
                         f"{plant.get('can_sync_timeouts', 0)}" if "esc_commands_rx" in plant else ""))
-    if s.get("run_dir"):
-        lines.append(f"run directory: {s['run_dir']}")
-    verdict = path_line(s)
-    if verdict is not None:
-        lines.append(verdict)
-    return "\n".join(lines)
+    return "\n".join(lines + _closing_lines(s))
 
 
 def format_run_table(s: dict) -> str:
@@ -432,12 +434,7 @@ def format_run_table(s: dict) -> str:
         f"messages in {s['messages_in']}, out {s['messages_out']}   loop {lp['rate_hz']:.0f} Hz, overruns "
         f"{lp['overruns']}, jitter p99 {lp['jitter_p99_us']:.0f} µs",
     ]
-    if s.get("run_dir"):
-        lines.append(f"run directory: {s['run_dir']}")
-    verdict = path_line(s)
-    if verdict is not None:
-        lines.append(verdict)
-    return "\n".join(lines)
+    return "\n".join(lines + _closing_lines(s))
 
 
 def _error_rows(s: dict, head: str) -> list[str]:
