@@ -289,6 +289,24 @@ def test_stale_and_restarted_transfers_are_evicted_by_passed_in_time():
     assert r.push(b, 2.0).payload.cmd == (100, -200, 300, -400, 500, -600)
 
 
+def test_receive_counts_rejections_and_evictions_instead_of_raising():
+    """Reassembler.receive + count_drop: how both sides' receivers (the CAN output, the plant's ESCs) count."""
+    from collections import Counter
+    from types import SimpleNamespace
+
+    a, b = _good()
+    r = dc.Reassembler([dc.RAW_COMMAND_DTID], timeout_s=1.0)
+    stats = SimpleNamespace(drops=Counter(), ignored=0, errors=0)
+    drop = lambda reason: dc.count_drop(stats, reason)  # noqa: E731
+    assert r.receive(a, 0.0, drop) is None and not stats.drops
+    assert r.receive(b, 1.5, drop) is None  # its first frame was evicted as stale: b is an orphan
+    assert stats.drops == Counter(stale=1, orphan=1) and stats.errors == 2 and r.evicted == []
+    assert r.receive(can.Message(arbitration_id=1, data=b"\x00", is_extended_id=False), 2.0, drop) is None
+    assert stats.drops["not_extended"] == 1 and stats.ignored == 1 and stats.errors == 2
+    assert r.receive(a, 2.0, drop) is None
+    assert r.receive(b, 2.0, drop).payload.cmd == (100, -200, 300, -400, 500, -600)
+
+
 def test_pending_transfers_are_bounded():
     r = dc.Reassembler([dc.RAW_COMMAND_DTID], max_pending=4)
     for tid in range(10):

@@ -53,10 +53,10 @@ from auv.wire.dronecan_esc import (
     PRIORITY_ESC_COMMAND,
     RAW_COMMAND_DTID,
     EscStatus,
-    FrameRejected,
     NodeStatus,
     Reassembler,
     TransferIdCounter,
+    count_drop,
     encode_node_status,
     encode_raw_command,
     parse_can_id,
@@ -69,10 +69,6 @@ __all__ = ["DEFAULT_ESC_NODES", "CanOutputStats", "CanThrusterOutput", "EscTelem
 
 #: ``esc_node_ids`` default: the ESC of esc_index i is node 20 + i (codec.DEFAULT_ESC_NODE_ID_BASE).
 DEFAULT_ESC_NODES = "default"
-
-#: Reasons counted as "ignored" (traffic that is not for us) rather than "errors" (malformed).
-_IGNORED = frozenset({"not_extended", "service", "anonymous", "unknown_type", "unknown_node"})
-
 
 @dataclass
 class CanOutputStats:
@@ -353,17 +349,10 @@ class CanThrusterOutput:
             if self.frame_log is not None:
                 self.frame_log(msg, now_s)
             self._handle(msg, now_s, out)
-        for reason in self._rx.evicted:
-            self._drop(reason)
-        self._rx.evicted.clear()
         return out
 
     def _drop(self, reason: str) -> None:
-        self.stats.drops[reason] += 1
-        if reason in _IGNORED:
-            self.stats.ignored += 1
-        else:
-            self.stats.errors += 1
+        count_drop(self.stats, reason)
 
     def _handle(self, msg: can.Message, now_s: float, out: list[EscStatus]) -> None:
         self.stats.frames_rx += 1
@@ -379,11 +368,7 @@ class CanThrusterOutput:
                     and not cid.service and cid.source_node_id != 0):
                 self._drop("unknown_node")
                 return
-        try:
-            transfer = self._rx.push(msg, now_s)
-        except FrameRejected as exc:
-            self._drop(exc.reason)
-            return
+        transfer = self._rx.receive(msg, now_s, self._drop)
         if transfer is None:
             return
         payload = transfer.payload

@@ -58,14 +58,16 @@ Receiving
 traffic you do not want before reassembly). :class:`Reassembler` turns frames
 into :class:`Transfer` records; it raises :class:`FrameRejected` with a short
 ``reason`` (see :data:`REJECT_REASONS`) for anything malformed, so the caller can
-count it and carry on.
+count it and carry on. Both sides' receivers count alike: :meth:`Reassembler.receive`
+hands every rejection and eviction to a callback instead of raising, and
+:func:`count_drop` counts a reason as ignored (:data:`IGNORED_REASONS`) or as an error.
 """
 from __future__ import annotations
 
 import math
 import operator
 from dataclasses import dataclass
-from typing import Any, Sequence, Union
+from typing import Any, Callable, Sequence, Union
 
 import can
 import dronecan
@@ -75,7 +77,7 @@ from dronecan.transport import Transfer as _DcTransfer
 from dronecan.transport import TransferError as _DcTransferError
 
 __all__ = [
-    "CodecError", "FrameRejected", "REJECT_REASONS",
+    "CodecError", "FrameRejected", "REJECT_REASONS", "IGNORED_REASONS", "count_drop",
     "RAW_COMMAND_DTID", "ESC_STATUS_DTID", "NODE_STATUS_DTID",
     "RAW_COMMAND_MAX_LEN", "RAW_MIN", "RAW_MAX",
     "PRIORITY_ESC_COMMAND", "PRIORITY_ESC_STATUS", "PRIORITY_NODE_STATUS",
@@ -120,6 +122,10 @@ REJECT_REASONS: tuple[str, ...] = (
     "bad_length",     # payload size impossible for the data type
     "bad_payload",    # the payload did not unpack
 )
+
+#: Drop reasons a receiver counts as "ignored" (well-formed traffic not for it: other frame kinds, types or
+#: nodes) rather than as errors (malformed or refused); ``unknown_node`` is a receiver's own node-id filter's.
+IGNORED_REASONS = frozenset({"not_extended", "service", "anonymous", "unknown_type", "unknown_node"})
 
 _TYPES = {
     RAW_COMMAND_DTID: dronecan.uavcan.equipment.esc.RawCommand,
@@ -341,6 +347,16 @@ class TransferIdCounter:
 
 # ---------------------------------------------------------------------------------------------- decode
 
+def count_drop(stats: Any, reason: str) -> None:
+    """Count one dropped frame or transfer in a receiver's ``stats``: ``drops[reason]`` (a Counter), and
+    ``ignored`` for :data:`IGNORED_REASONS`, else ``errors``."""
+    stats.drops[reason] += 1
+    if reason in IGNORED_REASONS:
+        stats.ignored += 1
+    else:
+        stats.errors += 1
+
+
 def _payload_of(data_type_id: int, value: Any) -> Payload:
     if data_type_id == RAW_COMMAND_DTID:
         return RawCommand(tuple(int(v) for v in value.cmd))
@@ -483,6 +499,26 @@ class Reassembler:
             return None
         del self._pending[key]
         return self._decode(cid, tid, pending.frames)
+
+    def receive(self, msg: can.Message, now_s: float, drop: Callable[[str], None]) -> Transfer | None:
+        """:meth:`push` for a receiver that counts what it drops rather than stop at it.
+
+        Returns
+        -------
+        Transfer or None
+            The transfer this frame completes, else None: more frames to come, or the frame was
+            rejected. The rejection's reason and every unfinished transfer evicted meanwhile
+            (:attr:`evicted`, then cleared) go to ``drop(reason)``.
+        """
+        try:
+            return self.push(msg, now_s)
+        except FrameRejected as exc:
+            drop(exc.reason)
+            return None
+        finally:
+            for reason in self.evicted:
+                drop(reason)
+            self.evicted.clear()
 
     def _decode(self, cid: CanId, tid: int, frames: list[can.Message]) -> Transfer:
         dtype = _TYPES[cid.data_type_id]

@@ -72,11 +72,11 @@ from auv.wire.dronecan_esc import (
     NODE_STATUS_DTID,
     RAW_COMMAND_DTID,
     EscStatus,
-    FrameRejected,
     NodeStatus,
     RawCommand,
     Reassembler,
     TransferIdCounter,
+    count_drop,
     encode_esc_status,
     encode_node_status,
     parse_can_id,
@@ -86,7 +86,6 @@ from mixers.geometry import Thruster
 
 __all__ = ["EmulatedEscBank", "EscBankStats", "EscTable", "esc_table_for"]
 
-_IGNORED = frozenset({"not_extended", "service", "anonymous", "unknown_type", "unknown_node"})
 #: The measured table standing in for a curve that has none (``linear``).
 _STAND_IN_TABLE = "t200_16v"
 
@@ -226,11 +225,7 @@ class EmulatedEscBank:
     # ------------------------------------------------------------------------------------------ input
 
     def _drop(self, reason: str) -> None:
-        self.stats.drops[reason] += 1
-        if reason in _IGNORED:
-            self.stats.ignored += 1
-        else:
-            self.stats.errors += 1
+        count_drop(self.stats, reason)
 
     def receive(self, msg: can.Message, now_s: float) -> None:
         """Consume one frame received at plant time ``now_s`` (s). Never raises on bad input."""
@@ -247,15 +242,7 @@ class EmulatedEscBank:
                     and cid.source_node_id not in self.command_node_ids):
                 self._drop("unknown_node")
                 return
-        try:
-            transfer = self._rx.push(msg, now_s)
-        except FrameRejected as exc:
-            self._drop(exc.reason)
-            return
-        finally:
-            for reason in self._rx.evicted:
-                self._drop(reason)
-            self._rx.evicted.clear()
+        transfer = self._rx.receive(msg, now_s, self._drop)
         if transfer is None:
             return
         cmd = transfer.payload.cmd if isinstance(transfer.payload, RawCommand) else ()
