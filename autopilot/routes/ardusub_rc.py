@@ -25,7 +25,8 @@ from __future__ import annotations
 import numpy as np
 
 from auv.wire.mavlink import mavlink2
-from autopilot.routes.base import ERROR, INFO, OK, UNSAFE, WARN, CheckContext, Finding, Route, param_or_none
+from autopilot.routes.base import (ERROR, INFO, OK, UNSAFE, WARN, CheckContext, Finding, Route, function_finding,
+                                   param_or_none)
 
 __all__ = ["ArduSubRcRoute", "gcs_sysid_finding"]
 
@@ -78,15 +79,11 @@ class ArduSubRcRoute(Route):
     def check_params(self, params: dict, ctx: CheckContext) -> list[Finding]:
         out = []
         for i, c in enumerate(self.channels):
-            name, want = f"SERVO{c}_FUNCTION", RCIN1 + i
-            have = param_or_none(params, name)
-            if have is None:
-                out.append(Finding(ERROR, name, f"not readable: output {c} does not exist on this board?"))
-            elif int(have) != want:
-                out.append(Finding(ERROR, name, f"is {int(have)}, must be {want} (RCIN{i + 1}): the override of "
-                                                f"RC {i + 1} does not reach output {c} (thruster {i + 1})"))
-            else:
-                out.append(Finding(OK, name, f"{want} (RCIN{i + 1})"))
+            out.append(function_finding(params, f"SERVO{c}_FUNCTION", RCIN1 + i,
+                                        unreadable=f"not readable: output {c} does not exist on this board?",
+                                        wrong=f" (RCIN{i + 1}): the override of RC {i + 1} does not reach output "
+                                              f"{c} (thruster {i + 1})",
+                                        ok=f" (RCIN{i + 1})"))
         out.append(gcs_sysid_finding(params, ctx.system_id, "RC_CHANNELS_OVERRIDE"))
         rot = param_or_none(params, "RC_OVERRIDE_TIME")
         if rot is not None and rot == 0:

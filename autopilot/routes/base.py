@@ -41,7 +41,7 @@ import numpy as np
 from auv.wire.mavlink import encode_lockstep_sync
 from mixers.curves import curve_of, normalised_to_pwm_us, rounded_pwm_us
 
-__all__ = ["Route", "Finding", "CheckContext", "ERROR", "UNSAFE", "WARN", "OK", "INFO"]
+__all__ = ["Route", "Finding", "CheckContext", "function_finding", "ERROR", "UNSAFE", "WARN", "OK", "INFO"]
 
 ERROR = "error"  #: the route cannot work: ``autopilot check`` exits non-zero
 UNSAFE = "unsafe"  #: it works, but a fault (link loss, a second pilot) is not bounded
@@ -213,3 +213,15 @@ class Route(ABC):
 def param_or_none(params: dict, name: str) -> float | None:
     v = params.get(name)
     return None if v is None or not math.isfinite(v) else float(v)
+
+
+def function_finding(params: dict, name: str, want: int, *, unreadable: str, wrong: str, ok: str) -> Finding:
+    """The finding on an output-function parameter ``name`` that must be ``want``: :data:`ERROR` ``unreadable``
+    when the vehicle did not answer it, :data:`ERROR` ``is <have>, must be <want><wrong>`` when it differs,
+    else :data:`OK` ``<want><ok>``."""
+    have = param_or_none(params, name)
+    if have is None:
+        return Finding(ERROR, name, unreadable)
+    if int(have) != want:
+        return Finding(ERROR, name, f"is {int(have)}, must be {want}{wrong}")
+    return Finding(OK, name, f"{want}{ok}")

@@ -22,7 +22,7 @@ import math
 import numpy as np
 
 from auv.wire.mavlink import mavlink2
-from autopilot.routes.base import ERROR, INFO, OK, UNSAFE, WARN, CheckContext, Finding, Route, param_or_none
+from autopilot.routes.base import INFO, UNSAFE, WARN, CheckContext, Finding, Route, function_finding, param_or_none
 
 __all__ = ["Px4ActuatorRoute", "ACTUATOR_SET1"]
 
@@ -58,15 +58,10 @@ class Px4ActuatorRoute(Route):
     def check_params(self, params: dict, ctx: CheckContext) -> list[Finding]:
         out = []
         for i, c in enumerate(self.channels):
-            name, want = f"PWM_MAIN_FUNC{c}", ACTUATOR_SET1 + i
-            have = param_or_none(params, name)
-            if have is None:
-                out.append(Finding(ERROR, name, "not readable (output on PWM_AUX? not supported here)"))
-            elif int(have) != want:
-                out.append(Finding(ERROR, name, f"is {int(have)}, must be {want} (Peripheral via Actuator Set "
-                                                f"{i + 1}) for thruster {i + 1}"))
-            else:
-                out.append(Finding(OK, name, f"{want} (Actuator Set {i + 1})"))
+            out.append(function_finding(params, f"PWM_MAIN_FUNC{c}", ACTUATOR_SET1 + i,
+                                        unreadable="not readable (output on PWM_AUX? not supported here)",
+                                        wrong=f" (Peripheral via Actuator Set {i + 1}) for thruster {i + 1}",
+                                        ok=f" (Actuator Set {i + 1})"))
             lo, hi, dis = (param_or_none(params, f"PWM_MAIN_{k}{c}") for k in ("MIN", "MAX", "DIS"))
             if (lo, hi) != (1100, 1900) and lo is not None:
                 out.append(Finding(WARN, f"PWM_MAIN_MIN/MAX{c}", f"{lo:g}/{hi} µs: the thrust curve assumes "
