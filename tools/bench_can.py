@@ -22,22 +22,19 @@ Examples
 from __future__ import annotations
 
 import json
-import os
 import select
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 import can
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from auv.wire import dronecan_esc as dc  # noqa: E402
-from auv.config import load_vehicle  # noqa: E402
-from auv.wire.can_hub import HubProcess  # noqa: E402
-from autopilot.io.can_output import CanThrusterOutput  # noqa: E402
+from _bench import ROOT, machine, machine_line  # first: this checkout on sys.path (tools/_bench.py)
+from auv.wire import dronecan_esc as dc
+from auv.config import load_vehicle
+from auv.wire.can_hub import HubProcess
+from autopilot.io.can_output import CanThrusterOutput
 
 N_COMMANDS = 600
 PERIOD_S = 0.005  # 200 Hz
@@ -142,7 +139,7 @@ def latency(n: int = N_COMMANDS, period_s: float = PERIOD_S, limit_s: float = 12
         hub = HubProcess()
         receiver = subprocess.Popen([sys.executable, "-c", RECEIVER, hub.url, str(n), str(limit_s)],
                                     stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, text=True,
-                                    cwd=str(Path(__file__).resolve().parents[1]))
+                                    cwd=str(ROOT))
         if _readline(receiver, 15.0).strip() != "ready":
             raise RuntimeError("receiver did not start")
         out = CanThrusterOutput.from_channel(hub.channel, thrusters)
@@ -181,7 +178,7 @@ def latency(n: int = N_COMMANDS, period_s: float = PERIOD_S, limit_s: float = 12
 def run(json_out: bool) -> dict:
     """Run the benchmarks; print a report (``json_out``: one JSON object) and return the results."""
     wall0 = time.monotonic()
-    res: dict = {"load_average_1min": os.getloadavg()[0], "cpus": os.cpu_count(), "transport": "remote (loopback hub)"}
+    res: dict = {**machine(), "transport": "remote (loopback hub)"}
     res.update(cpu_costs())
     res["loopback"] = latency(limit_s=max(2.0, WALL_LIMIT_S - (time.monotonic() - wall0) - 4.0))
     res["wall_s"] = time.monotonic() - wall0
@@ -189,7 +186,7 @@ def run(json_out: bool) -> dict:
         print(json.dumps(res))
         return res
     lb = res["loopback"]
-    print(f"load average {res['load_average_1min']:.2f} on {res['cpus']} CPUs")
+    print(machine_line(res))
     print("| benchmark | measured |\n|---|---|")
     print(f"| encode one RawCommand (6 entries → 2 frames), median | {res['encode_raw_command_median_us']:.1f} µs |")
     print(f"| send path on a null bus (N → raw → frames), median | {res['send_path_median_us']:.1f} µs |")

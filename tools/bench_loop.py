@@ -30,11 +30,10 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from autopilot.sim.demo import Demo, DemoOptions  # noqa: E402
-from autopilot.logs.cycle_log import load_cycles  # noqa: E402
-from hil_plant.truth_log import load_truth  # noqa: E402
+from _bench import machine, machine_line  # first: this checkout on sys.path (tools/_bench.py)
+from autopilot.sim.demo import Demo, DemoOptions
+from autopilot.logs.cycle_log import load_cycles
+from hil_plant.truth_log import load_truth
 
 
 def _pct(a: np.ndarray) -> dict:
@@ -111,7 +110,7 @@ class _Fifo:
 
 def run(json_out: bool) -> dict:
     """Run the benchmarks; print a report (``json_out``: one JSON object) and return the results."""
-    out: dict = {"load_average_1min": os.getloadavg()[0], "cpus": os.cpu_count()}
+    out: dict = machine()
     with tempfile.TemporaryDirectory(prefix="bench_loop-") as tmp:
         t = Path(tmp)
         out["realtime_100hz"] = _realtime(t / "a", 100.0, "mlnn", 5.0)
@@ -129,7 +128,7 @@ def run(json_out: bool) -> dict:
     if json_out:
         print(json.dumps(out))
     else:
-        print(f"load average {out['load_average_1min']:.2f} on {out['cpus']} CPUs")
+        print(machine_line(out))
         for key in ("realtime_100hz", "realtime_1khz", "realtime_100hz_fifo", "realtime_1khz_fifo"):
             if key not in out:
                 continue

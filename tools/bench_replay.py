@@ -22,7 +22,6 @@ Examples
 from __future__ import annotations
 
 import json
-import os
 import sys
 import tempfile
 import time
@@ -30,11 +29,10 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from autopilot.sim.demo import Demo, DemoOptions  # noqa: E402
-from autopilot.logs.cycle_log import CycleLog  # noqa: E402
-from autopilot.replay.run import replay_run  # noqa: E402
+from _bench import machine, machine_line  # first: this checkout on sys.path (tools/_bench.py)
+from autopilot.sim.demo import Demo, DemoOptions
+from autopilot.logs.cycle_log import CycleLog
+from autopilot.replay.run import replay_run
 
 TARGET_SPEED_X = 50.0
 CASES = (("lockstep_mlnn", "mlnn", False, 20.0), ("lockstep_pid", "pid", False, 20.0),
@@ -72,7 +70,7 @@ def _case(d: Path, controller: str, realtime: bool, duration_s: float) -> dict:
 def run(json_out: bool) -> dict:
     """Run the benchmark; print a report (``json_out``: one JSON object) and return the results."""
     t0 = time.perf_counter()
-    out: dict = {"load_average_1min": os.getloadavg()[0], "cpus": os.cpu_count(), "target_speed_x": TARGET_SPEED_X}
+    out: dict = {**machine(), "target_speed_x": TARGET_SPEED_X}
     with tempfile.TemporaryDirectory(prefix="bench_replay-") as tmp:
         for name, ctl, rt, dur in CASES:
             out[name] = _case(Path(tmp) / name, ctl, rt, dur)
@@ -84,7 +82,7 @@ def run(json_out: bool) -> dict:
     if json_out:
         print(json.dumps(out))
     else:
-        print(f"load average {out['load_average_1min']:.2f} on {out['cpus']} CPUs")
+        print(machine_line(out))
         for name, *_ in CASES:
             r = out[name]
             print(f"{name}: {r['flight_s']:.1f} s of flight replayed in {r['replay_wall_s']:.2f} s = "
