@@ -23,6 +23,12 @@ def _save(fig, path: Path) -> Path:
     return path
 
 
+def _time_plots(res, rows: int, cols: int, size: tuple[float, float]):
+    """``(res.arrays, fig, axs)``: a figure of rows × cols axes over the run's time (shared t axis)."""
+    fig, axs = _plt().subplots(rows, cols, figsize=size, sharex=True)
+    return res.arrays, fig, axs
+
+
 def plot_trajectory(res, out: Path, name: str = "trajectory.png") -> Path:
     plt = _plt()
     a = res.arrays
@@ -43,9 +49,7 @@ def plot_trajectory(res, out: Path, name: str = "trajectory.png") -> Path:
 
 def plot_errors(res, out: Path, name: str = "errors.png") -> Path:
     """Components of e1, e2, e3 over time (paper Fig. 4)."""
-    plt = _plt()
-    a = res.arrays
-    fig, axs = plt.subplots(3, 1, figsize=(9, 7), sharex=True)
+    a, fig, axs = _time_plots(res, 3, 1, (9, 7))
     for ax, key, unit in zip(axs, ("e1", "e2", "e3"), ("m", "m/s", "rad/s")):
         for j in range(3):
             ax.plot(a["t"], a[key][:, j], lw=0.8, label=f"{key}[{j + 1}]")
@@ -57,9 +61,7 @@ def plot_errors(res, out: Path, name: str = "errors.png") -> Path:
 
 def plot_estimates(res, out: Path, name: str = "f_vs_fhat.png") -> Path:
     """Unknown terms and their NN estimates (paper Figs. 5, 6): f1 = d1 and d2 against f̂1, f̂2."""
-    plt = _plt()
-    a = res.arrays
-    fig, axs = plt.subplots(3, 2, figsize=(11, 7), sharex=True)
+    a, fig, axs = _time_plots(res, 3, 2, (11, 7))
     for j in range(3):
         axs[j, 0].plot(a["t"], a["f1"][:, j], "k", lw=0.8, label=f"f1[{j + 1}] = d1")
         axs[j, 0].plot(a["t"], a["f1_hat"][:, j], "C1", lw=0.8, label="f̂1")
