@@ -25,7 +25,7 @@ from typing import Callable, Protocol
 
 from auv.wire.mavlink import Parser, new_codec, pack
 
-__all__ = ["Link", "LinkError", "LinkOpenError", "LinkIOError", "LinkStats", "MavlinkLink", "FakeLink"]
+__all__ = ["Link", "LinkError", "LinkOpenError", "LinkIOError", "LinkStats", "MavlinkLink", "MemoryLink", "FakeLink"]
 
 UDP_MAX = 65535
 _TRANSIENT = (errno.EAGAIN, errno.EWOULDBLOCK, errno.ECONNREFUSED, errno.ENOBUFS, errno.EINTR)
@@ -225,7 +225,41 @@ def _host_port(rest: str) -> tuple[str, int]:
     return host, p
 
 
-class FakeLink:
+class MemoryLink:
+    """What the in-memory links (:class:`FakeLink`, :class:`autopilot.replay.link.ReplayLink`) do with what is
+    sent: pack it with our ids (``mav``) and count it in ``stats`` as the live link does, keep what
+    :meth:`_kept` makes of it in ``sent``, hand that to ``on_send`` (if not None); nothing goes anywhere.
+    After :meth:`close`, ``send`` raises :class:`LinkIOError` ("<what> closed").
+    """
+
+    what = "memory link"
+    mav: object
+    stats: LinkStats
+    sent: list
+    on_send: Callable | None
+    closed: bool
+
+    def _kept(self, msg, buf: bytes):
+        """What ``sent`` keeps of ``msg`` packed as ``buf``."""
+        raise NotImplementedError
+
+    def send(self, msg) -> bool:
+        if self.closed:
+            raise LinkIOError(f"{self.what} closed")
+        buf = pack(self.mav, msg)
+        kept = self._kept(msg, buf)
+        self.sent.append(kept)
+        self.stats.messages_out += 1
+        self.stats.bytes_out += len(buf)
+        if self.on_send is not None:
+            self.on_send(kept)
+        return True
+
+    def close(self) -> None:
+        self.closed = True
+
+
+class FakeLink(MemoryLink):
     """In-memory link for tests: datagrams in, parsed messages out.
 
     ``inject(bytes)`` queues a raw datagram (garbage and bad frames go through the
@@ -235,6 +269,8 @@ class FakeLink:
     vehicle). ``poll`` never blocks: with nothing queued it advances ``clock`` (a
     :class:`~autopilot.loop.clock.SimulatedClock`) by the timeout, as a real wait would.
     """
+
+    what = "fake link"
 
     def __init__(self, peer_system: int = 1, system_id: int = 255, component_id: int = 191, clock=None,
                  on_send: Callable | None = None):
@@ -275,20 +311,9 @@ class FakeLink:
             out.extend(msgs)
         return out
 
-    def send(self, msg) -> bool:
-        if self.closed:
-            raise LinkIOError("fake link closed")
-        buf = pack(self.mav, msg)
-        (echo,) = self._echo.feed(buf)
-        self.sent.append(echo)
-        self.stats.messages_out += 1
-        self.stats.bytes_out += len(buf)
-        if self.on_send is not None:
-            self.on_send(echo)
-        return True
-
-    def close(self) -> None:
-        self.closed = True
+    def _kept(self, msg, buf: bytes):
+        (echo,) = self._echo.feed(buf)  # what the vehicle would parse
+        return echo
 
     def sent_of(self, kind: str) -> list:
         return [m for m in self.sent if m.get_type() == kind]

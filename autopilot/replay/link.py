@@ -27,8 +27,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Callable, Sequence
 
-from auv.wire.mavlink import new_codec, pack
-from autopilot.io.mavlink_link import LinkIOError, LinkStats
+from auv.wire.mavlink import new_codec
+from autopilot.io.mavlink_link import LinkStats, MemoryLink
 from autopilot.loop.clock import NS_PER_S, MonotonicClock, SimulatedClock
 
 __all__ = ["ReplayClock", "ReplayLink", "Pacer", "SentMessage"]
@@ -90,7 +90,7 @@ class SentMessage:
     packet: bytes
 
 
-class ReplayLink:
+class ReplayLink(MemoryLink):
     """Inbound records ``(stamp_ns, message)`` replayed on ``clock`` (see the module docstring).
 
     Parameters
@@ -101,6 +101,8 @@ class ReplayLink:
     cycle_of : returns the index of the cycle being run (for :class:`SentMessage`).
     on_send : called with each :class:`SentMessage` (e.g. to write a tlog).
     """
+
+    what = "replay link"
 
     def __init__(self, records: Sequence[tuple[int, object]], clock: SimulatedClock, system_id: int = 255,
                  component_id: int = 191, cycle_of: Callable[[], int] | None = None,
@@ -156,17 +158,5 @@ class ReplayLink:
             self.stats.messages_in += len(out)
         return out
 
-    def send(self, msg) -> bool:
-        if self.closed:
-            raise LinkIOError("replay link closed")
-        buf = pack(self.mav, msg)
-        s = SentMessage(self.cycle_of(), self.clock.now_ns(), msg, buf)
-        self.sent.append(s)
-        self.stats.messages_out += 1
-        self.stats.bytes_out += len(buf)
-        if self.on_send is not None:
-            self.on_send(s)
-        return True
-
-    def close(self) -> None:
-        self.closed = True
+    def _kept(self, msg, buf: bytes) -> SentMessage:
+        return SentMessage(self.cycle_of(), self.clock.now_ns(), msg, buf)
