@@ -32,8 +32,8 @@ from autopilot.loop.state import Mode
 from autopilot.metrics import (CONVERGED_POS_ERR_M, designed_floor_m, mode_entries, rmse, time_in_mode_s,
                                time_to_converge, ultimate_bound)
 
-__all__ = ["run_summary", "summarize", "format_table", "format_run_table", "flight_figures", "run_tracking",
-           "run_tracking_long",
+__all__ = ["run_summary", "summarize", "finish_summary", "format_table", "format_run_table", "flight_figures",
+           "run_tracking", "run_tracking_long",
            "path_verdict", "path_line", "law_floor_m", "path_threshold_m", "exit_status", "DIVERGE_POS_ERR_M",
            "LEFT_PATH_MIN_M", "LEFT_PATH_FLOOR_FACTOR", "EXIT_DIVERGED", "EXIT_LEFT_PATH"]
 
@@ -172,11 +172,34 @@ def summarize(cycles: dict[str, np.ndarray], truth: dict[str, np.ndarray] | None
                       e_norms=en, wrench=cycles["wrench"][stepped], t_s=t_truth, pos_err_m=pe,
                       diverged_at_s=diverged_at_s, saturated_any=cycles["saturated_any"][stepped] > 0.5,
                       thrust_N=truth["thrust_N"] if truth is not None else None)
+    return finish_summary(out, cycles, pe, rate_hz=rate_hz, loop=loop, messages_in=messages_in,
+                          messages_out=messages_out, run_dir=run_dir, floor_m=floor_m, plant_diverged=plant_diverged)
+
+
+def finish_summary(out: dict, cycles, pos_err_m: np.ndarray, *, rate_hz: float, loop: dict, messages_in: int,
+                   messages_out: int, run_dir: str | None, floor_m: float | None, plant_diverged: str | None) -> dict:
+    """The keys :func:`summarize` and the demo's long-run summary (``autopilot.sim.demo``) both add to
+    :func:`run_summary`'s, in place: ``messages_in``, ``messages_out``, ``loop``, ``run_dir``,
+    ``pos_err_rmse_m``, :func:`flight_figures`' keys, ``plant_diverged`` and ``path``.
+
+    Parameters
+    ----------
+    out : :func:`run_summary`'s dict (its ``max_pos_err_last_half_m``, ``ub``, ``diverged_at_s`` and
+        ``law_cycles`` feed the verdict).
+    cycles : per-cycle times for :func:`flight_figures` (``t_clock``, ``mode``, ``stepped``, or their ``all_*``).
+    pos_err_m : the true position errors the RMSE is taken over (empty: ``pos_err_rmse_m`` is None).
+    The other parameters as :func:`summarize`'s.
+
+    Returns
+    -------
+    dict
+        ``out``.
+    """
     out["messages_in"] = int(messages_in)
     out["messages_out"] = int(messages_out)
     out["loop"] = {k: loop[k] for k in ("rate_hz", "overruns", "jitter_p50_us", "jitter_p99_us")}
     out["run_dir"] = run_dir
-    out["pos_err_rmse_m"] = float(rmse(pe)) if pe.size else None
+    out["pos_err_rmse_m"] = float(rmse(pos_err_m)) if pos_err_m.size else None
     out.update(flight_figures(cycles, rate_hz))
     true = out["max_pos_err_last_half_m"]
     out["plant_diverged"] = plant_diverged
@@ -342,6 +365,13 @@ def _flight_lines(s: dict) -> list[str]:
             f"FAILSAFE {s['failsafes']} time{'' if s['failsafes'] == 1 else 's'}, the law ran {s['law_cycles']} cycles"]
 
 
+def _closing_lines(s: dict) -> list[str]:
+    """The last lines of both tables: the run directory and the verdict, each where the summary has it."""
+    lines = [f"run directory: {s['run_dir']}"] if s.get("run_dir") else []
+    verdict = path_line(s)
+    return lines + ([verdict] if verdict is not None else [])
+
+
 def _fmt(values, spec: str) -> str:
     return ", ".join("-" if v is None else format(v, spec) for v in values)
 
@@ -383,12 +413,7 @@ def format_table(s: dict) -> str:
                      f"{c.get('esc_status_rx', 0)}, errors {c.get('errors', 0)}, link errors {c.get('link_errors', 0)}"
                      + (f"; plant ESCs obeyed {plant['esc_commands_rx']} commands, sync timeouts "
                         f"{plant.get('can_sync_timeouts', 0)}" if "esc_commands_rx" in plant else ""))
-    if s.get("run_dir"):
-        lines.append(f"run directory: {s['run_dir']}")
-    verdict = path_line(s)
-    if verdict is not None:
-        lines.append(verdict)
-    return "\n".join(lines)
+    return "\n".join(lines + _closing_lines(s))
 
 
 def format_run_table(s: dict) -> str:
@@ -409,12 +434,7 @@ def format_run_table(s: dict) -> str:
         f"messages in {s['messages_in']}, out {s['messages_out']}   loop {lp['rate_hz']:.0f} Hz, overruns "
         f"{lp['overruns']}, jitter p99 {lp['jitter_p99_us']:.0f} µs",
     ]
-    if s.get("run_dir"):
-        lines.append(f"run directory: {s['run_dir']}")
-    verdict = path_line(s)
-    if verdict is not None:
-        lines.append(verdict)
-    return "\n".join(lines)
+    return "\n".join(lines + _closing_lines(s))
 
 
 def _error_rows(s: dict, head: str) -> list[str]:
