@@ -137,6 +137,14 @@ class ControlPipeline:
         self.predictor = None
         self._lead = 0.0
         self._sent: list = []  # (f0, f̂) of the last commands (the lag model's thrust before and after), newest last
+        m = model_of(vehicle)
+        self._M = np.array(m.M, float)
+        self._W = float(m.net_weight_N)
+        self._d_lin = np.array(vehicle.linear_damping[:3], float)
+        self._d_quad = np.array(vehicle.quadratic_damping[:3], float)
+        self._force_prev = np.zeros(2)  # [T_x, T_z] (N, body) the last command delivers over its period
+        self._m_period = None  # the lag's mean factors over a period (made on first use)
+        self._propagate_velocity = self.filter.cfg.velocity_between_fixes == "model"
         self.assumed_delay = (float(loop_delay_s), float(loop_delay_spread_s))  #: what the gains were set for
         if horizon_s is None:
             horizon_s = loop_delay_s
@@ -241,7 +249,8 @@ class ControlPipeline:
             return self._neutral_output(ref, "nonfinite_input")
         self._ramp_gains()
         try:
-            est = self.filter.step(eta1, R, v1, v2)
+            accel = self.expected_accel_ned(R, v1, v2) if self._propagate_velocity else None
+            est = self.filter.step(eta1, R, v1, v2, accel_ned=accel)
             if self.predictor is not None:
                 est = self.predictor.predict(est)
             if self.anti_windup == "compensate":
@@ -280,7 +289,27 @@ class ControlPipeline:
                 self.predictor.push(achieved)
         self.saturated_prev = sat
         self.wrench_error_prev = achieved - wrench
+        if self.lag is not None:
+            f1 = self.lag.f_hat
+            if self._m_period is None:
+                self._m_period = self.lag.mean_factors(self.dt)
+            self._force_prev = (self.allocator.B @ (f0 + (f1 - f0) * self._m_period))[:2]
+        else:
+            self._force_prev = np.array(achieved[:2], float)
         return PipelineOutput(wrench, achieved, thrust, saturated, adapt, ref, est, diag)
+
+    def expected_accel_ned(self, R: np.ndarray, v1: np.ndarray, v2: np.ndarray) -> np.ndarray:
+        """The NED acceleration (m/s²) the nominal model expects of the vehicle over the period: the thrust the
+        last command delivers (its mean behind the lag), the net weight, the vehicle file's damping, with the
+        rigid body's Coriolis terms (``M v̇1 = −S(v2) M v1 + F``, ``d/dt (R v1) = R (v̇1 + v2 × v1)``). The filter
+        propagates the velocity with it between position samples (:mod:`autopilot.core.estimator`)."""
+        R = np.asarray(R, float)
+        v1 = np.asarray(v1, float)
+        v2 = np.asarray(v2, float)
+        F = np.array([self._force_prev[0], 0.0, self._force_prev[1]]) + self._W * R[2]
+        F -= (self._d_lin + self._d_quad * np.abs(v1)) * v1
+        v1dot = (F - np.cross(v2, self._M * v1)) / self._M
+        return R @ (v1dot + np.cross(v2, v1))
 
     def _neutral_output(self, ref, fault, est=None, diag=None) -> PipelineOutput:
         z = np.zeros(5)
@@ -288,4 +317,5 @@ class ControlPipeline:
         sat = None if self.allocator is None else np.zeros(self.n_thrusters, bool)
         if self.predictor is not None:
             self.predictor.push(z)  # what is sent: nothing
+        self._force_prev = np.zeros(2)
         return PipelineOutput(z, z.copy(), thrust, sat, False, ref, est, diag, fault)

@@ -19,11 +19,11 @@ from pathlib import Path
 import pytest
 
 from auv.config import (
-    _CONTROLLER_SECTIONS, _FILTER_KEYS, _FILTER_KINDS, HelixRef, Initial, NoiseLevels, Scenario,
+    _CONTROLLER_SECTIONS, _FILTER_KEYS, _FILTER_KINDS, _VELOCITY_BETWEEN_FIXES, HelixRef, Initial, NoiseLevels, Scenario,
     builtin_scenarios, load_scenario, load_vehicle, resolve,
 )
 from autopilot.core.controllers import CONTROLLERS, default_law_config, make_controller
-from autopilot.core.estimator import FILTER_KINDS, FilterConfig
+from autopilot.core.estimator import FILTER_KINDS, VELOCITY_BETWEEN_FIXES, FilterConfig
 from autopilot.core.law import LawConfig
 from autopilot.core.nn import NNConfig
 from autopilot.core.pid import CascadedPID, PIDConfig
@@ -128,6 +128,7 @@ def test_loader_tables_match_the_controller_config_classes():
     assert set(_CONTROLLER_SECTIONS) == {"all", *CONTROLLERS} and len(_CONTROLLER_SECTIONS) == len(CONTROLLERS) + 1
     assert {k: t.__name__ for k, t in _FILTER_KEYS.items()} == {f.name: f.type for f in dataclasses.fields(FilterConfig)}
     assert tuple(_FILTER_KINDS) == tuple(FILTER_KINDS)
+    assert tuple(_VELOCITY_BETWEEN_FIXES) == tuple(VELOCITY_BETWEEN_FIXES)
 
 
 def _minimal(tmp_path) -> Scenario:

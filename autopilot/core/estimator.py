@@ -22,6 +22,15 @@ propagated over each control period ``dt`` with the kinematics ``η̇1 = R v1`` 
 arrives:
 
 * ``td`` and ``none``: the propagated position is their input (``none``: the output);
+* the velocity (``velocity_between_fixes``): held, or (``model``), when the caller gives the acceleration its model expects over the period
+  (``accel_ned``: the pipeline's thrust delivered, net weight and the vehicle file's damping,
+  :meth:`autopilot.pipeline.ControlPipeline.expected_accel_ned`), propagated with it, the position then with
+  the mean of the two velocities; for ``kalman`` it is the predict step's input. A vehicle's EKF does this
+  between DVL fixes with its accelerometers. What the model misses (a steady disturbance the thrust holds:
+  the model alone then predicts an acceleration the vehicle does not have) is learnt from each fix: the
+  fix's velocity minus the propagated one, over the fix interval, is the mean acceleration missed, taken with
+  a time constant into a body-frame bias (:attr:`StateFilter.accel_bias_body`, :data:`BIAS_TIME_S`) added to
+  ``accel_ned``. Position at the loop rate never propagates, so nothing of this runs there;
 * ``kalman``: the predict step runs every period, the update (position and velocity,
   one message) only when a new sample arrives, with the measurement variances
   ``r²·dt/Δt`` for a sample ``Δt`` after the previous one: ``r`` is the noise of a sample
@@ -53,6 +62,11 @@ from autopilot.core.td import TrackingDifferentiator
 from autopilot.core.types import StateEstimate
 
 FILTER_KINDS = ("td", "kalman", "none")
+VELOCITY_BETWEEN_FIXES = ("hold", "model")
+BIAS_TIME_S = 0.4
+"""Time constant (s) of the acceleration bias: each fix ``T`` after the previous one moves it by ``T/(T + τ)`` of
+its velocity innovation per ``T`` (a 5 Hz DVL: a third; 25 Hz: a tenth, where the velocity's noise over the
+shorter interval is five times larger in an acceleration)."""
 
 
 def attitude_at(R: np.ndarray, rate_body_radps: np.ndarray, h_s: float) -> np.ndarray:
@@ -97,6 +111,14 @@ class FilterConfig:
         Kalman white-acceleration spectral densities: linear (m²/s³, per NED axis)
         and angular (rad²/s³, per body axis). ``q_eta1`` is unused (kept for
         symmetry of the configuration).
+    velocity_between_fixes : str
+        ``hold`` (the last fix's velocity, the default) or ``model`` (propagated with the caller's expected
+        acceleration and the learnt bias; the module docstring). ``model`` is for a vehicle whose file models
+        its damping: measured in lockstep against the HIL plant, bluerov-helix 40 s with position at 5 / 10 / 25
+        Hz: 1.38 / 0.071 / 0.071 m held, 0.076 / 0.070 / 0.071 m propagated (0.067 m at full rate). On the
+        paper vehicle (no damping in its file, Table 2's time-varying forces held by the thrust) propagation
+        stepped e1 by millimetres at each 5 Hz fix while the bias learnt, where holding steps it by 3e-6 m
+        (tests/test_sensor_rates.py), and did not make 10 or 25 Hz fly; it holds.
     """
 
     kind: str = "td"
@@ -109,10 +131,13 @@ class FilterConfig:
     q_eta1: float = 1.0
     q_v1: float = 1.0
     q_v2: float = 1.0
+    velocity_between_fixes: str = "hold"
 
     def __post_init__(self) -> None:
         if self.kind not in FILTER_KINDS:
             raise ValueError(f"filter kind {self.kind!r} not in {FILTER_KINDS}")
+        if self.velocity_between_fixes not in VELOCITY_BETWEEN_FIXES:
+            raise ValueError(f"velocity_between_fixes {self.velocity_between_fixes!r} not in {VELOCITY_BETWEEN_FIXES}")
 
 
 def _cv_blocks(n: int, dt: float, q: float) -> tuple[np.ndarray, np.ndarray]:
@@ -139,9 +164,18 @@ class _KalmanTranslation:
         self.initialised = False
         self.R_period = kf.R  # measurement covariance of a sample that stands for one control period
 
-    def predict(self) -> tuple[np.ndarray, np.ndarray]:
-        """One period of the constant-velocity model without a measurement: NED position, velocity."""
-        self.kf.predict()
+    def predict(self, accel_ned: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """One period without a measurement: NED position, velocity. The constant-velocity model, or with
+        ``accel_ned`` (m/s², NED) the acceleration the caller expects over the period as its input."""
+        if accel_ned is None:
+            self.kf.predict()
+        else:
+            dt = self.kf.F[0, 1]
+            Bu = np.zeros((6, 1))
+            Bu[0::2, 0] = 0.5 * dt * dt * np.asarray(accel_ned, float)
+            Bu[1::2, 0] = dt * np.asarray(accel_ned, float)
+            self.kf.predict()
+            self.kf.x = self.kf.x + Bu
         x = self.kf.x[:, 0]
         return x[0::2].copy(), x[1::2].copy()
 
@@ -207,6 +241,11 @@ class StateFilter:
         self._t_eta1: float | None = None  # vehicle time of the previous step's position sample
         self._periods = 1  # control periods since the previous new position sample, this step's included
         self._eta1_in: np.ndarray | None = None  # the previous step's position input (measured or propagated), NED m
+        self._v_ned_in: np.ndarray | None = None  # the previous step's NED velocity input (measured or propagated)
+        #: body-frame acceleration (m/s²) the caller's model misses (a disturbance the thrust holds, say),
+        #: learnt from each new fix's velocity against the propagated one; added to ``accel_ned``
+        self.accel_bias_body = np.zeros(3)
+        self._propagated = False  # whether a propagation with accel_ned ran since the previous fix
         if cfg.kind == "td":
             self._f = (
                 TrackingDifferentiator.create(cfg.k_eta1, 3, dt),
@@ -220,6 +259,13 @@ class StateFilter:
         else:
             self._f = None
 
+    def _learn_bias(self, dv_ned: np.ndarray, R: np.ndarray, periods: int) -> None:
+        """A new fix's velocity minus the one propagated to it over ``periods`` control periods: the mean
+        acceleration the model missed over them, in the body frame, taken in with the gain ``T/(T + τ)``
+        (:data:`BIAS_TIME_S`)."""
+        T = periods * self.dt
+        self.accel_bias_body = self.accel_bias_body + (T / (T + BIAS_TIME_S)) * (R.T @ dv_ned) / T
+
     def _new_position(self) -> bool:
         """Whether this step's position sample is new (and remember its time)."""
         t = self.eta1_time_s
@@ -228,7 +274,8 @@ class StateFilter:
         self._periods = 1 if new else self._periods + 1
         return new
 
-    def step(self, eta1: np.ndarray, R: np.ndarray, v1: np.ndarray, v2: np.ndarray) -> StateEstimate:
+    def step(self, eta1: np.ndarray, R: np.ndarray, v1: np.ndarray, v2: np.ndarray,
+             accel_ned: np.ndarray | None = None) -> StateEstimate:
         """Filter one sample (SI, NED/FRD) and return the estimate.
 
         Parameters
@@ -241,21 +288,49 @@ class StateFilter:
             Body velocity (m/s, FRD): the position sample's NED velocity in the body frame of ``R``.
         v2 : (3,) array
             Body rates (rad/s, FRD).
+        accel_ned : (3,) array or None
+            The NED acceleration (m/s²) the caller's model expects over the period just ended (the thrust
+            delivered, weight, damping): between position samples the velocity is propagated with it instead
+            of held (module docstring). Unused when the sample is new, and None holds the velocity.
         """
         periods = self._periods  # periods the previous sample stood for, if this one is new
         new = self._new_position()
+        R_arr = np.asarray(R, float)
+        if self.cfg.velocity_between_fixes == "hold":
+            accel_ned = None
+        if accel_ned is not None:
+            accel_ned = np.asarray(accel_ned, float) + R_arr @ self.accel_bias_body
         if self.cfg.kind == "kalman":
             R = np.array(R, float)
             if new:
-                p, v = self._kt.step(np.asarray(eta1, float), R @ np.asarray(v1, float), periods)
+                v_meas = R @ np.asarray(v1, float)
+                if self._propagated and self._kt.initialised and accel_ned is not None:
+                    # the propagation carried on to this fix's instant, against the fix
+                    self._learn_bias(v_meas - (self._kt.kf.x[1::2, 0] + self.dt * accel_ned), R, periods)
+                self._propagated = False
+                p, v = self._kt.step(np.asarray(eta1, float), v_meas, periods)
             else:
-                p, v = self._kt.predict()
+                self._propagated = self._propagated or accel_ned is not None
+                p, v = self._kt.predict(accel_ned)
             self._eta1_in = p
             return StateEstimate(eta1=p, R=R, v1=R.T @ v, v2=self._kr.step(v2))
         if new:
             e_in = eta1
-        else:  # η̇1 = R v1 over one period, from the previous input
-            e_in = self._eta1_in + self.dt * (np.asarray(R, float) @ np.asarray(v1, float))
+            v_meas = R_arr @ np.asarray(v1, float)
+            if self._propagated and self._v_ned_in is not None and accel_ned is not None:
+                # the propagation carried on to this fix's instant, against the fix
+                self._learn_bias(v_meas - (self._v_ned_in + self.dt * accel_ned), R_arr, periods)
+            self._propagated = False
+            self._v_ned_in = v_meas
+        else:  # η̇1 = R v1 over one period, from the previous input; v̇_ned = accel_ned if given
+            if accel_ned is not None and self._v_ned_in is not None:
+                self._propagated = True
+                v_prev = self._v_ned_in
+                self._v_ned_in = v_prev + self.dt * np.asarray(accel_ned, float)
+                v1 = np.asarray(R, float).T @ self._v_ned_in
+                e_in = self._eta1_in + 0.5 * self.dt * (v_prev + self._v_ned_in)
+            else:
+                e_in = self._eta1_in + self.dt * (np.asarray(R, float) @ np.asarray(v1, float))
         if self._f is None:
             out = StateEstimate(eta1=np.array(e_in, float), R=np.array(R, float), v1=np.array(v1, float),
                                 v2=np.array(v2, float))

@@ -243,12 +243,15 @@ _CONTROLLER_SECTIONS = ("all", "mlnn", "slnn-s", "slnn-l", "pid")
 
 _FILTER_KEYS = {
     "kind": str, "k_eta1": float, "k_v1": float, "k_v2": float, "r_eta1": float, "r_v1": float,
-    "r_v2": float, "q_eta1": float, "q_v1": float, "q_v2": float,
+    "r_v2": float, "q_eta1": float, "q_v1": float, "q_v2": float, "velocity_between_fixes": str,
 }
 """``[filter]`` keys and types: the fields of ``autopilot.core.estimator.FilterConfig`` (checked as above)."""
 
 _FILTER_KINDS = ("td", "kalman", "none")
 """``[filter] kind``: ``autopilot.core.estimator.FILTER_KINDS`` (checked as above)."""
+
+_VELOCITY_BETWEEN_FIXES = ("hold", "model")
+"""``[filter] velocity_between_fixes``: ``autopilot.core.estimator.VELOCITY_BETWEEN_FIXES``."""
 
 
 def load_scenario(name_or_path: str) -> Scenario:
@@ -294,7 +297,10 @@ def load_scenario(name_or_path: str) -> Scenario:
     filt: dict[str, Any] = {}
     for key, typ in _FILTER_KEYS.items():
         if f.has(key):
-            filt[key] = f.str(key, choices=_FILTER_KINDS) if typ is str else f.float(key, lo=0.0, lo_open=True)
+            if typ is str:
+                filt[key] = f.str(key, choices=_FILTER_KINDS if key == "kind" else _VELOCITY_BETWEEN_FIXES)
+            else:
+                filt[key] = f.float(key, lo=0.0, lo_open=True)
     f.check_unknown()
 
     delay_auto = c.raw("delay_compensation_s", "auto") == "auto"
