@@ -64,7 +64,8 @@ class SensorRateVehicle(MavlinkLink):
 def _fly(tmp_path, monkeypatch, scenario, duration_s, plant_args=()):
     monkeypatch.setattr(demo_mod, "MavlinkLink", SensorRateVehicle)
     run_dir = tmp_path / f"{scenario}-{'rates' if plant_args else 'full'}"
-    demo = demo_mod.Demo(demo_mod.DemoOptions(scenario=_scenario(tmp_path, scenario), duration_s=duration_s, run_dir=str(run_dir),
+    demo = demo_mod.Demo(demo_mod.DemoOptions(scenario=_scenario(tmp_path, scenario), duration_s=duration_s,
+                                              run_dir=str(run_dir),
                                               plant_args=tuple(plant_args)))
     s = demo.run()
     return s, demo.runner

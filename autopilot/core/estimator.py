@@ -22,9 +22,9 @@ propagated over each control period ``dt`` with the kinematics ``η̇1 = R v1`` 
 arrives:
 
 * ``td`` and ``none``: the propagated position is their input (``none``: the output);
-* the velocity (``velocity_between_fixes``): held, or (``model``), when the caller gives the acceleration its model expects over the period
-  (``accel_ned``: the pipeline's thrust delivered, net weight and the vehicle file's damping,
-  :meth:`autopilot.pipeline.ControlPipeline.expected_accel_ned`), propagated with it, the position then with
+* the velocity (``velocity_between_fixes``): held, or (``model``), when the caller gives the acceleration
+  its model expects over the period (``accel_ned``: the pipeline's thrust delivered, net weight and the
+  vehicle file's damping, :meth:`autopilot.pipeline.ControlPipeline.expected_accel_ned`), propagated with it, the position then with
   the mean of the two velocities; for ``kalman`` it is the predict step's input. A vehicle's EKF does this
   between DVL fixes with its accelerometers. What the model misses (a steady disturbance the thrust holds:
   the model alone then predicts an acceleration the vehicle does not have) is learnt from each fix: the
@@ -290,8 +290,9 @@ class StateFilter:
             Body rates (rad/s, FRD).
         accel_ned : (3,) array or None
             The NED acceleration (m/s²) the caller's model expects over the period just ended (the thrust
-            delivered, weight, damping): between position samples the velocity is propagated with it instead
-            of held (module docstring). Unused when the sample is new, and None holds the velocity.
+            delivered, weight, damping): with ``velocity_between_fixes = "model"`` the velocity is propagated
+            with it between position samples, and at a new one it closes the last period of the propagation
+            the bias is learnt from (module docstring). None (or ``hold``) holds the velocity.
         """
         periods = self._periods  # periods the previous sample stood for, if this one is new
         new = self._new_position()

@@ -398,7 +398,8 @@ class _Loop:
 
 
 class _RateLoop(_Loop):
-    """One body rate; with ``k_att > 0`` (rate p, q) also its tilt angle and the attitude feedback (module docstring)."""
+    """One body rate; with ``k_att > 0`` (rate p, q) also its tilt angle and the attitude feedback (module
+    docstring)."""
 
     def __init__(self, I: float, lam3: float, timing: LoopTiming, flt: FilterModel, damping: float = 0.0,
                  k_att: float = 0.0, nu_k: float = 100.0, command_filter: bool = True):
