@@ -83,6 +83,10 @@ def test_plant_with_a_key_rejects_unsigned_commands(tmp_path):
                     out += parser.feed(data)
             return out
 
+        # the plant's start-up (imports; a fresh clone compiles them first) before its first datagram
+        start_by = time.monotonic() + 30.0
+        while not select.select([rx], [], [], 0.1)[0]:
+            assert time.monotonic() < start_by and p.poll() is None, "the plant sent nothing"
         first = collect(1.0)
         assert first and signing_stats(parser.mav)["good"] > 0  # the plant signs what it sends
         arm = codec.arm_disarm(1, 1, True)
