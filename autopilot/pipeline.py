@@ -24,8 +24,8 @@ state goes through :class:`~autopilot.core.predictor.StatePredictor` (the state 
 the wrenches already sent; ``d`` need not be a whole number of periods) and the reference is taken at
 ``t + d``, so the law computes the command for the moment it will act. ``auto``: ``d`` is the loop delay the
 caller knows (``loop_delay_s``: the offline simulator's plant delay; the runner's measurement,
-:meth:`ControlPipeline.set_delay_compensation`). The FIFO gets, per command, the wrench the lag model says it delivers
-on average over its period and over the last fraction of one (the thrust ramps behind the lag; the
+:meth:`ControlPipeline.set_delay_compensation`). The FIFO gets, per command, the wrench the lag model says it
+delivers on average over its period and over the last fraction of one (the thrust ramps behind the lag; the
 allocation's with ideal actuators or without lag compensation; zeros for a neutral output). ``est`` in the
 output is then the predicted state. With ``d = 0`` nothing changes.
 
