@@ -15,9 +15,10 @@ Anti-windup (``anti_windup``):
   integrators) is frozen for this period;
 * ``none``: adapt always (to show what the others prevent).
 
-Thruster lag: with ``lag_compensation`` (default on) the per-thruster thrust goes
-through :class:`~autopilot.core.actuator.LagCompensator` (deadbeat inverse of the
-first-order lag declared in the vehicle file) before it is sent.
+Thruster lag: with ``lag_compensation`` (default on; off with the argument or the scenario's ``[controller]
+lag_compensation = false``) the per-thruster thrust goes through
+:class:`~autopilot.core.actuator.LagCompensator` (deadbeat inverse of the first-order lag declared in the
+vehicle file) before it is sent; without it the stability analysis and the schedule take the lag as it is.
 
 Loop delay (``[controller] delay_compensation_s``: a number ``d``, or ``auto``, the default): the filtered
 state goes through :class:`~autopilot.core.predictor.StatePredictor` (the state ``d`` ahead, integrated over
@@ -127,7 +128,7 @@ class ControlPipeline:
         if anti_windup == "compensate" and not cf:
             self.anti_windup = "freeze"
         self.lag = None
-        if self.allocator is not None and lag_compensation:
+        if self.allocator is not None and lag_compensation and scenario.lag_compensation:
             th = vehicle.thrusters
             self.lag = LagCompensator(np.array([t.time_constant_s for t in th]), dt,
                                       -thrust_scale * np.array([t.max_reverse_N for t in th]),

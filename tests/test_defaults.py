@@ -201,3 +201,29 @@ def test_every_kind_of_controller_table_is_kept(tmp_path):
                  '[controller.slnn-s]\ncommand_filter = false\n[controller.pid]\nkp_pos = 0.5\n')
     _check_keeps_its_gains(str(p))
     assert make_controller("mlnn", MODEL, DT, load_scenario(str(p)).controller).cfg.nn1.zeta == (1.0, 2.0, 3.0)
+
+
+def test_lag_compensation_can_be_turned_off_in_the_scenario(tmp_path):
+    """``[controller] lag_compensation = false``: no lag inverse in the pipeline, and the schedule's loop model
+    takes the lag as it is; a value that is not a boolean is refused naming the field."""
+    import pytest
+
+    from auv.config import load_vehicle
+    from auv.config.validate import ConfigError
+    from autopilot.pipeline import ControlPipeline
+
+    src = (ROOT / "auv" / "config" / "scenarios" / "paper-helix.toml").read_text()
+    off = tmp_path / "off.toml"
+    off.write_text(src + "\n[controller]\nlag_compensation = false\n")
+    sc = load_scenario(str(off))
+    assert sc.lag_compensation is False and load_scenario("paper-helix").lag_compensation is True
+    veh = load_vehicle("paper")
+    on_pipe = ControlPipeline(veh, load_scenario("paper-helix"), "mlnn", 0.01, actuators="thrusters")
+    off_pipe = ControlPipeline(veh, sc, "mlnn", 0.01, actuators="thrusters")
+    assert on_pipe.lag is not None and off_pipe.lag is None
+    assert off_pipe.schedule_request(0.0).timing.lag_compensation is False
+    assert on_pipe.schedule_request(0.0).timing.lag_compensation is True
+    bad = tmp_path / "bad.toml"
+    bad.write_text(src + '\n[controller]\nlag_compensation = "no"\n')
+    with pytest.raises(ConfigError, match="lag_compensation"):
+        load_scenario(str(bad))

@@ -130,7 +130,7 @@ class Demo:
         recorder = RunRecorder(run_dir, lockstep=not o.realtime, clock=StampingClock(), log_rate=o.log_rate)
         self.recorder = recorder
         pipe_args = {"controller": o.controller, "dt": 1.0 / rate, "actuators": "thrusters", "thrust_scale": 1.0,
-                     "lag_compensation": True, "anti_windup": "compensate",
+                     "lag_compensation": sc.lag_compensation, "anti_windup": "compensate",
                      "delay_compensation_s": None if sc.delay_compensation_auto else sc.delay_compensation_s,
                      "gain_schedule": sc.gain_schedule}
         cfg = RunnerConfig(rate_hz=rate, lockstep=not o.realtime, duration_s=o.duration_s,

@@ -206,6 +206,11 @@ class Scenario:
     # [controller] gain_schedule: "auto" (the default) keeps λ2, λ3 within what the loop delay allows
     # (autopilot.core.schedule), "off" flies the configured gains as they are (the paper's, for Table 3).
     gain_schedule: str = "auto"
+    # [controller] lag_compensation: invert each thruster's declared lag (autopilot.core.actuator; the
+    # default) or not. Without it the gain schedule allows for the lag instead (measured in real time on the
+    # paper vehicle: README, "Real time").
+    lag_compensation: bool = True
+
     def with_delay_compensation(self, delay_s: float | None) -> "Scenario":
         """This scenario with a fixed predictor horizon (s; 0 = off), or ``None``: measured (auto)."""
         if delay_s is None:
@@ -234,7 +239,7 @@ def _gains(t: Table) -> dict[str, float]:
     return out
 
 
-_CONTROLLER_SCALARS = ("delay_compensation_s", "gain_schedule")
+_CONTROLLER_SCALARS = ("delay_compensation_s", "gain_schedule", "lag_compensation")
 """Plain settings of ``[controller]``; every other key is a ``[controller.NAME]`` table of gains."""
 
 _CONTROLLER_SECTIONS = ("all", "mlnn", "slnn-s", "slnn-l", "pid")
@@ -306,6 +311,7 @@ def load_scenario(name_or_path: str) -> Scenario:
     delay_auto = c.raw("delay_compensation_s", "auto") == "auto"
     delay_comp = Scenario.delay_compensation_s if delay_auto else c.float("delay_compensation_s", lo=0.0, hi=2.0)
     schedule = c.str("gain_schedule", Scenario.gain_schedule, choices=("auto", "off"))
+    lag_comp = c.bool("lag_compensation", Scenario.lag_compensation)
     ctrl: dict[str, dict[str, Any]] = {}
     for cname in [k for k in c.data if k not in _CONTROLLER_SCALARS]:
         if cname not in _CONTROLLER_SECTIONS:
@@ -344,6 +350,7 @@ def load_scenario(name_or_path: str) -> Scenario:
         delay_compensation_s=delay_comp,
         delay_compensation_auto=delay_auto,
         gain_schedule=schedule,
+        lag_compensation=lag_comp,
         approach=g.bool("approach", Scenario.approach),
         approach_speed_mps=g.float("approach_speed_mps", Scenario.approach_speed_mps, lo=0.01, hi=10.0),
         approach_min_m=g.float("approach_min_m", Scenario.approach_min_m, lo=0.0, hi=1e4),
