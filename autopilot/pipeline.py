@@ -51,7 +51,7 @@ from autopilot.core.law import VehicleModel
 from autopilot.core.predictor import StatePredictor
 from autopilot.core.types import RefSample, StateEstimate
 from autopilot.core.schedule import ScheduleRequest
-from autopilot.core.stability import FilterModel, LoopGains, LoopTiming
+from autopilot.core.stability import LoopGains, LoopTiming
 from autopilot.guidance.approach import ApproachBlend
 from auv.path import reference_of
 from mixers.allocation import Allocator
@@ -207,7 +207,7 @@ class ControlPipeline:
         lag = max((t.time_constant_s for t in self.vehicle.thrusters), default=0.0) if self.allocator else 0.0
         timing = LoopTiming(dt=self.dt, delay_s=float(delay_s), lag_s=lag, predictor_s=float(predictor_s),
                             lag_compensation=self.lag is not None)
-        return ScheduleRequest(self.loop_gains(), timing, FilterModel.of(self.filter.cfg), spread_s=float(spread_s),
+        return ScheduleRequest(self.loop_gains(), timing, self.filter.cfg, spread_s=float(spread_s),
                                command_filter=bool(self.law.cfg.command_filter))
 
     def set_gain_target(self, k2: float, k3: float, ramp: bool = True) -> None:

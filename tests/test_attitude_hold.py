@@ -20,14 +20,15 @@ from auv.frames import rot_zyx, skew
 from autopilot.core.controllers import default_law_config
 from autopilot.core.law import NNBacksteppingLaw, VehicleModel
 from autopilot.core.schedule import ScheduleRequest, schedule
-from autopilot.core.stability import FilterModel, LoopGains, LoopTiming, _build, gain_margin, loop_radius
+from autopilot.core.estimator import FilterConfig
+from autopilot.core.stability import LoopGains, LoopTiming, _build, gain_margin, loop_radius
 from autopilot.core.types import RefSample, StateEstimate
 
 M = (54.5476, 54.595, 54.78)
 I = (13.581, 20.397, 13.5904)
 MODEL = VehicleModel(M=M, I=I, net_weight_N=54.54 * 9.81 - 53.4)
 PAPER = LoopGains(M=M, I=I, lambda1=32.0, lambda2=3.0e4, lambda3=2000.0, rho1=0.048, nu_k=100.0, speed_mps=0.3148)
-NONE = FilterModel("none")
+NONE = FilterConfig("none")
 
 
 def _law(k: float) -> NNBacksteppingLaw:

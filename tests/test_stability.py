@@ -16,8 +16,8 @@ import pytest
 
 from autopilot.core.actuator import lag_mean_factor
 from autopilot.core.schedule import ScheduleRequest, schedule
+from autopilot.core.estimator import FilterConfig
 from autopilot.core.stability import (
-    FilterModel,
     LoopGains,
     LoopTiming,
     _build,
@@ -29,7 +29,7 @@ from autopilot.core.stability import (
 
 PAPER = LoopGains(M=(54.5476, 54.595, 54.78), I=(13.581, 20.397, 13.5904), lambda1=32.0, lambda2=3.0e4,
                   lambda3=2000.0, rho1=0.048, nu_k=100.0, speed_mps=0.3148)
-NONE = FilterModel("none")
+NONE = FilterConfig("none")
 
 
 def _unit(lam3: float) -> LoopGains:
@@ -148,9 +148,9 @@ def test_a_kalman_filter_on_the_rates_costs_margin_a_passthrough_does_not():
     t = LoopTiming(0.01, 0.005, lag_s=0.1)
     g = LoopGains(M=(16.5, 23.7, 25.57), I=(0.28, 0.28, 0.28), lambda1=50.0, lambda2=1300.0, lambda3=10.0,
                   rho1=0.2, nu_k=100.0, speed_mps=0.2)
-    stiff = FilterModel("kalman", r_v2=0.002, q_v2=1e8)  # bluerov-helix: passes the rates
-    soft = FilterModel("kalman", r_v2=0.002, q_v2=1.0)
-    td = FilterModel("td", k_v2=10.0)
+    stiff = FilterConfig("kalman", r_v2=0.002, q_v2=1e8)  # bluerov-helix: passes the rates
+    soft = FilterConfig("kalman", r_v2=0.002, q_v2=1.0)
+    td = FilterConfig("td", k_v2=10.0)
     base = gain_margin("rate r", g, t, NONE)
     assert gain_margin("rate r", g, t, stiff) == pytest.approx(base, rel=0.02)
     assert gain_margin("rate r", g, t, soft) < 0.8 * base
@@ -190,6 +190,6 @@ def test_the_schedule_keeps_a_gain_margin_of_2_and_lowers_the_gains_as_the_delay
 def test_the_schedule_leaves_gains_alone_that_already_have_the_margin():
     g = LoopGains(M=(16.5, 23.7, 25.57), I=(0.28, 0.28, 0.28), lambda1=50.0, lambda2=1300.0, lambda3=10.0,
                   rho1=0.2, nu_k=100.0, speed_mps=0.2)
-    flt = FilterModel("kalman", r_eta1=0.02, r_v1=0.005, r_v2=0.002, q_v1=1e-3, q_v2=1e8)
+    flt = FilterConfig("kalman", r_eta1=0.02, r_v1=0.005, r_v2=0.002, q_v1=1e-3, q_v2=1e8)
     res = schedule(ScheduleRequest(g, LoopTiming(0.01, 0.02, lag_s=0.1, predictor_s=0.02), flt, spread_s=0.002))
     assert res.met and res.k3 == 1.0 and res.k2 == 1.0

@@ -22,10 +22,10 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field, replace
 
+from autopilot.core.estimator import FilterConfig
 from autopilot.core.stability import (
     GAIN_OF,
     LOOPS,
-    FilterModel,
     LoopGains,
     LoopReport,
     LoopTiming,
@@ -61,7 +61,7 @@ class ScheduleRequest:
 
     gains: LoopGains
     timing: LoopTiming
-    filter: FilterModel
+    filter: FilterConfig
     spread_s: float = 0.0
     min_gain_margin: float = MIN_GAIN_MARGIN
     min_factor: float = 0.02

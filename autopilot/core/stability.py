@@ -57,9 +57,10 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from autopilot.core.actuator import lag_mean_factor
+from autopilot.core.estimator import FilterConfig
 from autopilot.core.td import td_matrices
 
-__all__ = ["LoopTiming", "LoopGains", "FilterModel", "LoopReport", "analyse", "loop_radius", "LOOPS"]
+__all__ = ["LoopTiming", "LoopGains", "LoopReport", "analyse", "loop_radius", "LOOPS"]
 
 LOOPS = ("rate p", "rate q", "rate r", "surge", "heave", "sway")
 
@@ -87,30 +88,6 @@ class LoopTiming:
     predictor_s: float = 0.0
     lag_compensation: bool = True
     predict_impulse: bool = True
-
-
-@dataclass(frozen=True)
-class FilterModel:
-    """The measurement filter, as the pipeline's :class:`~autopilot.core.estimator.FilterConfig` says.
-
-    ``kind`` is ``td`` (bandwidths ``k_eta1, k_v1, k_v2``, rad/s), ``kalman`` (``r_*`` measurement standard
-    deviations, ``q_v1, q_v2`` process noise) or ``none``.
-    """
-
-    kind: str = "td"
-    k_eta1: float = 20.0
-    k_v1: float = 20.0
-    k_v2: float = 40.0
-    r_eta1: float = 0.05
-    r_v1: float = 0.01
-    r_v2: float = 0.005
-    q_v1: float = 1.0
-    q_v2: float = 1.0
-
-    @classmethod
-    def of(cls, cfg) -> "FilterModel":
-        """From a :class:`~autopilot.core.estimator.FilterConfig` (or anything with the same fields)."""
-        return cls(**{f: getattr(cfg, f) for f in cls.__dataclass_fields__ if hasattr(cfg, f)})
 
 
 @dataclass(frozen=True)
@@ -401,7 +378,7 @@ class _RateLoop(_Loop):
     """One body rate; with ``k_att > 0`` (rate p, q) also its tilt angle and the attitude feedback (module
     docstring)."""
 
-    def __init__(self, I: float, lam3: float, timing: LoopTiming, flt: FilterModel, damping: float = 0.0,
+    def __init__(self, I: float, lam3: float, timing: LoopTiming, flt: FilterConfig, damping: float = 0.0,
                  k_att: float = 0.0, nu_k: float = 100.0, command_filter: bool = True):
         dt = timing.dt
         if flt.kind == "td":
@@ -450,7 +427,7 @@ class _RateLoop(_Loop):
 
 
 class _TranslationLoop(_Loop):
-    def __init__(self, M: float, lam1: float, lam2: float, timing: LoopTiming, flt: FilterModel,
+    def __init__(self, M: float, lam1: float, lam2: float, timing: LoopTiming, flt: FilterConfig,
                  damping: float = 0.0):
         A0 = np.array([[0.0, 1.0], [0.0, 0.0]])
         A = A0.copy()
@@ -503,7 +480,7 @@ class _SwayLoop(_Loop):
 
     structural_unit_modes = 1  # a constant offset of p = ∫ e2_y dt: the position loop is open here
 
-    def __init__(self, g: LoopGains, timing: LoopTiming, flt: FilterModel, command_filter: bool = True):
+    def __init__(self, g: LoopGains, timing: LoopTiming, flt: FilterConfig, command_filter: bool = True):
         Mx, My, Iz, U = g.M[0], g.M[1], g.I[2], g.speed_mps
         self.A12 = My * U - Mx * (g.rho1 + U)
         # state [p, e2_y, r]: p = ∫ e2_y dt is what the position channel of the filter sees (not fed back)
@@ -558,7 +535,7 @@ class _SwayLoop(_Loop):
 # ----------------------------------------------------------------------------- measures
 
 
-def _build(loop: str, g: LoopGains, timing: LoopTiming, flt: FilterModel, command_filter: bool) -> _Loop:
+def _build(loop: str, g: LoopGains, timing: LoopTiming, flt: FilterConfig, command_filter: bool) -> _Loop:
     if loop.startswith("rate "):
         i = "pqr".index(loop[-1])
         k_att = float(g.attitude_gain[i]) if i < 2 else 0.0
@@ -571,7 +548,7 @@ def _build(loop: str, g: LoopGains, timing: LoopTiming, flt: FilterModel, comman
     raise ValueError(f"unknown loop {loop!r} (known: {', '.join(LOOPS)})")
 
 
-def loop_radius(loop: str, g: LoopGains, timing: LoopTiming, flt: FilterModel = FilterModel("none"),
+def loop_radius(loop: str, g: LoopGains, timing: LoopTiming, flt: FilterConfig = FilterConfig("none"),
                 command_filter: bool = True) -> float:
     """Spectral radius of ``loop``'s one-period map (< 1: stable)."""
     return _build(loop, g, timing, flt, command_filter).radius()
@@ -593,7 +570,7 @@ def _bisect(f, lo: float, hi: float, iters: int) -> float:
     return lo
 
 
-def gain_margin(loop: str, g: LoopGains, timing: LoopTiming, flt: FilterModel, command_filter: bool = True,
+def gain_margin(loop: str, g: LoopGains, timing: LoopTiming, flt: FilterConfig, command_filter: bool = True,
                 max_factor: float = 100.0, iters: int = 24) -> float:
     """Largest factor on the loop's gain (``GAIN_OF[loop]``) that keeps it stable (0 if unstable now)."""
     name = GAIN_OF[loop]
@@ -608,7 +585,7 @@ def gain_margin(loop: str, g: LoopGains, timing: LoopTiming, flt: FilterModel, c
     return _bisect(ok, 1.0, max_factor, iters)
 
 
-def delay_margin(loop: str, g: LoopGains, timing: LoopTiming, flt: FilterModel, command_filter: bool = True,
+def delay_margin(loop: str, g: LoopGains, timing: LoopTiming, flt: FilterConfig, command_filter: bool = True,
                  max_extra_s: float = 0.5, resolution_s: float = 1e-4) -> float:
     """The extra loop delay (s, predictor unchanged) the loop takes before it goes unstable (0 if unstable)."""
 
@@ -626,7 +603,7 @@ def delay_margin(loop: str, g: LoopGains, timing: LoopTiming, flt: FilterModel, 
     return lo
 
 
-def analyse(g: LoopGains, timing: LoopTiming, flt: FilterModel, command_filter: bool = True,
+def analyse(g: LoopGains, timing: LoopTiming, flt: FilterConfig, command_filter: bool = True,
             loops: tuple[str, ...] = LOOPS) -> list[LoopReport]:
     """Radius, gain margin and delay margin of every loop (see the module docstring)."""
     out = []
