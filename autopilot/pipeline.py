@@ -290,13 +290,13 @@ class ControlPipeline:
                 self.predictor.push(achieved)
         self.saturated_prev = sat
         self.wrench_error_prev = achieved - wrench
-        if self.lag is not None:
-            f1 = self.lag.f_hat
-            if self._m_period is None:
-                self._m_period = self.lag.mean_factors(self.dt)
-            self._force_prev = (self.allocator.B @ (f0 + (f1 - f0) * self._m_period))[:2]
-        else:
-            self._force_prev = np.array(achieved[:2], float)
+        if self._propagate_velocity:  # only expected_accel_ned reads it
+            if self.lag is not None:
+                if self._m_period is None:
+                    self._m_period = self.lag.mean_factors(self.dt)
+                self._force_prev = (self.allocator.B @ (f0 + (self.lag.f_hat - f0) * self._m_period))[:2]
+            else:
+                self._force_prev = np.array(achieved[:2], float)
         return PipelineOutput(wrench, achieved, thrust, saturated, adapt, ref, est, diag)
 
     def expected_accel_ned(self, R: np.ndarray, v1: np.ndarray, v2: np.ndarray) -> np.ndarray:
