@@ -53,9 +53,20 @@ from autopilot.core.types import RefSample, StateEstimate
 from autopilot.core.schedule import ScheduleRequest
 from autopilot.core.stability import LoopGains, LoopTiming
 from autopilot.guidance.approach import ApproachBlend
+from autopilot.guidance.station import Shifted, Station
 from auv.path import reference_of
 from mixers.allocation import Allocator
 
+REFERENCES = ("scenario", "hold", "path-at-engage")
+"""What the law tracks: ``scenario``: the scenario's path as written (HIL plant, paper); ``hold``: the
+position at the first engage (station keeping; the default on a real vehicle); ``path-at-engage``: the
+scenario's path moved so that it starts where the loop engaged (with the runner's ``ref_origin = "start"``)."""
+REENGAGE_MIN_M = 1e-3
+"""A re-engage blends from any distance above this (m; below it the blend is the path itself)."""
+REENGAGE_SPEED_MPS = 0.35
+"""The blend's added speed on a re-engage when the scenario has no approach guidance (m/s)."""
+REENGAGE_ACCEL_MPS2 = 0.1
+"""The order of the acceleration a re-engage's blend adds (m/s²): it starts with the vehicle's velocity."""
 SATURATION_TOL = 1e-6
 """Unallocated wrench (N or N·m, any component) above which a period counts as saturated."""
 
@@ -105,7 +116,7 @@ class ControlPipeline:
     def __init__(self, vehicle: Vehicle, scenario: Scenario, controller: str, dt: float,
                  actuators: str = "thrusters", thrust_scale: float = 1.0, lag_compensation: bool = True,
                  anti_windup: str = "compensate", loop_delay_s: float = 0.0, loop_delay_spread_s: float = 0.0,
-                 horizon_s: float | None = None, check_gains: bool = False):
+                 horizon_s: float | None = None, check_gains: bool = False, reference: str = "scenario"):
         if anti_windup not in ("compensate", "freeze", "none"):
             raise ValueError(f"anti_windup must be compensate, freeze or none (got {anti_windup!r})")
         self.anti_windup = anti_windup
@@ -113,10 +124,15 @@ class ControlPipeline:
             raise ValueError(f"actuators must be 'ideal' or 'thrusters' (got {actuators!r})")
         self.dt = dt
         self.vehicle = vehicle
-        self.path = reference_of(scenario)
+        if reference not in REFERENCES:
+            raise ValueError(f"reference must be one of {', '.join(REFERENCES)} (got {reference!r})")
+        self.reference = reference
+        self.path = Station((math.nan,) * 3) if reference == "hold" else reference_of(scenario)
         self.ref = self.path
         self._approach = (scenario.approach_speed_mps, scenario.approach_min_m) if scenario.approach else None
         self._engaged = False
+        self._anchored = reference == "scenario"  # hold / path-at-engage: anchored at the first engage
+        self.reengagements = 0
         self.filter = StateFilter(FilterConfig(**scenario.filter), dt)
         self.law = make_controller(controller, model_of(vehicle), dt, scenario.controller,
                                    source=scenario.source, seed=scenario.seed)
@@ -241,9 +257,7 @@ class ControlPipeline:
         reference blends from the vehicle's position onto it (``ApproachBlend``).
         """
         if not self._engaged and np.isfinite(eta1).all():
-            self._engaged = True
-            if self._approach is not None:
-                self.ref = ApproachBlend.engage(self.path, t, eta1, *self._approach)
+            self._engage(t, eta1, np.asarray(R, float) @ np.asarray(v1, float) if self.reengagements else None)
         eta_d, deta_d, ddeta_d = self.ref(t) if self.predictor is None else self.ref(t + self._lead)
         ref = RefSample(eta_d, deta_d, ddeta_d)
         if not _all_finite(eta1, R, v1, v2):
@@ -298,6 +312,44 @@ class ControlPipeline:
             else:
                 self._force_prev = np.array(achieved[:2], float)
         return PipelineOutput(wrench, achieved, thrust, saturated, adapt, ref, est, diag)
+
+    def _engage(self, t: float, eta1: np.ndarray, v_ned: np.ndarray | None = None) -> None:
+        """The guidance from this measurement on: anchor the reference at the first engage (``hold``: the
+        point; ``path-at-engage``: the path moved there), then the approach blend onto it. A re-engage (after
+        :meth:`reengage`) always blends, from any distance (a step in η_d is a step in the command)."""
+        self._engaged = True
+        if not self._anchored:
+            self._anchored = True
+            p = tuple(float(v) for v in eta1)
+            self.path = Station(p) if self.reference == "hold" else Shifted.starting_at(self.path, p)
+        if self.reengagements:
+            speed = self._approach[0] if self._approach is not None else REENGAGE_SPEED_MPS
+            self.ref = ApproachBlend.engage_moving(self.path, t, eta1, np.zeros(3) if v_ned is None else v_ned,
+                                                   speed, REENGAGE_ACCEL_MPS2, REENGAGE_MIN_M)
+        elif self._approach is not None:
+            self.ref = ApproachBlend.engage(self.path, t, eta1, *self._approach)
+
+    def reengage(self) -> None:
+        """Start clean after a FAILSAFE (the runner calls this when the loop goes ACTIVE again).
+
+        Reset: the state filter (a new one: no stale position, velocity or bias), the law's signals (the
+        command filter ν and the compensating filters ξ2, ξ3, as at the first engage), the anti-windup
+        memory, the commands in flight (the lag model and the predictor start from the thrust the runner
+        sets, zero after neutral). The next measurement re-engages the approach blend from the current pose
+        onto the reference (the path, or the held point). Kept: the NN weights (what the law has learnt of
+        the vehicle and its disturbances; bounded by the projection and the σ-leakage, so they cannot be
+        what runs away) and the gain schedule's state.
+        """
+        self.filter = StateFilter(self.filter.cfg, self.dt)
+        reset = getattr(self.law, "reset_signals", None)
+        if reset is not None:
+            reset()
+        self.saturated_prev = False
+        self.wrench_error_prev = np.zeros(5)
+        self._force_prev = np.zeros(2)
+        self._sent.clear()
+        self._engaged = False
+        self.reengagements += 1
 
     def expected_accel_ned(self, R: np.ndarray, v1: np.ndarray, v2: np.ndarray) -> np.ndarray:
         """The NED acceleration (m/s²) the nominal model expects of the vehicle over the period: the thrust the

@@ -56,7 +56,9 @@ def test_no_heartbeat_no_flight_and_heartbeat_lost_is_failsafe():
     cycles(runner, link, clock, 60, hb=False)  # sensors keep coming, the heartbeat stops
     assert runner.mode is Mode.FAILSAFE and any("vehicle heartbeat" in t for t in texts(link))
     assert last_override(link) == [1500] * 6
-    cycles(runner, link, clock, 10)
+    cycles(runner, link, clock, 99)
+    assert runner.mode is Mode.FAILSAFE  # healthy for less than recover_s = 1 s: not yet
+    cycles(runner, link, clock, 2)
     assert runner.mode is Mode.ACTIVE  # it recovers as a stale input does
 
 
@@ -93,7 +95,7 @@ def test_operator_commands_only_from_configured_systems():
     assert link.sent_of("COMMAND_ACK")[-1].result == mavlink2.MAV_RESULT_ACCEPTED
     assert runner.mode is Mode.FAILSAFE and last_override(link) == [1500] * 6  # held
     link.inject_msg(_cmd(mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, 1), system=200, component=190)
-    cycles(runner, link, clock, 10)
+    cycles(runner, link, clock, 102)  # recover_s = 1 s of healthy inputs after the release
     assert runner.mode is Mode.ACTIVE
     link.inject_msg(_cmd(mavlink2.MAV_CMD_DO_FLIGHTTERMINATION, 1), system=200, component=190)
     cycles(runner, link, clock, 1)

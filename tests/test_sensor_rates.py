@@ -156,8 +156,10 @@ def test_50hz_attitude_with_a_100hz_loop_does_not_flap(streams, offset_s):
 def test_the_old_fixed_limit_flaps_on_a_50hz_attitude():
     """The baseline: the same 50 Hz ATTITUDE with the fixed limit of 1.5 periods (``--stale-periods 1.5``,
     the rule before). Measured: 166 FAILSAFE transitions in 60 s, ACTIVE 81 % of the time (with the
-    vehicle's clock 8.1 ms out of phase instead: 28 transitions, ACTIVE 0.65 %)."""
-    runner, _ = fly({"ATTITUDE": 50.0, "LOCAL_POSITION_NED": 100.0}, drop_every=37, stale_periods=1.5)
+    vehicle's clock 8.1 ms out of phase instead: 28 transitions, ACTIVE 0.65 %). With the recovery of
+    then (5 good cycles; today's waits 1 s of healthy inputs, which hides the flapping it causes)."""
+    runner, _ = fly({"ATTITUDE": 50.0, "LOCAL_POSITION_NED": 100.0}, drop_every=37, stale_periods=1.5,
+                    recover_cycles=5)
     assert len(failsafes(runner)) > 80
     assert (runner.log.records()["mode"] == int(Mode.ACTIVE)).mean() < 0.9
 

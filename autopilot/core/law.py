@@ -421,6 +421,13 @@ class NNBacksteppingLaw:
         """NN2 input ``[1, vec(Ŵ1), σ'(V̂1ᵀx1), v1, v2, Rᵀη̇_d]`` (25 with defaults)."""
         return np.concatenate((_ONE, self.nn1.W.ravel(), out1.dsh_diag, est.v1, est.v2, c))
 
+    def reset_signals(self) -> None:
+        """The law's signals back to their state at construction (a re-engage after a FAILSAFE): the command
+        filter ν and the compensating filters ξ2, ξ3. The NN weights are kept."""
+        self.td_nu = TrackingDifferentiator.create(self.cfg.nu_k, 3, self.dt)
+        self.xi2 = np.zeros(3)
+        self.xi3 = np.zeros(3)
+
     def weights_within_bounds(self) -> bool:
         """True when every ``tr(ŴᵀŴ) ≤ W_m`` and ``tr(V̂ᵀV̂) ≤ V_m`` holds."""
         ok = True

@@ -67,6 +67,11 @@ class CascadedPID:
         self.i_rate = np.zeros(3)
         self._prev_rate_err = np.zeros(3)
 
+    def reset_signals(self) -> None:
+        """A re-engage after a FAILSAFE: the derivative term's memory is dropped, the integrators kept
+        (they are the PID's counterpart of the NN weights, bounded by ``i_limit``)."""
+        self._prev_rate_err = np.zeros(3)
+
     def step(self, est: StateEstimate, ref: RefSample, adapt: bool = True):
         """One step; ``adapt`` False freezes the integrators (anti-windup while saturated)."""
         cfg, dt = self.cfg, self.dt

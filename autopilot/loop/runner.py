@@ -40,7 +40,10 @@ counts from the first ACTIVE cycle.
 from __future__ import annotations
 
 import math
+import time
+import traceback
 from collections import Counter, deque
+from contextlib import contextmanager
 from dataclasses import asdict
 from typing import Callable
 
@@ -55,12 +58,20 @@ from autopilot.loop.settings import DATA_STREAMS, GROUPS, REQUIRED, STREAMS, Run
 from autopilot.loop.state import Mode, StateMachine, Transition
 from autopilot.loop.thrust import hover_trim_N, initial_thrust_of
 from autopilot.loop.timing import LoopTimingTracker
+from autopilot.io.mavlink_link import LinkIOError
 from autopilot.logs.cycle_log import CycleLog
 from autopilot.logs.events import EventLog
 from autopilot.routes.hil import HilRoute
 from mixers.curves import curve_groups, normalised_to_pwm_us
 
 __all__ = ["RunnerConfig", "Runner", "GROUPS", "REQUIRED", "STREAMS", "hover_trim_N", "initial_thrust_of"]
+
+FAULT_REPEAT_NS = 10 * NS_PER_S
+"""An internal error of the same kind in the same stage is announced at most once per 10 s (counted always)."""
+RECONNECT_FIRST_S = 0.5
+RECONNECT_MAX_S = 5.0
+"""Reconnect back-off after a link error: 0.5 s, doubling, at most 5 s between attempts."""
+
 
 class Runner:
     """The loop (see the module docstring).
@@ -99,7 +110,7 @@ class Runner:
         self.route = route if route is not None else HilRoute(thr)
         self.safety, self.operator = safety, operator
         self.hold = config.sample_hold()  # staleness limits from the streams' measured intervals
-        self.sm = StateMachine(config.recover, config.recover_cycles)
+        self.sm = StateMachine(config.recover, config.recover_cycles_at_rate())
         self.counters: Counter = Counter()
         self.log = CycleLog(len(thr))
         self.loop_stats = LoopStats()
@@ -130,6 +141,14 @@ class Runner:
                                         config.allow_unstable_gains, config.schedule_apply_cycles)
         self._next_ts_ns: int | None = None
         self._timing_fault_said = False
+        self._fault_said: dict = {}
+        self._link_error: str | None = None
+        self._reopen_at_ns = 0
+        self._reopen_backoff_s = RECONNECT_FIRST_S
+        self._last_reopen_error: str | None = None
+        self._operator_hold: str | None = None  # an operator hold latches also without a safety monitor
+        self._engaged_before = False
+        self._started_ns: int | None = None
 
     # ---------------------------------------------------------------- public
 
@@ -158,13 +177,96 @@ class Runner:
             self.shutdown()
 
     def cycle(self, wake=None) -> None:
-        """One realtime cycle at the clock's current time (tests drive this directly)."""
+        """One realtime cycle at the clock's current time (tests drive this directly).
+
+        Never raises for what a cycle meets (see :meth:`_guard`): a link error reconnects, any other
+        exception gives neutral thrust and FAILSAFE, and the loop goes on."""
         now_ns = self.clock.now_ns()
         now_s = now_ns / NS_PER_S
-        for m in self.link.read(self.cfg.max_datagrams_per_cycle):
-            self._ingest(m, now_s, now_ns)
-        self._housekeeping(now_ns)
-        self._control(now_ns, self._vehicle_time(now_s), wake)
+        self._ingest_all(self._read(self.cfg.max_datagrams_per_cycle, now_ns), now_s, now_ns)
+        with self._guard("cycle"):
+            self._housekeeping(now_ns)
+            self._control(now_ns, self._vehicle_time(now_s), wake)
+
+    # ---------------------------------------------------------------- faults inside a cycle
+
+    @contextmanager
+    def _guard(self, where: str):
+        """Run a stage of the cycle; an exception becomes FAILSAFE, neutral thrust and an announcement."""
+        try:
+            yield
+        except LinkIOError as exc:
+            self._link_down(exc)
+        except Exception as exc:  # noqa: BLE001 - the loop must not die; the fault is named and counted
+            self._internal_fault(where, exc)
+
+    def _internal_fault(self, where: str, exc: BaseException) -> None:
+        self.counters["internal_errors"] += 1
+        text = f"internal error in {where}: {type(exc).__name__}: {exc}"[:200]
+        tr = self.sm.fail(text)
+        self._transition(tr)  # a mode change is always announced (naming the error)
+        try:
+            self._send_controls(np.zeros(len(self.channels)), False)
+        except Exception:  # noqa: BLE001 - the watchdog (realtime) and shutdown still send neutral
+            self.counters["neutral_send_errors"] += 1
+        now = self.watchdog.now_ns()
+        key = (where, type(exc).__name__)
+        last = self._fault_said.get(key)
+        if last is None or now - last >= FAULT_REPEAT_NS:  # once per kind and 10 s, counted every time
+            self._fault_said[key] = now
+            if tr is None:  # already in FAILSAFE: say it once in a while, not every cycle
+                self._announce(text, mavlink2.MAV_SEVERITY_CRITICAL)
+            if self.console is not None and last is None:
+                self._console("".join(traceback.format_exception(exc)).rstrip())
+
+    def _read(self, max_datagrams: int, now_ns: int) -> list:
+        """The link's messages; [] while it is down (reconnect attempts with back-off)."""
+        if self._link_error is not None:
+            if now_ns < self._reopen_at_ns:
+                return []
+            reopen = getattr(self.link, "reopen", None)
+            try:
+                if reopen is None:
+                    raise LinkIOError("this link cannot reconnect")
+                reopen()
+            except Exception as exc:  # noqa: BLE001 - still down: try again later
+                self._reopen_backoff_s = min(2.0 * self._reopen_backoff_s, RECONNECT_MAX_S)
+                self._reopen_at_ns = now_ns + round(self._reopen_backoff_s * NS_PER_S)
+                self.counters["reconnect_failures"] += 1
+                self._last_reopen_error = str(exc)
+                return []
+            self._link_error = None
+            self._reopen_backoff_s = RECONNECT_FIRST_S
+            self.counters["reconnects"] += 1
+            self._announce("link re-established", mavlink2.MAV_SEVERITY_NOTICE)
+        try:
+            return self.link.read(max_datagrams)
+        except LinkIOError as exc:
+            self._link_down(exc, now_ns)
+            return []
+
+    def _link_down(self, exc: BaseException, now_ns: int | None = None) -> None:
+        """The transport failed: FAILSAFE (the link's inputs are missing), reconnect with back-off."""
+        if self._link_error is None:
+            now_ns = self.clock.now_ns() if now_ns is None else now_ns
+            self._link_error = str(exc)
+            self._reopen_backoff_s = RECONNECT_FIRST_S
+            self._reopen_at_ns = now_ns + round(RECONNECT_FIRST_S * NS_PER_S)
+            self.counters["link_errors"] += 1
+            self._transition(self.sm.fail(f"link error: {exc}"))
+            self._announce(f"link error: {exc}: reconnecting", mavlink2.MAV_SEVERITY_CRITICAL)
+
+    def _ingest_all(self, msgs: list, now_s: float, now_ns: int | None) -> None:
+        """:meth:`_ingest` each message; one that raises is a fault (:meth:`_internal_fault`), the rest go on."""
+        i, n = 0, len(msgs)
+        while i < n:
+            try:
+                for i in range(i, n):  # noqa: B020 - on an exception, i is the message that raised
+                    self._ingest(msgs[i], now_s, now_ns)
+                return
+            except Exception as exc:  # noqa: BLE001
+                self._internal_fault("input", exc)
+                i += 1
 
     def shutdown(self) -> None:
         """Neutral commands (three times, against datagram loss), disarm, announce. Idempotent."""
@@ -232,11 +334,17 @@ class Runner:
             remaining = deadline_ns - guard - now
             if remaining <= 0:
                 return
-            if self.link.poll(remaining / NS_PER_S):
+            if self._link_error is not None:  # down: wait out the period, _read retries at its back-off
+                time.sleep(remaining / NS_PER_S)
+                return
+            try:
+                ready = self.link.poll(remaining / NS_PER_S)
+            except LinkIOError as exc:
+                self._link_down(exc, now)
+                continue
+            if ready:
                 now = self.clock.now_ns()  # read just before link.read, as in cycle(): the tlog records this stamp
-                msgs = self.link.read(self.cfg.max_datagrams_per_cycle)
-                for m in msgs:
-                    self._ingest(m, now / NS_PER_S, now)
+                self._ingest_all(self._read(self.cfg.max_datagrams_per_cycle, now), now / NS_PER_S, now)
 
     def _align(self, sched: Scheduler) -> None:
         """Shift the deadline grid to fall ``align_margin_s`` after the frame marker arrives (see module doc).
@@ -272,8 +380,9 @@ class Runner:
                     break
                 continue
             got_frames = True
-            self._housekeeping(self.watchdog.now_ns())
-            self._control(self.clock.now_ns(), t, None)
+            with self._guard("cycle"):
+                self._housekeeping(self.watchdog.now_ns())
+                self._control(self.clock.now_ns(), t, None)
             if progress is not None and self.log.n % 100 == 0:
                 progress(self._last_t_ref())
             if self._done(t):
@@ -283,6 +392,11 @@ class Runner:
         if self.diverged_at_s is not None:
             return True
         d = self.cfg.duration_s
+        if self.cfg.duration_clock == "wall":  # a real vehicle: wall time since the loop started
+            now = self.clock.now_ns()
+            if self._started_ns is None:
+                self._started_ns = now
+            return d is not None and (now - self._started_ns) / NS_PER_S >= d
         t = self._ref_time(t_vehicle)
         return d is not None and t >= d - 1.5 * self.dt  # the cycle at d − dt is the last (as the offline simulator's)
 
@@ -308,18 +422,27 @@ class Runner:
                     self._frame_t = t
                     if isinstance(self.clock, SimulatedClock):
                         self.clock.set_ns(round(t * NS_PER_S))
-                    self._ingest(m, t)
+                    self._ingest_all([m], t, None)
                     return t
-                self._ingest(m, self.clock.now_ns() / NS_PER_S)
+                self._ingest_all([m], self.clock.now_ns() / NS_PER_S, None)
             waited = self.watchdog.now_ns() - start
             if waited >= limit:
                 return None
             if self._stop_when is not None and self._stop_when():
                 self._stop = True
                 return None
-            self._housekeeping(self.watchdog.now_ns())
-            if self.link.poll(min(0.05, (limit - waited) / NS_PER_S)):
-                self._pending.extend(self.link.read(self.cfg.max_datagrams_per_cycle))
+            with self._guard("housekeeping"):
+                self._housekeeping(self.watchdog.now_ns())
+            now = self.watchdog.now_ns()
+            try:
+                ready = self._link_error is not None or self.link.poll(min(0.05, (limit - waited) / NS_PER_S))
+            except LinkIOError as exc:
+                self._link_down(exc)
+                ready = False
+            if ready:
+                self._pending.extend(self._read(self.cfg.max_datagrams_per_cycle, now))
+                if self._link_error is not None:
+                    time.sleep(0.05)
         return None
 
     # ---------------------------------------------------------------- input
@@ -387,14 +510,20 @@ class Runner:
         self.counters["operator_" + action.kind] += 1
         if action.kind == "refused":
             self._announce(action.text, mavlink2.MAV_SEVERITY_WARNING)
-        elif action.kind in ("hold", "terminate") and self.safety is not None:
-            self.safety.hold(action.text)
+        elif action.kind in ("hold", "terminate"):  # obeyed with or without a safety monitor
+            self._operator_hold = action.text
+            if self.safety is not None:
+                self.safety.hold(action.text)
             self._transition(self.sm.fail(action.text))
+            self._send_controls(np.zeros(len(self.channels)), False)  # neutral now, not at the next cycle
             if action.kind == "terminate":
                 self._announce(f"{action.text}: ending the run", mavlink2.MAV_SEVERITY_CRITICAL)
                 self._stop = True
-        elif action.kind == "release" and self.safety is not None and self.safety.latched:
-            self.safety.release()
+        elif action.kind == "release" and (self._operator_hold is not None
+                                           or (self.safety is not None and self.safety.latched)):
+            self._operator_hold = None
+            if self.safety is not None:
+                self.safety.release()
             self._announce(action.text, mavlink2.MAV_SEVERITY_NOTICE)
 
     def _vehicle_time(self, now_s: float) -> float | None:
@@ -446,10 +575,12 @@ class Runner:
                 missing = ["frame phase"]
         self.route.service(now_s)  # a route with its own transport (can): read it, reopen it if down
         missing = missing + self.route.missing()
-        fault = None
+        fault = self._operator_hold
+        if self._link_error is not None:
+            missing = missing + ["link"]
         if self.safety is not None:  # heartbeat on the wall clock (lockstep time runs faster); latched faults
             missing = missing + self.safety.missing(wall0 / NS_PER_S)
-            fault = self.safety.latched
+            fault = fault or self.safety.latched
         if fault is None and self.timing.fault is not None:  # gains the analysis calls unstable (schedule off)
             fault = self.timing.fault
             if not self._timing_fault_said:
@@ -580,6 +711,13 @@ class Runner:
     def _transition(self, tr: Transition | None) -> None:
         if tr is None:
             return
+        if tr.new is Mode.ACTIVE and self._engaged_before and hasattr(self.pipeline, "reengage"):
+            self.pipeline.reengage()  # start clean: filter, law signals, commands in flight; blend from here
+            self.counters["reengagements"] += 1
+            self._announce("re-engaging after FAILSAFE: filter and command state reset, approach blend from "
+                           "the current pose, NN weights kept", mavlink2.MAV_SEVERITY_NOTICE)
+        if tr.new is Mode.ACTIVE:
+            self._engaged_before = True
         if tr.new is Mode.ACTIVE and hasattr(self.pipeline, "set_thrust_state"):
             # The pipeline's thrust model starts from what the thrusters produce now:
             # the configured initial thrust the first time, zero after a FAILSAFE (neutral sent).

@@ -5,6 +5,7 @@ streams to look for) and replay (the recorded settings).
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 from auv.wire.mavlink import mavlink2
@@ -53,10 +54,15 @@ class RunnerConfig:
     interval_guess_s : a stream's interval until its first one is measured (s; 0.25 s, a 4 Hz DVL: the
         loop can go ACTIVE on the first sample of every input, as the offline simulator starts).
     staleness_s : per-group overrides (s), groups of :data:`GROUPS`: fixed limits, under either rule.
-    recover, recover_cycles : FAILSAFE → ACTIVE when inputs resume, after this many good cycles.
+    recover, recover_s, recover_cycles : FAILSAFE → ACTIVE when the inputs are healthy again, after
+        ``recover_s`` of consecutive good cycles (1 s: a DVL that regains bottom lock for one fix, or a link
+        that hiccups, does not re-engage and drop out again; ``recover_cycles`` overrides it in cycles). The
+        re-engage starts clean (:meth:`autopilot.pipeline.ControlPipeline.reengage`).
     frame_timeout_s : lockstep: wall time without a new frame before FAILSAFE.
     exit_on_peer_loss : lockstep: stop the run after a frame timeout (once frames have come).
-    duration_s : stop after this much reference time (None: until stopped).
+    duration_s : stop after this much time (None: until stopped), counted on ``duration_clock``:
+        ``"reference"`` (the reference time: the HIL plant's clock or since the first ACTIVE cycle) or
+        ``"wall"`` (the loop clock since the run started: a real vehicle, whose clock since boot says nothing).
     diverge_limit_m : stop when ‖η1 − η_path‖ exceeds this (None: never), as the offline simulator does.
     stop_on_fault : stop (counted as divergence) when the pipeline reports a fault, as the offline simulator does;
         otherwise a fault means FAILSAFE.
@@ -80,9 +86,11 @@ class RunnerConfig:
     interval_guess_s: float = 0.25
     staleness_s: dict = field(default_factory=dict)
     recover: bool = True
-    recover_cycles: int = 5
+    recover_cycles: int | None = None
+    recover_s: float = 1.0
     arm: bool = True
     duration_s: float | None = None
+    duration_clock: str = "reference"
     frame_timeout_s: float = 1.0
     exit_on_peer_loss: bool = False
     max_datagrams_per_cycle: int = 2000
@@ -100,6 +108,11 @@ class RunnerConfig:
     def __post_init__(self) -> None:
         if not 1.0 <= self.rate_hz <= 10000.0:
             raise ValueError(f"rate_hz must be in [1, 10000] (got {self.rate_hz})")
+        if self.duration_clock not in ("reference", "wall"):
+            raise ValueError(f"duration_clock must be 'reference' or 'wall' (got {self.duration_clock!r})")
+        if not self.recover_s > 0.0 or (self.recover_cycles is not None and self.recover_cycles < 1):
+            raise ValueError(f"recover_s must be > 0 and recover_cycles >= 1 (got {self.recover_s}, "
+                             f"{self.recover_cycles})")
         if self.ref_origin not in ("vehicle", "start"):
             raise ValueError(f"ref_origin must be 'vehicle' or 'start' (got {self.ref_origin!r})")
         if self.stale_periods is not None and not self.stale_periods > 0.0:
@@ -110,6 +123,12 @@ class RunnerConfig:
         unknown = set(self.staleness_s) - set(GROUPS)
         if unknown:
             raise ValueError(f"staleness_s: unknown inputs {sorted(unknown)} (known: {', '.join(GROUPS)})")
+
+    def recover_cycles_at_rate(self) -> int:
+        """Good cycles before FAILSAFE → ACTIVE: ``recover_cycles``, else ``recover_s`` at the loop rate."""
+        if self.recover_cycles is not None:
+            return int(self.recover_cycles)
+        return max(1, math.ceil(self.recover_s * self.rate_hz - 1e-9))
 
     def staleness(self) -> dict[str, float]:
         """Group → fixed limit (s) or, for the groups of :meth:`stale_intervals_of`, the floor of the measured one."""
