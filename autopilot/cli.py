@@ -37,6 +37,7 @@ from auv.config.validate import ConfigError
 from auv.config import builtin_scenarios
 
 CONTROLLER_CHOICES = ("mlnn", "slnn-s", "slnn-l", "pid")
+REFERENCES = ("hold", "path-at-engage", "scenario")  # autopilot.pipeline.REFERENCES (not imported: --help stays fast)
 
 EXIT_STATUS_HELP = __doc__[__doc__.index("Exit status:"):].strip()
 """The exit statuses (the module docstring's last paragraph), also at the end of ``run --help`` and ``demo --help``."""
@@ -106,8 +107,19 @@ def parser() -> argparse.ArgumentParser:
     run.add_argument("--no-arm", action="store_true", help="never send an arm command")
     run.add_argument("--frame-timeout", type=float, default=1.0, metavar="S", help="lockstep: FAILSAFE after this")
     run.add_argument("--exit-on-peer-loss", action="store_true", help="lockstep: stop after a frame timeout")
-    run.add_argument("--ref-origin", choices=("vehicle", "start"), default="vehicle",
-                     help="reference time: the vehicle's clock (HIL) or since the first ACTIVE cycle")
+    run.add_argument("--ref-origin", choices=("vehicle", "start"), default=None,
+                     help="reference time: the vehicle's clock (default on a simulation) or since the first "
+                          "ACTIVE cycle (always on a real vehicle)")
+    run.add_argument("--reference", choices=REFERENCES, default=None,
+                     help="what the law tracks: hold = the position the loop finds when it engages (default on a "
+                          "real vehicle); path-at-engage = the scenario's path moved to start there; scenario = the "
+                          "scenario's path about the local origin (default on a simulation, refused on a real "
+                          "vehicle)")
+    run.add_argument("--vehicle-is-simulated", action="store_true",
+                     help="treat a vehicle without the HIL flag as a simulation (ArduSub SITL, the plant's ardusub "
+                          "personality): the HIL plant's defaults apply. Never on a real vehicle")
+    run.add_argument("--vehicle-timeout", type=float, default=None, metavar="S",
+                     help="give up (exit 3) if the vehicle's HEARTBEAT has not come after S seconds (default: wait)")
     run.add_argument("--log-dir", "--run-dir", dest="log_dir", default=None,
                      help="run directory (default runs/<UTC timestamp>-<scenario>-<controller>-run/; "
                           "layout in autopilot.logs)")
@@ -118,6 +130,7 @@ def parser() -> argparse.ArgumentParser:
                           "measured loop delay (default: FAILSAFE, naming the gain to lower and to what)")
     from autopilot.routes.options import add_output_argument, add_run_arguments
     add_run_arguments(run)
+    run.set_defaults(output=None)  # on a real vehicle it must be given (autopilot.preflight.real_vehicle)
 
     demo = sub.add_parser("demo", help="HIL plant child process + autopilot over UDP loopback", epilog=EXIT_STATUS_HELP)
     _common(demo)
@@ -255,42 +268,102 @@ def _timing_options(sc, args):
 def _run(ap, args) -> int:
     from auv.config import load_scenario, load_vehicle
     from autopilot.io.mavlink_link import LinkError, MavlinkLink
+    from autopilot.io.vehicle_hello import wait_for_vehicle
     from autopilot.loop.runner import Runner
     from autopilot.loop.settings import RunnerConfig
     from autopilot.loop.thrust import initial_thrust_of
     from autopilot.loop.timing import initial_timing
     from autopilot.pipeline import ControlPipeline
+    from autopilot.preflight.real_vehicle import decide
 
     sc = _timing_options(load_scenario(args.scenario), args)
     veh = load_vehicle(args.vehicle or sc.vehicle)
     rate = float(args.rate or sc.rate_hz)
     try:
-        cfg = RunnerConfig(rate_hz=rate, lockstep=args.lockstep, system_id=args.system_id,
-                           component_id=args.component_id, vehicle_system=args.vehicle_system_id,
-                           vehicle_component=args.vehicle_component_id, stale_periods=args.stale_periods,
-                           recover=not args.no_recover, arm=not args.no_arm, duration_s=args.duration,
-                           frame_timeout_s=args.frame_timeout, exit_on_peer_loss=args.exit_on_peer_loss,
-                           ref_origin=args.ref_origin, allow_unstable_gains=args.allow_unstable_gains)
+        RunnerConfig(rate_hz=rate, ref_origin=args.ref_origin or "vehicle")  # bad values: exit 2 before any I/O
     except ValueError as exc:
         ap.error(str(exc))
-    pipe = ControlPipeline(veh, sc, args.controller, 1.0 / rate, actuators="thrusters", thrust_scale=args.thrust_scale,
-                           check_gains=True, **initial_timing(cfg, sc))
     try:
-        link = MavlinkLink(args.connect, args.system_id, args.component_id, peer_system=args.vehicle_system_id)
+        raw = MavlinkLink(args.connect, args.system_id, args.component_id, peer_system=args.vehicle_system_id)
     except LinkError as exc:
         _stderr(f"error: {exc}")
         return 2
     from autopilot.logs.run_dir import record_cli_run, write_cli_config
     from autopilot.loop.clock import StampingClock
     recorder = record_cli_run(args, StampingClock())  # the run directory (tlog, cycle log, config.json): autopilot.logs
-    link = recorder.wrap(link)
+    link = recorder.wrap(raw)
     from autopilot.routes.options import build_live
     from auv.wire.signing import SigningError
+    output_given = args.output
+    args.output = output_given or "hil"
     try:
         live = build_live(args, veh, link)
     except (ValueError, SigningError) as exc:
         link.close()
         ap.error(str(exc))
+    def make_config(ref_origin, duration_clock):
+        return RunnerConfig(rate_hz=rate, lockstep=args.lockstep, system_id=args.system_id,
+                            component_id=args.component_id, vehicle_system=args.vehicle_system_id,
+                            vehicle_component=args.vehicle_component_id, stale_periods=args.stale_periods,
+                            recover=not args.no_recover, arm=not args.no_arm, duration_s=args.duration,
+                            frame_timeout_s=args.frame_timeout, exit_on_peer_loss=args.exit_on_peer_loss,
+                            ref_origin=ref_origin, duration_clock=duration_clock,
+                            allow_unstable_gains=args.allow_unstable_gains)
+
+    def make_pipeline(reference, cfg):
+        return ControlPipeline(veh, sc, args.controller, 1.0 / rate, actuators="thrusters",
+                               thrust_scale=args.thrust_scale, check_gains=True, reference=reference,
+                               **initial_timing(cfg, sc))
+
+    # Built before the wait with the simulation's defaults (the HIL plant starts streaming at once);
+    # rebuilt below if the vehicle turns out to need others.
+    try:
+        cfg = make_config(args.ref_origin or "vehicle", "reference")
+    except ValueError as exc:
+        link.close()
+        ap.error(str(exc))
+    pipe = make_pipeline(args.reference or "scenario", cfg)
+    if not args.quiet:
+        _stderr(f"{'lockstep' if args.lockstep else 'realtime'} {rate:g} Hz on {args.connect}, "
+                f"scenario {sc.name}, controller {args.controller}, output {live.route.name}, "
+                f"thrust scale {args.thrust_scale:g}")
+    stop = {"now": False}
+    _install_signals(lambda: stop.update(now=True))
+    # Who answers decides the safe defaults (autopilot.preflight.real_vehicle). What the wait read goes to the
+    # loop first (recorded in the tlog, so replay feeds it the same).
+    hello, early = wait_for_vehicle(live.link, args.vehicle_system_id, args.vehicle_component_id,
+                                    args.vehicle_timeout, None if args.quiet else _stderr, lambda: stop["now"])
+    if hello is None:
+        link.close()
+        recorder.close_streams()
+        if stop["now"]:
+            return 0
+        _stderr(f"error: no HEARTBEAT from system {args.vehicle_system_id} on {args.connect} "
+                f"within {args.vehicle_timeout:g} s")
+        return 3
+    args.output = output_given
+    decision = decide(hello, args, sc.vehicle)
+    args.output = output_given or "hil"
+    if decision.errors:
+        link.close()
+        recorder.close_streams()
+        for e in decision.errors:
+            _stderr(f"error: {e}")
+        _stderr("refused: nothing was commanded (autopilot.preflight.real_vehicle)")
+        return 2
+    if not args.quiet:
+        _stderr(f"vehicle: {hello.describe()}; {'simulation' if decision.simulated else 'REAL VEHICLE'}, "
+                f"reference {decision.reference}, reference time from "
+                f"{'the vehicle clock' if decision.ref_origin == 'vehicle' else 'the first ACTIVE cycle'}"
+                + (f", max tracking error {decision.max_tracking_error_m:g} m" if decision.max_tracking_error_m
+                   else ""))
+        for note in decision.notes:
+            _stderr(f"note: {note}")
+    args.reference, args.ref_origin = decision.reference, decision.ref_origin
+    live.safety.cfg.max_tracking_error_m = decision.max_tracking_error_m
+    cfg = make_config(decision.ref_origin, decision.duration_clock)
+    if decision.reference != pipe.reference:
+        pipe = make_pipeline(decision.reference, cfg)
     if hasattr(live.route, "log_frames"):  # --output can: every CAN frame into the run's can.blf
         live.route.log_frames(recorder.can_log)
     cfg.arm = cfg.arm and live.route.arms and not args.dry_run
@@ -299,11 +372,10 @@ def _run(ap, args) -> int:
     runner = Runner(live.link, pipe, veh, cfg, console=None if args.quiet else _stderr, initial_thrust_N=init,
                     route=live.route, safety=live.safety, operator=live.operator, **recorder.runner_clocks())
     recorder.attach(runner)
+    runner.preload(early)
     _install_signals(runner.request_stop)
-    if not args.quiet:
-        _stderr(f"{'lockstep' if args.lockstep else 'realtime'} {rate:g} Hz on {args.connect}, "
-                f"scenario {sc.name}, controller {args.controller}, output {live.route.name}, "
-                f"thrust scale {args.thrust_scale:g}")
+    if stop["now"]:
+        runner.request_stop()
     live.start_watchdog(runner, None if args.quiet else _stderr)
     try:
         runner.run()

@@ -8,7 +8,7 @@ an origin set by the vehicle's EKF may be anywhere). Both classes are references
 * :class:`Station`: hold a point (``η_d`` constant). The law tracks position only: heading is not
   regulated (the underactuated law turns the vehicle towards the error to correct a sideways one). Measured
   offline, bluerov-helix's vehicle and gains held at a point with the scenario's disturbances and noise:
-  UB ‖e1‖ 0.067 m, the law's floor ``M ρ1 / λ1``; from a 0.39 m offset at rest *without* the approach blend
+  UB ‖e1‖ 0.067 m (0.086 m true error from a start at rest with another heading: tests/test_real_vehicle_defaults.py), the law's floor ``M ρ1 / λ1`` being 0.066 m; from a 0.39 m offset at rest *without* the approach blend
   it saturated every thruster and ran away (3.4 m), with the blend it converged in 1 s (0.068 m). Hence the
   runner engages (and re-engages after a FAILSAFE) through the blend, from any distance.
 * :class:`Shifted`: a scenario's path translated so that its point at ``t = 0`` is the engage position,

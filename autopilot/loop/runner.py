@@ -156,6 +156,10 @@ class Runner:
     def mode(self) -> Mode:
         return self.sm.mode
 
+    def preload(self, msgs: list) -> None:
+        """Messages read before the loop started (the wait for the vehicle's HEARTBEAT): ingested first."""
+        self._pending.extend(msgs)
+
     def request_stop(self) -> None:
         """Ask the loop to end after the current cycle (safe from a signal handler)."""
         self._stop = True
@@ -183,7 +187,11 @@ class Runner:
         exception gives neutral thrust and FAILSAFE, and the loop goes on."""
         now_ns = self.clock.now_ns()
         now_s = now_ns / NS_PER_S
-        self._ingest_all(self._read(self.cfg.max_datagrams_per_cycle, now_ns), now_s, now_ns)
+        msgs = self._read(self.cfg.max_datagrams_per_cycle, now_ns)
+        if self._pending:  # preloaded (realtime: only before the first cycle)
+            msgs = [*self._pending, *msgs]
+            self._pending.clear()
+        self._ingest_all(msgs, now_s, now_ns)
         with self._guard("cycle"):
             self._housekeeping(now_ns)
             self._control(now_ns, self._vehicle_time(now_s), wake)

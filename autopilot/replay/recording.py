@@ -93,7 +93,8 @@ class _Recording:
                                actuators=p.get("actuators", "thrusters"), thrust_scale=p.get("thrust_scale", 1.0),
                                lag_compensation=p.get("lag_compensation", True),
                                anti_windup=p.get("anti_windup", "compensate"),
-                               check_gains="gain_schedule" in p, **initial_timing(self.runner_config, sc))
+                               check_gains="gain_schedule" in p, reference=p.get("reference", "scenario"),
+                               **initial_timing(self.runner_config, sc))
 
 
 def _load_recording(rd: Path) -> _Recording:

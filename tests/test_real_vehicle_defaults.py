@@ -1,0 +1,201 @@
+"""Safe defaults on a real vehicle (issue 13, hazards 1–3): the reference is anchored at engage time and
+place, `run` refuses the paper vehicle, `--output hil` and an endless run on a vehicle that is not a
+simulation, and the HIL plant's behaviour is unchanged."""
+import os
+import socket
+import subprocess
+import sys
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from auv.config import load_scenario, load_vehicle
+from auv.wire import mavlink as codec
+from auv.wire.mavlink import mavlink2
+from autopilot.io.mavlink_link import FakeLink
+from autopilot.io.vehicle_hello import VehicleHello, wait_for_vehicle
+from autopilot.loop.clock import SimulatedClock
+from autopilot.loop.runner import Runner
+from autopilot.loop.settings import RunnerConfig
+from autopilot.loop.state import Mode
+from autopilot.pipeline import ControlPipeline
+from autopilot.preflight.real_vehicle import REAL_MAX_TRACKING_ERROR_M, decide
+from hil_plant.physics.build import build_plant
+from hil_plant.physics.dynamics import rk4_step
+from hil_plant.physics.sensors import measure
+from tests.test_autopilot_bad_input import PERIOD_NS, SC, VEH, feed
+
+ROOT = Path(__file__).resolve().parents[1]
+
+ARDUSUB = VehicleHello(1, 1, mavlink2.MAV_TYPE_SUBMARINE, mavlink2.MAV_AUTOPILOT_ARDUPILOTMEGA,
+                       mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 19)
+PLANT = VehicleHello(1, 1, mavlink2.MAV_TYPE_SUBMARINE, mavlink2.MAV_AUTOPILOT_GENERIC,
+                     mavlink2.MAV_MODE_FLAG_HIL_ENABLED, 0)
+
+
+def opts(**kw):
+    base = dict(vehicle=None, output=None, duration=None, reference=None, ref_origin=None, max_tracking_error=None,
+                vehicle_is_simulated=False, lockstep=False)
+    base.update(kw)
+    return SimpleNamespace(**base)
+
+
+def test_the_plants_heartbeat_is_a_simulation():
+    m = codec.vehicle_heartbeat(False)
+    assert VehicleHello(1, 1, m.type, m.autopilot, m.base_mode, m.custom_mode).simulated
+    assert not ARDUSUB.simulated
+
+
+def test_a_real_vehicle_needs_vehicle_output_and_duration():
+    d = decide(ARDUSUB, opts(), "paper")
+    text = " | ".join(d.errors)
+    assert len(d.errors) == 3 and "--vehicle is required" in text and "--output is required" in text
+    assert "--duration S is required" in text and "'paper'" in text
+
+
+def test_a_real_vehicle_refuses_hil_output_scenario_path_and_boot_time():
+    d = decide(ARDUSUB, opts(vehicle="bluerov", output="hil", duration=60.0, reference="scenario",
+                             ref_origin="vehicle", lockstep=True))
+    text = " | ".join(d.errors)
+    assert "--output hil" in text and "ignores HIL_ACTUATOR_CONTROLS" in text
+    assert "--reference scenario on a real vehicle: refused" in text
+    assert "--ref-origin vehicle on a real vehicle: refused" in text and "--lockstep" in text
+
+
+def test_a_real_vehicle_holds_where_it_engaged_on_the_wall_clock_with_a_tracking_bound():
+    d = decide(ARDUSUB, opts(vehicle="bluerov", output="ardusub-lua", duration=float("inf")))
+    assert not d.errors and not d.simulated
+    assert (d.reference, d.ref_origin, d.duration_clock) == ("hold", "start", "wall")
+    assert d.max_tracking_error_m == REAL_MAX_TRACKING_ERROR_M
+    d = decide(ARDUSUB, opts(vehicle="bluerov", output="ardusub-lua", duration=60.0, reference="path-at-engage",
+                             max_tracking_error=0.5))
+    assert not d.errors and d.reference == "path-at-engage" and d.max_tracking_error_m == 0.5
+
+
+def test_the_hil_plant_keeps_its_defaults_and_a_declared_simulation_gets_them():
+    d = decide(PLANT, opts())
+    assert not d.errors and (d.reference, d.ref_origin, d.duration_clock) == ("scenario", "vehicle", "reference")
+    assert d.max_tracking_error_m is None
+    d = decide(ARDUSUB, opts(vehicle_is_simulated=True))
+    assert not d.errors and d.simulated and d.notes
+
+
+def test_wait_for_vehicle_sends_our_heartbeat_and_returns_what_it_read():
+    clock = SimulatedClock()
+    link = FakeLink(clock=clock)
+    link.inject_msg(codec.heartbeat(mavlink2.MAV_TYPE_GCS, 0), system=1, component=190)  # not the autopilot
+    feed(link, 0.0)
+    link.inject_msg(codec.vehicle_heartbeat(False))
+    hello, read = wait_for_vehicle(link, 1, 1, timeout_s=5.0, now=lambda: clock.now_ns() / 1e9)
+    assert hello is not None and hello.simulated and hello.component == 1
+    assert [m.get_type() for m in read][-1] == "HEARTBEAT" and len(read) == 5
+    assert link.sent_of("HEARTBEAT")
+    hello, _ = wait_for_vehicle(FakeLink(clock=clock), 1, 1, timeout_s=1.0, now=lambda: clock.now_ns() / 1e9)
+    assert hello is None
+
+
+def test_the_reference_is_where_the_loop_engaged_not_the_helix_at_boot_time():
+    """Hazard 1: ten minutes after boot the old default (the scenario's helix on the vehicle's clock) put
+    the target 12 m above the origin. With the real-vehicle defaults the law's reference is the position
+    found at engage and the reference time starts at 0."""
+    clock = SimulatedClock(600 * 10**9)  # the vehicle booted 10 minutes ago; its messages say so
+    link = FakeLink(clock=clock)
+    old = ControlPipeline(VEH, SC, "pid", 0.01, actuators="thrusters")
+    eta_boot = old.path(600.0)[0]
+    pipe = ControlPipeline(VEH, SC, "pid", 0.01, actuators="thrusters", reference="hold")
+    runner = Runner(link, pipe, VEH, RunnerConfig(ref_origin="start", duration_clock="wall", duration_s=60.0),
+                    clock=clock, watchdog=clock)
+    for _ in range(20):
+        feed(link, clock.now_ns() / 1e9)
+        runner.cycle()
+        clock.advance_ns(PERIOD_NS)
+    assert runner.mode is Mode.ACTIVE
+    here = runner.hold.best("position", clock.now_ns() / 1e9).sample.pos_ned_m
+    eta_d = pipe.ref(runner.log.last("t_ref"))[0]
+    assert np.linalg.norm(eta_d - here) < 0.3  # the vehicle moved ~0.2 m along its path since it engaged
+    assert 0.0 <= runner.log.last("t_ref") < 0.2
+    assert abs(eta_boot[2] - (-12.0)) < 1e-9 and np.linalg.norm(eta_d - eta_boot) < 0.3  # here = helix(600)
+    assert np.linalg.norm(pipe.path(0.0)[0] - pipe.path(1e4)[0]) == 0.0  # it holds: it does not climb
+
+
+def test_duration_is_wall_time_on_a_real_vehicle():
+    """Hazard 10: `--duration 60` stopped after one cycle when counted on a clock 36 minutes since boot."""
+    clock = SimulatedClock(36 * 60 * 10**9)
+    link = FakeLink(clock=clock)
+    pipe = ControlPipeline(VEH, SC, "pid", 0.01, actuators="thrusters", reference="hold")
+    runner = Runner(link, pipe, VEH, RunnerConfig(ref_origin="start", duration_clock="wall", duration_s=2.0),
+                    clock=clock, watchdog=clock)
+    n = 0
+    while not runner._done(runner._vehicle_time(clock.now_ns() / 1e9)) and n < 1000:
+        feed(link, clock.now_ns() / 1e9)
+        runner.cycle()
+        clock.advance_ns(PERIOD_NS)
+        n += 1
+    assert 199 <= n <= 201
+
+
+def test_station_keeping_holds_the_engage_position_through_the_disturbances():
+    """The hold reference flown against the plant (bluerov-helix's vehicle, gains, Table 2 disturbances,
+    noise, thrusters), starting at rest with a yaw the law did not choose. Measured: the true error to the
+    engage point 0.086 m at most over the last 30 s (the law's floor M ρ1/λ1 is 0.066 m), saturated 0.4 %
+    of the periods. Bounds: 1.5 × the measured error, and 5 %."""
+    import dataclasses
+    sc = load_scenario("bluerov-helix")
+    sc = dataclasses.replace(sc, initial=dataclasses.replace(sc.initial, position_ned_m=(3.0, -2.0, 1.5), yaw_rad=0.5,
+                                                             velocity="rest", thrusters="off"))
+    veh = load_vehicle(sc.vehicle)
+    dt = 1.0 / sc.rate_hz
+    pipe = ControlPipeline(veh, sc, "mlnn", dt, actuators="thrusters", reference="hold")
+    plant = build_plant(sc, veh, sc.rate_hz, thrusters=True)
+    pp, bank, dist, noise, rng, x = plant.params, plant.bank, plant.dist, plant.noise, plant.rng, plant.x
+    x0 = np.array(x[0:3])
+    hdt = dt / sc.plant_substeps
+    err, sat = [], []
+    for k in range(round(60.0 * sc.rate_hz)):
+        t = k * dt
+        m = measure(x, noise, rng)
+        out = pipe.step(t, m.eta1, m.R, m.v1, m.v2)
+        bank.set_thrust(out.thrust_N)
+        sat.append(bool(out.saturated.any()))
+        for j in range(sc.plant_substeps):
+            x = rk4_step(x, bank.step(hdt), t + j * hdt, hdt, pp, dist)
+        err.append(float(np.linalg.norm(x[0:3] - x0)))
+    assert np.linalg.norm(np.array(pipe.path(0.0)[0]) - x0) < 0.1  # anchored at the (noisy) first fix
+    assert max(err[-3000:]) < 1.5 * 0.086, max(err[-3000:])
+    assert np.mean(sat) < 0.05
+
+
+def _free_port():
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()
+    return port
+
+
+@pytest.mark.realtime
+def test_run_against_an_ardusub_heartbeat_refuses_the_unsafe_defaults(tmp_path):
+    """The plant with its ArduSub personality (a HEARTBEAT as ArduSub's): `run` with no --vehicle,
+    --output or --duration exits 2 naming all three, having commanded nothing."""
+    port = _free_port()
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    plant = subprocess.Popen([sys.executable, "-m", "hil_plant", "--url", f"udpout:127.0.0.1:{port}", "--mode",
+                              "realtime", "--personality", "ardusub", "--duration", "20", "--run-dir",
+                              str(tmp_path / "plant"), "--exit-with-parent"], env=env, stdin=subprocess.DEVNULL,
+                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        r = subprocess.run([sys.executable, "-m", "autopilot", "run", "--connect", f"udpin:127.0.0.1:{port}",
+                            "--log-dir", str(tmp_path / "ap"), "--vehicle-timeout", "15"], env=env, cwd=ROOT,
+                           capture_output=True, text=True, timeout=60)
+    finally:
+        plant.terminate()
+        try:
+            plant.wait(timeout=5)
+        except subprocess.TimeoutExpired:
+            plant.kill()
+            plant.wait()
+    assert r.returncode == 2, r.stderr
+    for says in ("--vehicle is required", "--output is required", "--duration S is required", "nothing was commanded"):
+        assert says in r.stderr, r.stderr
