@@ -13,10 +13,23 @@ failsafe.cpp):
 * ``SYSID_MYGCS`` (``MAV_GCS_SYSID`` from 4.7) = our ``--system-id``: ArduSub drops
   overrides from any other system, silently.
 * ``FS_PILOT_INPUT`` = 1 or 2 and ``FS_PILOT_TIMEOUT`` ≤ 3 s: the overrides count as
-  pilot input; when they stop, the pilot-input failsafe writes 1500 to RC 1–6 (and
-  disarms with 2). That is this route's only vehicle-side timeout: after
-  ``RC_OVERRIDE_TIME`` the last override value *sticks* (no receiver to fall back
-  to), so RCIN7+ would hold their last value for ever. Hence RC 1–6 only.
+  pilot input; when they stop, the pilot-input failsafe writes neutral to RC 1–6 (and
+  disarms with 2). That is this route's only vehicle-side timeout. Hence **six
+  thrusters at most** (a vehicle with more is refused, naming ``ardusub-lua``, which
+  drives up to 12): nothing neutralises RCIN7+ after a link loss. From ArduPilot's
+  source: ``Sub::failsafe_pilot_input_check()`` (ArduSub/failsafe.cpp)
+  acts once and calls ``set_neutral_controls()`` (ArduSub/joystick.cpp), which sets
+  only the six mapped pilot channels (``channel_roll/pitch/yaw/throttle/forward/
+  lateral->set_radio_in(trim)``; older releases ``RC_Channels::set_override(i, 1500)``
+  for ``i < 6``). ``RC_OVERRIDE_TIME`` does not clear a value either:
+  ``RC_Channel::has_override()`` only stops applying the override after it, and
+  ``RC_Channels::read_input()`` returns before any ``RC_Channel::update()`` when there
+  is neither new receiver input nor a new override, and ``update()`` itself leaves
+  ``radio_in`` untouched without a receiver (``has_had_rc_receiver()`` false). So
+  the last override *sticks* on every channel, and on RC 7+ for ever; the
+  passthrough output follows ``radio_in``, armed or not (``SRV_Channel::output_ch()``;
+  only Plane's advanced failsafe calls ``disable_passthrough``). ``FS_GCS_ENABLE``
+  disarms or changes mode, which does not gate a passthrough either.
 * No joystick: a ground station sending MANUAL_CONTROL rewrites override channels
   1–11 (its neutral stick is a thrust command here).
 """
@@ -59,6 +72,9 @@ class ArduSubRcRoute(Route):
     personality = "ardusub"
     firmware = "ardusub"
     max_thrusters = 6
+    max_thrusters_why = ("after a link loss ArduSub's pilot-input failsafe neutralises RC 1-6 only and an RC "
+                         "override on RC 7+ keeps its last value for ever (autopilot/routes/ardusub_rc.py); "
+                         "use --output ardusub-lua (up to 12 thrusters, neutral after NNT_TIMEOUT)")
 
     def encode(self, u: np.ndarray, armed: bool, t_s: float, lockstep: bool) -> list:
         ch = [UINT16_MAX] * 8 + [0] * 10

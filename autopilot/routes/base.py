@@ -94,6 +94,7 @@ class Route(ABC):
     personality: ClassVar[str]  #: the hil-plant personality that emulates the firmware side
     firmware: ClassVar[str]  #: "ardusub", "px4", or "hil"
     max_thrusters: ClassVar[int] = 16
+    max_thrusters_why: ClassVar[str] = ""  #: why, and which route drives more (appended to the error)
 
     def __init__(self, thrusters: Sequence, target_system: int = 1, target_component: int = 1,
                  system_id: int = 255, thrust_scale: float = 1.0):
@@ -101,7 +102,8 @@ class Route(ABC):
             raise ValueError(f"thrust_scale must be in (0, 1] (got {thrust_scale})")
         if len(thrusters) > self.max_thrusters:
             raise ValueError(f"route {self.name} drives at most {self.max_thrusters} thrusters "
-                             f"(the vehicle has {len(thrusters)})")
+                             f"(the vehicle has {len(thrusters)})" + (f": {self.max_thrusters_why}"
+                                                                      if self.max_thrusters_why else ""))
         self.channels = [int(t.channel) for t in thrusters]
         if len(set(self.channels)) != len(self.channels):
             raise ValueError(f"thruster channels {self.channels} are not distinct")

@@ -14,6 +14,15 @@ autopilot arms the vehicle; disarmed, PX4 outputs the disarmed value. There is
 PX4's own failsafes (data-link loss, ``NAV_DLL_ACT`` / ``COM_DL_LOSS_T``) if they disarm.
 Direct actuator control over MAVLink (SET_ACTUATOR_CONTROL_TARGET) is gone since
 PX4 1.14; HIL_ACTUATOR_CONTROLS is only for HITL (``--output hil``).
+
+**Six thrusters at most**, and a vehicle with more is refused: MAVLink's
+``param7`` is the index of a group of six (1 = actuators 7–12), but PX4 has only the
+six functions Peripheral via Actuator Set 1–6 (``output_functions.yaml``, 301–306)
+and ``FunctionActuatorSet::update()`` (``src/lib/mixer_module/functions/
+FunctionActuatorSet.hpp``, PX4 1.14 to main) copies ``param1..param6`` only when
+``(int)(param7 + 0.5) == 0`` and ignores every other index, so a second message
+would leave thrusters 7+ silently stopped. For more thrusters on PX4 use
+``--output can`` (DroneCAN ESCs the flight controller does not drive).
 """
 from __future__ import annotations
 
@@ -37,6 +46,9 @@ class Px4ActuatorRoute(Route):
     personality = "px4"
     firmware = "px4"
     max_thrusters = 6
+    max_thrusters_why = ("PX4 has six 'Peripheral via Actuator Set' functions (301-306) and ignores "
+                         "DO_SET_ACTUATOR with an index other than 0 (autopilot/routes/px4_actuator.py); "
+                         "use --output can with DroneCAN ESCs for more")
 
     def encode(self, u: np.ndarray, armed: bool, t_s: float, lockstep: bool) -> list:
         p = [math.nan] * 6

@@ -9,13 +9,20 @@ notes in :mod:`autopilot.routes` (the full list: :mod:`hil_plant.firmware.person
 * the pilot-input failsafe (``FS_PILOT_INPUT``, ``FS_PILOT_TIMEOUT``);
 * the outputs by ``SERVOn_FUNCTION`` (RC passthrough 51–66 and 1, DO_SET_SERVO
   values on 0, neutral motors 33–40) and MAV_CMD_DO_SET_SERVO;
-* thrusters.lua (``SCR_ENABLE = 1``): MAV_CMD_USER_1 of route ``ardusub-lua``
-  with the script's checks, clamp and per-output ``NNT_TIMEOUT``, its release of
-  the outputs on a disarm (``NNT_ARMREQ = 1``), and its NAMED_VALUE_FLOAT NNT_RX
-  at 1 Hz. The script itself runs against this emulation in
-  ``tests/test_lua_script.py``; what the emulation leaves out: the script handles
-  a command at its next run (every 5 ms), not when it arrives, and its receive
-  queue holds 10 messages (a burst of more within one run loses the newest).
+* thrusters.lua (``SCR_ENABLE = 1``): MAV_CMD_USER_2 of route ``ardusub-lua`` (up
+  to 12 slots, applied whole or not at all) with the script's checks and clamp; per
+  output, ``NNT_TIMEOUT`` to the script's first run after it (runs every 5 ms from
+  the command), then neutral held by the script (``NNT_FALLBACK = 0``) or the
+  output's own function (``NNT_FALLBACK = 1``: the override lasts ``NNT_TIMEOUT``);
+  its release of the outputs on a disarm (``NNT_ARMREQ = 1``) or ``NNT_ENABLE`` ≠ 1,
+  and its NAMED_VALUE_FLOAT NNT_RX at 1 Hz. The script itself runs against this
+  emulation in ``tests/test_lua_script.py``; what the emulation leaves out: the
+  script handles a command at its next run (every 5 ms), not when it arrives (the
+  emulation counts the runs from the command's arrival), its receive queue holds 10
+  messages (a burst of more within one run loses the newest), and an override the
+  script asked for before ``NNT_FALLBACK`` changed keeps the length it was given.
+* the mixer on the motor outputs (33–40, 82–85): :meth:`ArduSubFirmware.mixer_pwm`,
+  neutral (MANUAL without pilot input, or disarmed), a hook for a mode that thrusts.
 
 Also ArduSub's version (AUTOPILOT_VERSION) and default stream rates, which
 :class:`~hil_plant.firmware.personalities.PersonalityLink` uses.
@@ -28,13 +35,16 @@ from auv.wire import mavlink as codec
 from auv.wire.mavlink import mavlink2
 from hil_plant.firmware.base import PWM_NEUTRAL, _Firmware
 
-__all__ = ["ArduSubFirmware", "UINT16_MAX", "LUA_COMMAND", "LUA_CHMASK_MAX", "LUA_LAYOUT_MAX", "RCIN_DEADZONE_US",
-           "ARDUSUB_VERSION", "ARDUSUB_STREAM_HZ"]
+__all__ = ["ArduSubFirmware", "UINT16_MAX", "LUA_COMMAND", "LUA_CHMASK_MAX", "LUA_MAX_SLOTS", "LUA_PAIR_MAX",
+           "LUA_RUN_MS", "LUA_GUARD_MS", "RCIN_DEADZONE_US", "ARDUSUB_VERSION", "ARDUSUB_STREAM_HZ"]
 
 UINT16_MAX = 65535
-LUA_COMMAND = mavlink2.MAV_CMD_USER_1
-LUA_CHMASK_MAX = 0xFFFF  #: NNT_CHMASK: 16 outputs
-LUA_LAYOUT_MAX = 0xFFFFFF  #: param7: six 4-bit slots
+LUA_COMMAND = mavlink2.MAV_CMD_USER_2
+LUA_CHMASK_MAX = 0xFFFF  #: NNT_CHMASK and param7: 16 outputs
+LUA_MAX_SLOTS = 12  #: six params of two slots
+LUA_PAIR_MAX = 999_999  #: a param carrying two slots: 1000 · (pwm_a − 1000) + (pwm_b − 1000)
+LUA_RUN_MS = 5  #: the script's run interval
+LUA_GUARD_MS = 50  #: NNT_FALLBACK 0: the command's override outlasts NNT_TIMEOUT by this
 RCIN_DEADZONE_US = 10  #: RC change that releases a DO_SET_SERVO value on a passthrough output
 ARDUSUB_VERSION = (4, 5, 7)
 ARDUSUB_STREAM_HZ = {"ATTITUDE": 10.0, "LOCAL_POSITION_NED": 3.0, "RAW_IMU": 2.0, "SCALED_PRESSURE": 2.0,
@@ -53,7 +63,7 @@ class ArduSubFirmware(_Firmware):
         self.pilot_failsafe = False
         self.servo_value: dict[int, int] = {}  # DO_SET_SERVO values by output channel
         self.ign_small: dict[int, int] = {}  # output → RC value when DO_SET_SERVO took it over
-        self.lua: dict[int, tuple[int, float, int]] = {}  # output → (pwm µs, set at s, NNT_TIMEOUT ms)
+        self.lua: dict[int, tuple[int, float, int]] = {}  # output → (pwm µs, set at s, override ms)
         self.lua_applied = 0
         self._next_report_s = self.boot_s + 1.0
 
@@ -146,6 +156,9 @@ class ArduSubFirmware(_Firmware):
         self.count("servo_accepted")
         return ack(mavlink2.MAV_RESULT_ACCEPTED)
 
+    def _lua_timeout_ok(self) -> bool:
+        return 1 <= self.p("NNT_TIMEOUT", 0) < UINT16_MAX + 1
+
     def _lua(self, m, now_s: float) -> None:
         p = self.p
         if p("NNT_ENABLE") != 1 or m.get_srcSystem() != p("NNT_SYSID", 255):
@@ -154,38 +167,77 @@ class ArduSubFirmware(_Firmware):
         if p("NNT_ARMREQ") == 1 and not self.armed:
             self.count("lua_ignored_disarmed")
             return
-        timeout, mask, layout = p("NNT_TIMEOUT", 0), p("NNT_CHMASK", 0), m.param7
-        if not (1 <= timeout < UINT16_MAX + 1 and 0 <= mask < LUA_CHMASK_MAX + 1):
+        mask = p("NNT_CHMASK", 0)
+        if not (self._lua_timeout_ok() and 0 <= mask < LUA_CHMASK_MAX + 1):
             self.count("lua_ignored")
             return
-        if not (math.isfinite(layout) and layout == int(layout) and 0 <= layout <= LUA_LAYOUT_MAX):
-            self.count("lua_ignored")
+        slots = self._lua_slots(m, math.floor(mask))
+        if slots is None:
+            self.count("lua_refused")
             return
-        timeout_ms, mask, packed = math.floor(timeout), math.floor(mask), int(layout)
-        for i, pwm in enumerate((m.param1, m.param2, m.param3, m.param4, m.param5, m.param6)):
-            if not math.isfinite(pwm):  # NaN: slot unused; ±inf: not a PWM, unused too
-                continue
-            ch = ((packed >> (4 * i)) & 0xF) + 1
-            if (mask >> (ch - 1)) & 1:
-                self.lua[ch] = (int(math.floor(max(1100.0, min(1900.0, pwm)) + 0.5)), now_s, timeout_ms)
-                self.driven = True
+        hold_ms = math.floor(p("NNT_TIMEOUT"))
+        if p("NNT_FALLBACK") != 1:
+            hold_ms = min(hold_ms + LUA_GUARD_MS, UINT16_MAX)
+        for ch, pwm in slots:
+            self.lua[ch] = (pwm, now_s, hold_ms)
+            self.driven = True
         self.lua_applied += 1
 
-    def _lua_pwm(self, ch: int, now_s: float) -> int | None:
-        """thrusters.lua's PWM on output ``ch`` at ``now_s``, None once its override has ended.
+    @staticmethod
+    def _lua_slots(m, mask: int) -> list[tuple[int, int]] | None:
+        """The command's (output, pwm) slots, or None: the script refuses the whole command."""
+        outputs = m.param7
+        if not (math.isfinite(outputs) and outputs == int(outputs) and 1 <= outputs <= LUA_CHMASK_MAX):
+            return None
+        outputs = int(outputs)
+        if outputs & ~mask:
+            return None
+        chans = [ch for ch in range(1, 17) if outputs >> (ch - 1) & 1]
+        if len(chans) > LUA_MAX_SLOTS:
+            return None
+        params = (m.param1, m.param2, m.param3, m.param4, m.param5, m.param6)
+        slots = []
+        for k, ch in enumerate(chans):
+            pair = params[k // 2]
+            if not (math.isfinite(pair) and pair == int(pair) and 0 <= pair <= LUA_PAIR_MAX):
+                return None
+            offset = int(pair) // 1000 if k % 2 == 0 else int(pair) % 1000
+            slots.append((ch, max(1100, min(1900, 1000 + offset))))
+        return slots
 
-        The override holds while less than NNT_TIMEOUT has passed (elapsed time rounded to the µs, so that
-        a clock in float seconds ends it on the same loop as the vehicle's loop count does), and ends at
-        once on a disarm when NNT_ARMREQ = 1.
+    def _lua_pwm(self, ch: int, now_s: float) -> int | None:
+        """thrusters.lua's PWM on output ``ch`` at ``now_s``, None once it has handed the output back.
+
+        Elapsed time is rounded to the µs, so that a clock in float seconds ends an override on the same loop
+        as the vehicle's loop count does. The command holds until the script's first run at least NNT_TIMEOUT
+        after it (its runs every 5 ms from the command) and while its own override lasts; then the script
+        holds neutral (NNT_FALLBACK ≠ 1) or releases the output (NNT_FALLBACK = 1). A disarm with NNT_ARMREQ
+        = 1, or NNT_ENABLE ≠ 1, releases every output at once.
         """
         lua = self.lua.get(ch)
         if lua is None:
             return None
-        if self.p("NNT_ARMREQ") == 1 and not self.armed:
+        if self.p("NNT_ENABLE") != 1 or (self.p("NNT_ARMREQ") == 1 and not self.armed):
             self.lua.clear()  # the script releases every output it drives
             return None
-        pwm, set_s, timeout_ms = lua
-        return pwm if round((now_s - set_s) * 1e6) < timeout_ms * 1000 else None
+        pwm, set_s, hold_ms = lua
+        elapsed_us = round((now_s - set_s) * 1e6)
+        stale = not self._lua_timeout_ok()
+        if not stale:
+            runs = math.ceil(math.floor(self.p("NNT_TIMEOUT")) / LUA_RUN_MS)
+            stale = elapsed_us >= runs * LUA_RUN_MS * 1000
+        if stale and self.p("NNT_FALLBACK") == 1:
+            del self.lua[ch]
+            return None
+        if stale:
+            return PWM_NEUTRAL
+        return pwm if elapsed_us < hold_ms * 1000 else None
+
+    def mixer_pwm(self, ch: int, now_s: float) -> int:
+        """ArduSub's mixer on motor output ``ch`` (SERVOn_FUNCTION 33–40, 82–85): neutral, as in MANUAL without
+        pilot input and whenever disarmed. A hook: a test (or a flight-mode model) replaces it with a mixer that
+        thrusts on its own, as STABILIZE and DEPTH_HOLD do."""
+        return PWM_NEUTRAL
 
     # ------------------------------------------------------------ time and outputs
 
@@ -231,6 +283,9 @@ class ArduSubFirmware(_Firmware):
                     return self.servo_value[ch]
                 del self.ign_small[ch]  # the RC input moved: passthrough again
             return PWM_NEUTRAL if v is None else v  # unclamped, not gated by arming
-        if self._function(ch) == 0:
+        f = self._function(ch)
+        if f == 0:
             return self.servo_value.get(ch, PWM_NEUTRAL)
-        return PWM_NEUTRAL  # motors and other functions: ArduSub's mixer, neutral without pilot input
+        if 33 <= f <= 40 or 82 <= f <= 85:
+            return self.mixer_pwm(ch, now_s)
+        return PWM_NEUTRAL  # other functions: not emulated

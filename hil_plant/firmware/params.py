@@ -17,8 +17,9 @@ from auv.wire.mavlink import mavlink2
 __all__ = ["ParamTable", "default_params", "parse_param", "SCRIPT_PARAM_DEFAULTS"]
 
 SCRIPT_PARAM_DEFAULTS = {"NNT_ENABLE": 1.0, "NNT_TIMEOUT": 300.0, "NNT_SYSID": 255.0, "NNT_CHMASK": 63.0,
-                         "NNT_ARMREQ": 1.0}
-"""thrusters.lua's parameters and defaults (the script's add_param calls; a test keeps them equal)."""
+                         "NNT_ARMREQ": 1.0, "NNT_FALLBACK": 0.0}
+"""thrusters.lua's parameters and defaults (the script's add_param calls; a test keeps them equal).
+``NNT_FALLBACK`` 0: the script holds neutral after ``NNT_TIMEOUT``; 1: the outputs go back to their functions."""
 
 
 def default_params(personality: str) -> dict[str, float]:
