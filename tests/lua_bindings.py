@@ -27,12 +27,16 @@ much of them as the script uses:
   from the MAVLink definitions).
 
 Only the motor functions are modelled as an output's own function (SERVOn_FUNCTION 33–40 and 82–85,
-ArduSub's AP_Motors6DOF in MANUAL without pilot input: 1500 µs, armed or not); asking for the output of
-any other function raises, so a test cannot compare what the stand-in does not know. The script is
+ArduSub's AP_Motors6DOF): 1500 µs while disarmed; armed, ``mixer_us`` (default 1500 µs: MANUAL without
+pilot input; another value stands for a mode that thrusts on its own, e.g. DEPTH_HOLD holding against
+buoyancy). Asking for the output of any other function raises, so a test cannot compare what the stand-in
+does not know. The script is
 scheduled as ArduPilot does: the chunk runs once, then the function it returns after the delay it
 returns (ms); an error stops the script for good (:attr:`ScriptVehicle.error`).
 """
 from __future__ import annotations
+
+import struct
 
 import lupa.lua53 as lupa
 
@@ -252,6 +256,8 @@ class ScriptVehicle:
         SERVOn_FUNCTION by output ``n`` (1-based) for every output whose value a test reads.
     armed : bool
         ``arming:is_armed()``.
+    mixer_us : int
+        What ArduSub's mixer puts on the motor outputs while armed (µs).
 
     Notes
     -----
@@ -260,7 +266,7 @@ class ScriptVehicle:
     """
 
     def __init__(self, script: str, stored_params: dict[str, float], functions: dict[int, int],
-                 armed: bool = False):
+                 armed: bool = False, mixer_us: int = MOTOR_NEUTRAL_US):
         self.lua = lupa.LuaRuntime(unpack_returned_tuples=True)
         self.lua.execute(_BINDINGS)
         self.sim = self.lua.globals()._sim
@@ -269,6 +275,7 @@ class ScriptVehicle:
         for name, value in stored_params.items():
             self.sim.stored[name] = float(value)
         self.functions = dict(functions)
+        self.mixer_us = int(mixer_us)
         self.armed = armed
         self.now_us = 0
         self.error: str | None = None
@@ -320,12 +327,18 @@ class ScriptVehicle:
         f = self.functions[ch]
         if f not in MOTOR_FUNCTIONS:
             raise NotImplementedError(f"SERVO{ch}_FUNCTION {f}: only the motor functions are modelled")
-        return MOTOR_NEUTRAL_US
+        return self.mixer_us if self.armed else MOTOR_NEUTRAL_US
 
     # ------------------------------------------------------------ what the script did
 
     def param(self, name: str) -> float | None:
         return self.sim.params[name]
+
+    def set_param(self, name: str, value: float) -> None:
+        """The user sets an existing parameter (as from a ground station; float32 as AP_Float stores it)."""
+        if self.sim.params[name] is None:
+            raise KeyError(name)
+        self.sim.params[name] = struct.unpack("<f", struct.pack("<f", float(value)))[0]
 
     def named_floats(self) -> list[tuple[int, str, float]]:
         """``gcs:send_named_float`` calls: (time ms, name, value)."""

@@ -139,8 +139,9 @@ def test_do_set_servo_on_a_passthrough_output_until_the_rc_input_moves():
 LUA = {"SCR_ENABLE": 1.0, "FS_PILOT_INPUT": 1.0}
 
 
-def test_lua_script_drives_outputs_with_its_timeout():
+def test_lua_script_drives_outputs_with_its_timeout_then_holds_neutral():
     fw, out, clock, link = vehicle(**LUA, NNT_TIMEOUT=300.0)
+    fw.mixer_pwm = lambda ch, now_s: 1580 if link.armed else 1500  # a mode in which the mixer thrusts by itself
     route = make_route("ardusub-lua", VEH)
     assert send(fw, clock, route.command(U, True, 0)) == [] and out.target(0, False) is None  # disarmed: ignored
     assert fw.counters["lua_ignored_disarmed"] == 1
@@ -150,26 +151,44 @@ def test_lua_script_drives_outputs_with_its_timeout():
     assert out.target(0, True) == pytest.approx(U)
     clock.t += 0.29
     assert out.target(0, True) == pytest.approx(U)
-    clock.t += 0.02  # NNT_TIMEOUT passed: back to the motor function (neutral)
+    clock.t += 0.02  # NNT_TIMEOUT passed: the script holds neutral (NNT_FALLBACK 0), not the mixer's 1580
     assert out.target(0, True) == pytest.approx(np.zeros(6))
     clock.t += 1.0
     nv = [m for m in send(fw, clock, []) if m.get_type() == "NAMED_VALUE_FLOAT"]
     assert nv and nv[0].name == "NNT_RX" and nv[0].value == 1
+    assert out.target(0, True) == pytest.approx(np.zeros(6))
+    link.armed = False  # NNT_ARMREQ 1: released, and a disarmed mixer is neutral
+    assert fw.pwm_of(1, clock()) == 1500 and not fw.lua
+    link.armed = True  # re-armed: the outputs are the mixer's again (the script holds nothing)
+    assert fw.pwm_of(1, clock()) == 1580
 
 
-def test_lua_script_filters_sysid_mask_and_clamps():
+def test_lua_script_filters_sysid_mask_and_refuses_whole_commands():
     fw, out, clock, link = vehicle(**LUA, NNT_CHMASK=float(0b111110), NNT_ARMREQ=0.0)
     route = make_route("ardusub-lua", VEH, system_id=42)
     send(fw, clock, route.command(U, True, 0), sysid=42)
     assert fw.counters["lua_ignored"] == 1 and out.target(0, False) is None  # NNT_SYSID 255
     (m,) = make_route("ardusub-lua", VEH).command(U, True, 0)
-    m.param1, m.param2 = 2500.0, math.nan
+    send(fw, clock, [m])  # output 1 not in NNT_CHMASK: nothing of the command is applied
+    assert fw.counters["lua_refused"] == 1 and out.target(0, False) is None
+    m.param7 = float(0b111110)  # outputs 2..6: slots 1..5 = 1700 1300 1600 1400 1540 (1500 + 400 U)
     send(fw, clock, [m])
-    assert fw.pwm_of(1, clock()) == 1500  # output 1 not in NNT_CHMASK
-    assert fw.pwm_of(3, clock()) == 1600
-    m.param7 = float(2)  # slot 1 -> output 3; clamped to 1900
+    assert [fw.pwm_of(c, clock()) for c in CH] == [1500, 1700, 1300, 1600, 1400, 1540]
+    m.param1, m.param3 = 999999.0, math.nan  # slots 1, 2: 1999 (clamped); param3 carries slot 5: refused
     send(fw, clock, [m])
-    assert fw.pwm_of(3, clock()) == 1900
+    assert fw.counters["lua_refused"] == 2 and fw.pwm_of(2, clock()) == 1700
+    m.param3 = 540460.0
+    send(fw, clock, [m])
+    assert fw.pwm_of(2, clock()) == 1900 and fw.pwm_of(3, clock()) == 1900
+
+
+def test_lua_old_layout_is_not_for_the_script():
+    fw, out, clock, link = vehicle(**LUA)
+    link.armed = True
+    old = mavlink2.MAVLink_command_long_message(1, 1, mavlink2.MAV_CMD_USER_1, 0, 1900.0, *[1500.0] * 5,
+                                                float(0x543210))
+    assert fw.handle(wire([old])[0], clock()) is None  # not the script's: ArduSub answers UNSUPPORTED
+    assert out.target(0, True) is None
 
 
 def test_px4_actuator_set_persists_while_armed_disarmed_value_otherwise():

@@ -15,12 +15,12 @@ from autopilot.loop.settings import RunnerConfig
 from autopilot.loop.state import Mode
 from autopilot.pipeline import ControlPipeline
 from autopilot.routes.registry import ROUTE_NAMES, DryRun, make_route
-from autopilot.routes.ardusub_lua import SCRIPT_PARAMS, pack_channels, script_text, unpack_channels
+from autopilot.routes.ardusub_lua import LUA_COMMAND, SCRIPT_PARAMS, decode_slots, script_text
 from hil_plant.firmware.params import SCRIPT_PARAM_DEFAULTS
 from tests.test_autopilot_bad_input import PERIOD_NS, RATE, SC, VEH, feed
 
 ACTUATOR_KINDS = {"HIL_ACTUATOR_CONTROLS", "RC_CHANNELS_OVERRIDE"}
-ACTUATOR_COMMANDS = {mavlink2.MAV_CMD_DO_SET_SERVO, mavlink2.MAV_CMD_USER_1, mavlink2.MAV_CMD_DO_SET_ACTUATOR,
+ACTUATOR_COMMANDS = {mavlink2.MAV_CMD_DO_SET_SERVO, LUA_COMMAND, mavlink2.MAV_CMD_DO_SET_ACTUATOR,
                      mavlink2.MAV_CMD_COMPONENT_ARM_DISARM}
 
 
@@ -38,7 +38,8 @@ def pwms_of(route, msgs):
         return {int(m.param1): m.param2 for m in msgs}
     if route.name == "ardusub-lua":
         (m,) = msgs
-        return [m.param1, m.param2, m.param3, m.param4, m.param5, m.param6][:route.n]
+        by_output = decode_slots([m.param1, m.param2, m.param3, m.param4, m.param5, m.param6], m.param7)
+        return [by_output[c] for c in route.channels]
     if route.name == "px4-actuator":
         (m,) = msgs
         return [m.param1, m.param2, m.param3, m.param4, m.param5, m.param6][:route.n]
@@ -68,16 +69,17 @@ def test_servo_one_command_per_output():
     assert all(m.param2 == 1500 for m in r.neutral(0.0))
 
 
-def test_lua_message_packs_channels_exactly_in_float32():
+def test_lua_message_packs_two_slots_a_param_exactly_in_float32():
     r = make_route("ardusub-lua", VEH)
     (m,) = r.command(U, True, 0.0)
-    assert m.command == 31010 and m.target_system == 1
-    assert [m.param1, m.param2, m.param3, m.param4, m.param5, m.param6] == [1700, 1300, 1900, 1100, 1500, 1501]
-    assert unpack_channels(m.param7) == [1, 2, 3, 4, 5, 6]
-    chans = [16, 9, 1, 12, 3, 7]
-    p7 = pack_channels(chans)
-    assert struct.unpack("<f", struct.pack("<f", p7))[0] == p7  # 24 bits: exact on the wire
-    assert unpack_channels(p7) == chans
+    assert m.command == 31011 and m.target_system == 1
+    # PWM 1700 1300 1900 1100 1500 1501 on outputs 1..6 (param7 = 0b111111), two per param, by hand
+    assert [m.param1, m.param2, m.param3] == [700300, 900100, 500501] and math.isnan(m.param4)
+    assert m.param7 == 63
+    for v in (m.param1, m.param2, m.param3, 999999.0, 65535.0):
+        assert struct.unpack("<f", struct.pack("<f", v))[0] == v  # below 2^24: exact on the wire
+    (n,) = r.neutral(0.0)
+    assert [n.param1, n.param2, n.param3] == [500500] * 3
 
 
 def test_px4_actuator_set_normalised_and_index():
@@ -113,7 +115,7 @@ def test_thrust_scale_limits_the_wire(name):
 
 def test_lua_script_is_package_data_and_defaults_agree():
     text = script_text()
-    assert "31010" in text and "set_output_pwm_chan_timeout" in text and "block_command" in text
+    assert "31011" in text and "set_output_pwm_chan_timeout" in text and "block_command" in text
     assert SCRIPT_PARAMS == SCRIPT_PARAM_DEFAULTS
     for name, default in SCRIPT_PARAMS.items():
         assert f'"{name[4:]}", {default:g})' in text  # param:add_param(KEY, i, "ENABLE", 1)

@@ -115,7 +115,7 @@ def test_stall_watchdog_sends_only_neutral_while_the_loop_is_stuck():
         time.sleep(0.25)  # the loop stalls
         assert wd.fired >= 2 and wd.stalls == 1
         sent = link.sent
-        assert sent and all(m.get_type() == "COMMAND_LONG" and m.command == 31010 and m.param1 == 1500 for m in sent)
+        assert sent and all(m.get_type() == "COMMAND_LONG" and m.command == 31011 and m.param1 == 500500 for m in sent)
         n = wd.fired
         count["n"] += 1
         time.sleep(0.03)
