@@ -14,6 +14,7 @@ from autopilot.loop.runner import Runner
 from autopilot.loop.settings import RunnerConfig
 from autopilot.loop.state import Mode
 from autopilot.pipeline import ControlPipeline
+from autopilot.routes.base import CheckContext
 from autopilot.routes.registry import ROUTE_NAMES, DryRun, make_route
 from autopilot.routes.ardusub_lua import LUA_COMMAND, SCRIPT_PARAMS, decode_slots, script_text
 from hil_plant.firmware.params import SCRIPT_PARAM_DEFAULTS
@@ -80,6 +81,25 @@ def test_lua_message_packs_two_slots_a_param_exactly_in_float32():
         assert struct.unpack("<f", struct.pack("<f", v))[0] == v  # below 2^24: exact on the wire
     (n,) = r.neutral(0.0)
     assert [n.param1, n.param2, n.param3] == [500500] * 3
+
+
+def _lua_levels(**over):
+    r = make_route("ardusub-lua", VEH)
+    params = {**r.vehicle_setup(), **over}
+    params = {k: v for k, v in params.items() if v is not None}
+    found = {}
+    for f in r.check_params(params, CheckContext(system_id=255)):
+        found.setdefault(f.what, set()).add(f.level)
+    return found, r.vehicle_timeout_s(params)
+
+
+def test_lua_check_wants_the_neutral_fallback_and_the_current_script():
+    found, timeout = _lua_levels()
+    assert found["NNT_FALLBACK"] == {"ok"} and timeout == 0.3  # the route's setup: neutral after 300 ms
+    found, timeout = _lua_levels(NNT_FALLBACK=1.0)  # the mixer gets the outputs back: thrusts in DEPTH_HOLD
+    assert found["NNT_FALLBACK"] == {"unsafe"} and timeout is None
+    found, timeout = _lua_levels(NNT_FALLBACK=None)  # the older script: the old layout, the mixer after it
+    assert found["NNT_FALLBACK"] == {"error"} and timeout is None
 
 
 def test_px4_actuator_set_normalised_and_index():

@@ -162,8 +162,8 @@ class ArduSubLuaRoute(Route):
         mask = int(mask_raw) if 0 <= mask_raw <= 65535 else 0
         missing = [c for c in self.channels if not mask >> (c - 1) & 1]
         if missing:
-            out.append(Finding(ERROR, "NNT_CHMASK", f"{mask} excludes thruster outputs {missing} "
-                                                    f"(set {mask | self.chmask()})"))
+            out.append(Finding(ERROR, "NNT_CHMASK", f"{mask} excludes thruster outputs {missing}: the script "
+                                                    f"refuses every command (set {mask | self.chmask()})"))
         else:
             out.append(Finding(OK, "NNT_CHMASK", f"{mask} covers outputs {self.channels}"))
         fallback = param_or_none(params, "NNT_FALLBACK")
