@@ -133,6 +133,7 @@ class ArduSubLuaRoute(Route):
         return {"SCR_ENABLE": 1.0, "NNT_ENABLE": 1.0, "NNT_SYSID": float(self.system_id),
                 "NNT_CHMASK": float(self.chmask()), "NNT_TIMEOUT": 300.0, "NNT_ARMREQ": 1.0, "NNT_FALLBACK": 0.0,
                 "FS_PILOT_INPUT": 1.0}  # warn only: without a joystick, 2 would disarm (and stop the script)
+
     def params_to_read(self) -> list[str]:
         return [*self.vehicle_setup(), "FS_PILOT_TIMEOUT",
                 *(f"SERVO{c}_FUNCTION" for c in self.channels)]
