@@ -11,6 +11,8 @@ from pathlib import Path
 
 import pytest
 
+from autopilot.routes.ardusub_lua import LUA_COMMAND
+
 from auv.wire import mavlink as codec
 from auv.wire.mavlink import Parser, new_codec, pack
 from tests.test_autopilot_bad_input import frame_msgs
@@ -78,5 +80,5 @@ def test_dry_run_sends_nothing_on_the_wire(route):
 @pytest.mark.realtime
 def test_without_dry_run_the_same_run_commands_the_thrusters():
     got, summary, err = fly_fake_vehicle("--output", "ardusub-lua")
-    cmds = [m for m in actuator_messages(got) if m.get_type() == "COMMAND_LONG" and m.command == 31010]
+    cmds = [m for m in actuator_messages(got) if m.get_type() == "COMMAND_LONG" and m.command == LUA_COMMAND]
     assert len(cmds) > 50  # the control (the dry-run test's counterpart)
