@@ -12,7 +12,10 @@ from autopilot.loop.settings import RunnerConfig
 from autopilot.loop.state import Mode
 from autopilot.pipeline import ControlPipeline
 from autopilot.routes.registry import make_route
-from autopilot.safety import LockedLink, OperatorGate, SafetyConfig, SafetyMonitor, StallWatchdog
+from autopilot.safety.config import SafetyConfig
+from autopilot.safety.monitor import SafetyMonitor
+from autopilot.safety.operator import OperatorGate
+from autopilot.safety.watchdog import LockedLink, StallWatchdog
 from tests.test_autopilot_bad_input import PERIOD_NS, RATE, SC, VEH, feed
 
 
