@@ -5,6 +5,7 @@ Examples
     hil-plant --scenario paper-helix --url udpout:127.0.0.1:14550 --mode lockstep --run-dir runs/x
     hil-plant --mode realtime --stream ATTITUDE=50 --latency-ms 20 --dropout 0.05
     hil-plant --can remote:ws://127.0.0.1:54701/     # thrusters from DroneCAN ESC commands on that bus
+    hil-plant --battery-v 16.0:0.05 --leak-at 30 --ekf-bad-at 10:15 --disarm-at 60   # trip the failsafes
 
 Exit status: 0 done or stopped, 2 bad arguments or configuration, 3 the plant
 state diverged, 4 the autopilot went silent (``--on-peer-loss exit``).
@@ -19,7 +20,7 @@ from auv.config.validate import ConfigError
 from auv.config import builtin_scenarios
 from hil_plant.firmware import personalities
 from hil_plant.server import PlantConfig, PlantServer
-from hil_plant.link.vehicle_link import DEFAULT_STREAM_HZ, LinkSetupError
+from hil_plant.link.vehicle_link import DEFAULT_STREAM_HZ, LinkSetupError, VehicleEvents
 
 
 def _stream(text: str) -> tuple[str, float]:
@@ -33,6 +34,39 @@ def _stream(text: str) -> tuple[str, float]:
         return name, float(hz)
     except ValueError:
         raise argparse.ArgumentTypeError(f"{text!r}: rate {hz!r} is not a number") from None
+
+
+def _pair(text: str, what: str, second_optional: bool = False) -> tuple[float, float | None]:
+    a, sep, b = text.partition(":")
+    try:
+        first = float(a)
+        second = float(b) if sep else (None if second_optional else 0.0)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected {what}") from None
+    if first < 0 or (second is not None and second < 0):
+        raise argparse.ArgumentTypeError(f"{text!r}: {what}, each >= 0")
+    return first, second
+
+
+def _battery(text: str) -> tuple[float, float]:
+    return _pair(text, "START[:RATE] (start value, its drop per second of plant time)")
+
+
+def _window(text: str) -> tuple[float, float | None]:
+    start, end = _pair(text, "START[:END] (s of plant time)", second_optional=True)
+    if end is not None and not end > start:
+        raise argparse.ArgumentTypeError(f"{text!r}: END must be after START")
+    return start, end
+
+
+def _time(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected seconds of plant time") from None
+    if not v >= 0:
+        raise argparse.ArgumentTypeError(f"{text!r}: must be >= 0 s")
+    return v
 
 
 def _param(text: str) -> tuple[str, float | None]:
@@ -80,6 +114,20 @@ def parser() -> argparse.ArgumentParser:
     ap.add_argument("--can", default=None, metavar="CHANNEL",
                     help="drive the thrusters from DroneCAN RawCommands on this bus (six emulated ESC nodes; "
                          "socketcan:vcan0, remote:ws://127.0.0.1:PORT/, …; hil_plant.link.can_bus)")
+    g = ap.add_argument_group("failsafe triggers", "what trips the autopilot's failsafes, in the messages a real "
+                              "vehicle sends (hil_plant.link.vehicle_link.VehicleEvents); times are plant time")
+    g.add_argument("--battery-v", type=_battery, default=None, metavar="V0[:RATE]",
+                   help="pack voltage V0 - RATE*t (V, V/s) in SYS_STATUS and a 1 Hz BATTERY_STATUS (default: "
+                        "SYS_STATUS at 16 V, no BATTERY_STATUS)")
+    g.add_argument("--battery-pct", type=_battery, default=None, metavar="P0[:RATE]",
+                   help="remaining capacity P0 - RATE*t (%%, %%/s) in the same messages (default unknown, -1)")
+    g.add_argument("--leak-at", type=_time, default=None, metavar="S",
+                   help="from S on, ArduSub's 'Leak Detected' STATUSTEXT (CRITICAL), every 20 s")
+    g.add_argument("--ekf-bad-at", type=_window, default=None, metavar="S[:END]",
+                   help="a 1 Hz EKF_STATUS_REPORT, its position lost (constant-position mode) from S to END "
+                        "(default: to the end)")
+    g.add_argument("--disarm-at", type=_time, default=None, metavar="S",
+                   help="the pilot disarms the vehicle at S (it stays disarmed unless commanded to arm)")
     ap.add_argument("--no-wait-arm", action="store_true",
                     help="realtime: start the clock at once (default: hold at t = 0 until armed and commanded)")
     return ap
@@ -97,7 +145,9 @@ def main(argv: list[str] | None = None) -> int:
             peer_timeout_s=args.peer_timeout, on_peer_loss=args.on_peer_loss,
             depth_at_origin_m=args.depth_at_origin, exit_with_parent=args.exit_with_parent,
             wait_for_arm=not args.no_wait_arm, personality=args.personality, params=dict(args.param),
-            signing_key=args.signing_key, signing_allow_unsigned=args.signing_allow_unsigned, can=args.can)
+            signing_key=args.signing_key, signing_allow_unsigned=args.signing_allow_unsigned, can=args.can,
+            events=VehicleEvents(battery_v=args.battery_v, battery_pct=args.battery_pct, leak_at_s=args.leak_at,
+                                 ekf_bad=args.ekf_bad_at, disarm_at_s=args.disarm_at))
         server = PlantServer(cfg)
         bad = [n for n, _ in args.sensor_rate if n not in server.link.intervals]
         if bad:

@@ -53,6 +53,10 @@ offline simulator; realtime: on plant time at the sub-step rate), the bank keepi
 its initial state until the first delayed command; so a delay scenario (and the
 controller's delay compensation) can be flown across the two processes.
 
+Failsafe triggers (``events``, :class:`~hil_plant.link.vehicle_link.VehicleEvents`; default none): a
+battery that sags, a leak, an EKF that loses its position, the pilot's disarm, each on plant time
+and in the vehicle's own messages, sent just before the frame of their time.
+
 In both modes HEARTBEAT (and SYS_STATUS by default) go out at 1 Hz, the truth
 log (:mod:`hil_plant.truth_log`) gets one row per frame, and the run ends after
 ``duration_s`` of plant time, on SIGINT/SIGTERM, or when the state diverges
@@ -79,7 +83,7 @@ from hil_plant.physics.sensors import measure
 from hil_plant.truth_log import TruthLog, parse_rows_hz
 from hil_plant.firmware import personalities
 from mixers.curves import normalised_to_pwm_us
-from hil_plant.link.vehicle_link import EscInput, VehicleLink
+from hil_plant.link.vehicle_link import EscInput, VehicleEvents, VehicleLink
 
 __all__ = ["PlantConfig", "PlantServer", "build_plant", "Plant", "EXIT_DIVERGED", "EXIT_PEER_LOST"]
 
@@ -121,6 +125,7 @@ class PlantConfig:
     signing_key: str | None = None
     signing_allow_unsigned: bool = False
     can: str | None = None  # CAN channel: the thrusters follow RawCommands on it (hil_plant.link.can_bus)
+    events: VehicleEvents = field(default_factory=VehicleEvents)  # failsafe triggers (default none)
     # truth log rows after its first 20 s (hil_plant.truth_log): "default" (2 a second), "full" or rows a second;
     # `autopilot demo --log-rate` sets it through HIL_TRUTH_LOG_RATE until hil-plant has an option for it
     truth_log_rate: str = field(default_factory=lambda: os.environ.get("HIL_TRUTH_LOG_RATE", "default"))
@@ -158,6 +163,7 @@ class PlantServer:
         self.channels = tuple(t.channel for t in p.veh.thrusters)
         self.link = VehicleLink(cfg.url, p.dt, cfg.system_id, cfg.component_id, cfg.stream_hz, cfg.dropout,
                                 cfg.latency_s, sc.seed, self.log)
+        self.link.events = cfg.events  # on the link itself: the personality wrapper forwards reads, not this write
         self.esc = EscInput(len(self.channels), self.channels, cfg.esc_timeout_s)
         self._plant_t = 0.0  # plant time of the current frame: the firmware's clock in lockstep
         now = (lambda: self._plant_t) if cfg.mode == "lockstep" else time.monotonic
@@ -246,6 +252,7 @@ class PlantServer:
         if d:
             self._delay.append(m)
             m = self._delay[0] if len(self._delay) <= d else self._delay.popleft()
+        self._vehicle_events(t)
         eta_d = p.ref(t)[0]
         frame = codec.SensorFrame(t, m.eta1, m.R, m.v1, m.v2, float(m.eta1[2]) + self.cfg.depth_at_origin_m)
         try:
@@ -256,6 +263,19 @@ class PlantServer:
         self.counters["frames"] += 1
         self._row = (t, x, eta_d, p.bank.thrust_N.copy())
         return bufs
+
+    def _vehicle_events(self, t: float) -> None:
+        """The failsafe triggers due at plant time ``t`` (:class:`VehicleEvents`), sent before the frame."""
+        ev = self.cfg.events
+        if not ev.any:
+            return
+        msgs, disarm = ev.step(t)
+        for msg in msgs:
+            self.link.send(msg)
+        if disarm and self.link.armed:
+            self.link.armed = False
+            self.log(f"t = {t:.3f} s: disarmed by the pilot (--disarm-at)")
+            self.link.heartbeat()
 
     def _diverged(self, t: float, exc: BaseException) -> int:
         """The integration itself failed (the state has run away): say so and end with EXIT_DIVERGED."""

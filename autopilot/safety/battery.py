@@ -10,8 +10,8 @@ Reads what ArduSub and PX4 send:
 
 Each source (SYS_STATUS, BATTERY_STATUS id 0, id 1, …) keeps its newest reading; the battery is
 *low* while any source is below ``battery_min_v`` or ``battery_min_pct``. Low continuously for
-``battery_debounce_s`` (the times the messages arrived) → the fault. Unknown values change
-nothing (neither low nor good).
+``battery_debounce_s`` (the times the messages arrived) → the fault. An unknown value changes
+nothing (neither low nor good: the source keeps its last known one).
 
 Latched, not recoverable: at neutral the load goes and the voltage comes back above the
 threshold, so a recovering failsafe would fly again, sag, trip, and cycle until the pack is
@@ -80,7 +80,11 @@ class BatteryFailsafe:
             src = f"battery {int(m.id)}"
         else:
             return None, None
-        self.readings[src] = (pack_voltage_v(m), remaining_pct(m))
+        v, pct = pack_voltage_v(m), remaining_pct(m)
+        if v is None and pct is None:
+            return None, None  # says nothing: neither low nor good
+        old_v, old_pct = self.readings.get(src, (None, None))
+        self.readings[src] = (old_v if v is None else v, old_pct if pct is None else pct)
         why = self._low()
         if why is None:
             self.low_since_s = None

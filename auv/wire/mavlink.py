@@ -579,3 +579,56 @@ def unwrap_us(t_us: int, reference_s: float) -> float:
     t = t_us / 1e6
     n = round((reference_s - t) / span)
     return t + n * span
+
+
+# ------------------------------------------------------------------ plant side: what a vehicle's failsafes read
+
+UINT16_UNKNOWN = 0xFFFF
+"""MAVLink's "unknown" / "not a cell" for uint16 voltages (mV)."""
+
+EKF_FLAGS_GOOD = (mavlink2.EKF_ATTITUDE | mavlink2.EKF_VELOCITY_HORIZ | mavlink2.EKF_VELOCITY_VERT
+                  | mavlink2.EKF_POS_HORIZ_REL | mavlink2.EKF_POS_VERT_ABS | mavlink2.EKF_PRED_POS_HORIZ_REL)
+"""EKF_STATUS_REPORT flags of an ArduSub EKF flying on a DVL and a depth sensor (no GPS: no absolute position)."""
+EKF_FLAGS_NO_POSITION = (mavlink2.EKF_ATTITUDE | mavlink2.EKF_VELOCITY_VERT | mavlink2.EKF_POS_VERT_ABS
+                         | mavlink2.EKF_CONST_POS_MODE)
+"""The same EKF after it lost its position source (the DVL): constant-position mode, attitude and depth only."""
+
+
+def _mv(voltage_v: float) -> int:
+    v = float(voltage_v)
+    return 0 if not math.isfinite(v) or v <= 0 else min(UINT16_UNKNOWN - 1, int(round(v * 1000.0)))
+
+
+def _pct(remaining_pct: float | None) -> int:
+    if remaining_pct is None or not math.isfinite(remaining_pct):
+        return -1
+    return max(0, min(100, int(round(remaining_pct))))
+
+
+def sys_status_battery(voltage_v: float, remaining_pct: float | None = None) -> mavlink2.MAVLink_sys_status_message:
+    """SYS_STATUS of the emulated vehicle (the sensors of :func:`sys_status`) with a battery: ``voltage_battery``
+    in mV (clipped to 0–65.534 V), ``battery_remaining`` in % (None: −1, unknown), current unknown (−1)."""
+    sensors = (mavlink2.MAV_SYS_STATUS_SENSOR_3D_GYRO | mavlink2.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+               | mavlink2.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE)
+    return mavlink2.MAVLink_sys_status_message(sensors, sensors, sensors, 0, _mv(voltage_v), -1, _pct(remaining_pct),
+                                               0, 0, 0, 0, 0, 0)
+
+
+def battery_status(voltage_v: float, remaining_pct: float | None = None, battery_id: int = 0):
+    """BATTERY_STATUS of a monitor without cell voltages (ArduPilot's analog monitor): the pack voltage in cell 0,
+    the other cells ``UINT16_MAX`` (above 65.534 V, the rest in cell 1, as the message's definition says); Li-ion,
+    propulsion battery; temperature and currents unknown."""
+    v = float(voltage_v)
+    mv = int(round(v * 1000.0)) if math.isfinite(v) and v > 0 else 0
+    first = min(mv, UINT16_UNKNOWN - 1)
+    rest = min(mv - first, UINT16_UNKNOWN - 1)
+    cells = [first] + ([rest] if rest else []) + [UINT16_UNKNOWN] * (9 if not rest else 8)
+    return mavlink2.MAVLink_battery_status_message(int(battery_id), mavlink2.MAV_BATTERY_FUNCTION_ALL,
+                                                   mavlink2.MAV_BATTERY_TYPE_LION, 32767, cells, -1, -1, -1,
+                                                   _pct(remaining_pct))
+
+
+def ekf_status_report(flags: int, variance: float = 0.1):
+    """EKF_STATUS_REPORT with ``flags`` (EKF_STATUS_FLAGS) and every normalised variance at ``variance``."""
+    v = float(variance)
+    return mavlink2.MAVLink_ekf_status_report_message(int(flags), v, v, v, v, 0.0)

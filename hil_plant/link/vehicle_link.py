@@ -15,6 +15,10 @@
   datagram is held back ``latency_s`` of wall time.
 * :class:`EscInput`: what the ESCs see: zero while disarmed, zero when the command
   is not armed, zero after ``timeout_s`` of plant time without a command.
+* :class:`VehicleEvents` (default: none): what trips the autopilot's failsafes, on plant time, in
+  the messages a real vehicle sends: a battery that sags (SYS_STATUS and BATTERY_STATUS), ArduSub's
+  "Leak Detected" STATUSTEXT, an EKF that loses its position (EKF_STATUS_REPORT), the pilot's
+  disarm.
 """
 from __future__ import annotations
 
@@ -31,7 +35,7 @@ import numpy as np
 from auv.wire import mavlink as codec
 from auv.wire.mavlink import FRAME_MARKER, MSG_NAME, SENSOR_MESSAGES, mavlink2
 
-__all__ = ["VehicleLink", "EscInput", "DEFAULT_STREAM_HZ", "DATA_STREAM_GROUPS", "LinkSetupError"]
+__all__ = ["VehicleLink", "EscInput", "VehicleEvents", "DEFAULT_STREAM_HZ", "DATA_STREAM_GROUPS", "LinkSetupError"]
 
 DEFAULT_STREAM_HZ = {"ATTITUDE": 10.0, "ATTITUDE_QUATERNION": None, "LOCAL_POSITION_NED": None,
                      "HIGHRES_IMU": None, "RAW_IMU": 10.0, "SCALED_PRESSURE": 10.0, "SYS_STATUS": 1.0}
@@ -78,6 +82,79 @@ class EscInput:
         if cmd.sync or not (vehicle_armed and cmd.armed):
             return None
         return codec.normalised_by_channel(cmd.controls, self.channels)
+
+
+@dataclass
+class VehicleEvents:
+    """Failsafe triggers on plant time ``t`` (s); None = never. See :meth:`step`.
+
+    Attributes
+    ----------
+    battery_v : (V0, rate): the pack voltage is ``V0 − rate·t`` (V, V/s); SYS_STATUS carries it and
+        BATTERY_STATUS (id 0) is sent once a second. None: SYS_STATUS as before (16 V), no BATTERY_STATUS.
+    battery_pct : (P0, rate): the remaining capacity ``P0 − rate·t`` (%, %/s), in the same messages.
+    leak_at_s : from then on, ArduSub's STATUSTEXT "Leak Detected" (MAV_SEVERITY_CRITICAL), every 20 s
+        as ArduSub repeats it (ArduSub/failsafe.cpp ``failsafe_leak_check``).
+    ekf_bad : (start, end): EKF_STATUS_REPORT is sent once a second (with any ekf_bad), good flags
+        (:data:`auv.wire.mavlink.EKF_FLAGS_GOOD`) outside [start, end), constant-position mode inside
+        (end None: to the end of the run).
+    disarm_at_s : the pilot disarms the vehicle (once).
+    """
+
+    battery_v: tuple[float, float] | None = None
+    battery_pct: tuple[float, float] | None = None
+    leak_at_s: float | None = None
+    ekf_bad: tuple[float, float | None] | None = None
+    disarm_at_s: float | None = None
+    _next_1hz_s: float = 0.0
+    _next_leak_s: float | None = None
+    _disarmed: bool = False
+
+    @property
+    def any(self) -> bool:
+        return any(v is not None for v in (self.battery_v, self.battery_pct, self.leak_at_s, self.ekf_bad,
+                                           self.disarm_at_s))
+
+    def voltage_v(self, t: float) -> float | None:
+        return None if self.battery_v is None else max(0.0, self.battery_v[0] - self.battery_v[1] * t)
+
+    def remaining_pct(self, t: float) -> float | None:
+        return None if self.battery_pct is None else max(0.0, self.battery_pct[0] - self.battery_pct[1] * t)
+
+    def ekf_bad_at(self, t: float) -> bool:
+        if self.ekf_bad is None:
+            return False
+        start, end = self.ekf_bad
+        return t >= start and (end is None or t < end)
+
+    def _battery(self, t: float) -> tuple[float, float | None]:
+        v = self.voltage_v(t)
+        return (16.0 if v is None else v), self.remaining_pct(t)  # 16 V: the codec's fixed SYS_STATUS
+
+    def step(self, t: float) -> tuple[list, bool]:
+        """At plant time ``t`` (each frame): ``(messages to send, disarm now)``."""
+        msgs = []
+        if t >= self._next_1hz_s:
+            self._next_1hz_s = t + 1.0
+            if self.battery_v is not None or self.battery_pct is not None:
+                msgs.append(codec.battery_status(*self._battery(t)))
+            if self.ekf_bad is not None:
+                msgs.append(codec.ekf_status_report(codec.EKF_FLAGS_NO_POSITION if self.ekf_bad_at(t)
+                                                    else codec.EKF_FLAGS_GOOD))
+        if self.leak_at_s is not None and t >= self.leak_at_s:
+            if self._next_leak_s is None or t >= self._next_leak_s:
+                self._next_leak_s = t + 20.0
+                msgs.append(codec.statustext(mavlink2.MAV_SEVERITY_CRITICAL, "Leak Detected"))
+        disarm = False
+        if self.disarm_at_s is not None and not self._disarmed and t >= self.disarm_at_s:
+            self._disarmed = disarm = True
+        return msgs, disarm
+
+    def sys_status(self, t: float):
+        """SYS_STATUS with the battery at ``t`` (None: no battery emulated, the codec's fixed one)."""
+        if self.battery_v is None and self.battery_pct is None:
+            return None
+        return codec.sys_status_battery(*self._battery(t))
 
 
 class VehicleLink:
@@ -128,6 +205,7 @@ class VehicleLink:
         self._drop_rng = np.random.default_rng([seed, 0x5EED])
         self._delayed: deque = deque()
         self.armed = False
+        self.events = VehicleEvents()  # failsafe triggers (the server sets them and steps them)
         self.clock_ns = None  # the vehicle's clock for TIMESYNC answers (set by the server), ns
         self.sensor_hz: dict[str, float] = {}  # --sensor-rate: a message never faster than its sensor (a DVL at 5 Hz)
         self.counters: dict[str, int] = {"messages_in": 0, "messages_out": 0, "dropped": 0, "bad_frames": 0}
@@ -164,6 +242,8 @@ class VehicleLink:
         """
         bufs = []
         for msg in codec.sensor_messages(frame, self.due(k, lockstep)):
+            if msg.get_type() == "SYS_STATUS":
+                msg = self.events.sys_status(frame.time_s) or msg
             if self.dropout and not (lockstep and msg.get_type() == FRAME_MARKER) \
                     and self._drop_rng.random() < self.dropout:
                 self.counters["dropped"] += 1
