@@ -93,7 +93,7 @@ class BatteryFailsafe:
         if self.low_since_s is None:
             self.low_since_s = wall_s
             warning = f"battery low ({why}): failsafe if it stays low {self.debounce_s:g} s"
-        if wall_s - self.low_since_s >= self.debounce_s:
-            self.fault = f"{why} for {wall_s - self.low_since_s:.0f} s"
+        if wall_s - self.low_since_s >= self.debounce_s - 1e-9:  # times in float seconds: 0.6 - 0.5 < 0.1
+            self.fault = why + (f" for {wall_s - self.low_since_s:.1f} s" if self.debounce_s > 0 else "")
             return self.fault, None
         return None, warning

@@ -71,7 +71,7 @@ class EstimatorFailsafe:
         else:
             if self._var_since_s is None:
                 self._var_since_s = wall_s
-            self._var_why = high if wall_s - self._var_since_s >= self.debounce_s else None
+            self._var_why = high if wall_s - self._var_since_s >= self.debounce_s - 1e-9 else None
         why = self._flags_why or self._var_why
         was, self._bad = self._bad, why
         if why is not None and was is None:
