@@ -78,8 +78,9 @@ class Runner:
         e.g. :func:`hover_trim_N` for a simulated flying start); None = zero. After FAILSAFE it is zero.
     route : output route (:mod:`autopilot.routes`): the messages that carry the commands and neutral
         (default: :class:`~autopilot.routes.hil.HilRoute`, HIL_ACTUATOR_CONTROLS).
-    safety : :class:`autopilot.safety.SafetyMonitor` (vehicle heartbeat, tracking-error bound), or None.
-    operator : :class:`autopilot.safety.OperatorGate` for commands addressed to us, or None (ignored).
+    safety : :class:`autopilot.safety.monitor.SafetyMonitor` (the failsafes: every vehicle message goes
+        through it, and its missing inputs and latched fault drive the mode), or None.
+    operator : :class:`autopilot.safety.operator.OperatorGate` for commands addressed to us, or None (ignored).
     """
 
     def __init__(self, link, pipeline, vehicle, config: RunnerConfig, clock: Clock | None = None,
@@ -334,11 +335,12 @@ class Runner:
             return
         kind = m.get_type()
         self.vehicle_seen = True
+        if self.safety is not None:  # on the wall clock (lockstep time runs faster), as the heartbeat timeout
+            for text in self.safety.on_message(m, self.watchdog.now_ns() / NS_PER_S):
+                self._announce(text, mavlink2.MAV_SEVERITY_CRITICAL)
         if kind == "HEARTBEAT":
             if m.get_srcComponent() == self.cfg.vehicle_component:  # not a camera's or gimbal's heartbeat
                 self.vehicle_armed = bool(m.base_mode & mavlink2.MAV_MODE_FLAG_SAFETY_ARMED)
-                if self.safety is not None:
-                    self.safety.on_heartbeat(self.watchdog.now_ns() / NS_PER_S)
             return
         if kind == "COMMAND_ACK":
             self._on_ack(m)
@@ -381,7 +383,7 @@ class Runner:
                 self.counters["interval_refused"] += 1
 
     def _on_operator(self, m) -> None:
-        """A command addressed to us (see :class:`autopilot.safety.OperatorGate`): ack it, act, announce."""
+        """A command addressed to us (see :class:`autopilot.safety.operator.OperatorGate`): ack it, act, announce."""
         ack, action = self.operator.handle(m)
         self.link.send(ack)
         self.counters["operator_" + action.kind] += 1
@@ -394,8 +396,9 @@ class Runner:
                 self._announce(f"{action.text}: ending the run", mavlink2.MAV_SEVERITY_CRITICAL)
                 self._stop = True
         elif action.kind == "release" and self.safety is not None and self.safety.latched:
-            self.safety.release()
-            self._announce(action.text, mavlink2.MAV_SEVERITY_NOTICE)
+            still = self.safety.release()
+            self._announce(action.text if still is None else f"{action.text}; still latched: {still}",
+                           mavlink2.MAV_SEVERITY_NOTICE)
 
     def _vehicle_time(self, now_s: float) -> float | None:
         """Vehicle time (s): the frame time in lockstep; live, the newest fresh rate sample's
@@ -495,8 +498,11 @@ class Runner:
                     if not math.sqrt(float(dp @ dp)) < limit:
                         self.diverged_at_s = t_ref
                         self._announce(f"diverged at t = {t_ref:.2f} s: stopping", mavlink2.MAV_SEVERITY_CRITICAL)
-        if active and self.safety is not None:  # tracking-error bound against the commanded reference (latched)
+        if active and self.safety is not None:  # tracking-error bound, fence and depth envelope (latched)
             tr = self.safety.tracking(float(np.linalg.norm(eta1 - out.ref.eta_d)))
+            if tr is None:
+                depth = self.hold.best("depth", now_s)
+                tr = self.safety.pose(eta1, None if depth is None else depth.sample.depth_m)
             if tr is not None:
                 self._transition(self.sm.fail(tr))
                 active = False
@@ -580,6 +586,8 @@ class Runner:
     def _transition(self, tr: Transition | None) -> None:
         if tr is None:
             return
+        if tr.new is Mode.ACTIVE and self.safety is not None:
+            self.safety.engage()  # from now on a disarm or a mode change is the pilot's (autopilot.safety.takeover)
         if tr.new is Mode.ACTIVE and hasattr(self.pipeline, "set_thrust_state"):
             # The pipeline's thrust model starts from what the thrusters produce now:
             # the configured initial thrust the first time, zero after a FAILSAFE (neutral sent).
