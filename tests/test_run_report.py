@@ -235,6 +235,7 @@ def test_run_that_leaves_the_path_exits_4_and_its_summary_matches_its_log(tmp_pa
     sc = _weak_surge(tmp_path)  # the autopilot flies its law; its vehicle model does not know of the weak thruster
     ap = subprocess.Popen([sys.executable, "-m", "autopilot", "run", "--connect", f"udpin:127.0.0.1:{port}",
                            "--scenario", str(sc), "--lockstep", "--duration", "8", "--exit-on-peer-loss", "--json",
+                           "--max-tracking-error", "off",  # it is meant to leave the path (no latch at 2 m)
                            "--log-dir", str(tmp_path / "ap")], env=ENV, cwd=ROOT, stdin=subprocess.DEVNULL,
                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     plant = None
