@@ -157,7 +157,7 @@ def test_ekf_unusable_is_neutral_within_three_periods_and_recovers():
     assert any("stale vehicle EKF (no VELOCITY_HORIZ, no POS_HORIZ_REL, CONST_POS_MODE)" in t for t in v.texts())
     good = M.EKF_ATTITUDE | M.EKF_VELOCITY_HORIZ | M.EKF_VELOCITY_VERT | M.EKF_POS_HORIZ_REL | M.EKF_POS_VERT_ABS
     v.cycles(1, extra=lambda v: v.link.inject_msg(M.MAVLink_ekf_status_report_message(good, .1, .1, .1, .1, 0)))
-    v.cycles(20)
+    v.cycles(110)  # recover_s = 1 s of healthy inputs
     assert v.runner.mode is Mode.ACTIVE and not v.neutral[-1]  # recoverable: flies again
 
 

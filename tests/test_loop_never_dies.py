@@ -8,7 +8,7 @@ from auv.wire import mavlink as codec
 from auv.wire.mavlink import mavlink2
 from autopilot.io.mavlink_link import FakeLink, LinkIOError
 from autopilot.loop.state import Mode
-from autopilot.safety import OperatorGate
+from autopilot.safety.operator import OperatorGate
 from tests.test_autopilot_bad_input import make_runner, sent_controls, step
 
 

@@ -21,7 +21,7 @@ from autopilot.loop.runner import Runner
 from autopilot.loop.settings import RunnerConfig
 from autopilot.loop.state import Mode
 from autopilot.pipeline import ControlPipeline
-from autopilot.preflight.real_vehicle import REAL_MAX_TRACKING_ERROR_M, decide
+from autopilot.preflight.real_vehicle import decide
 from hil_plant.physics.build import build_plant
 from hil_plant.physics.dynamics import rk4_step
 from hil_plant.physics.sensors import measure
@@ -36,7 +36,7 @@ PLANT = VehicleHello(1, 1, mavlink2.MAV_TYPE_SUBMARINE, mavlink2.MAV_AUTOPILOT_G
 
 
 def opts(**kw):
-    base = dict(vehicle=None, output=None, duration=None, reference=None, ref_origin=None, max_tracking_error=None,
+    base = dict(vehicle=None, output=None, duration=None, reference=None, ref_origin=None, max_tracking_error=2.0,
                 vehicle_is_simulated=False, lockstep=False)
     base.update(kw)
     return SimpleNamespace(**base)
@@ -57,27 +57,28 @@ def test_a_real_vehicle_needs_vehicle_output_and_duration():
 
 def test_a_real_vehicle_refuses_hil_output_scenario_path_and_boot_time():
     d = decide(ARDUSUB, opts(vehicle="bluerov", output="hil", duration=60.0, reference="scenario",
-                             ref_origin="vehicle", lockstep=True))
+                             ref_origin="vehicle", lockstep=True, max_tracking_error=None))
     text = " | ".join(d.errors)
     assert "--output hil" in text and "ignores HIL_ACTUATOR_CONTROLS" in text
     assert "--reference scenario on a real vehicle: refused" in text
     assert "--ref-origin vehicle on a real vehicle: refused" in text and "--lockstep" in text
+    assert "--max-tracking-error off on a real vehicle: refused" in text
 
 
 def test_a_real_vehicle_holds_where_it_engaged_on_the_wall_clock_with_a_tracking_bound():
     d = decide(ARDUSUB, opts(vehicle="bluerov", output="ardusub-lua", duration=float("inf")))
     assert not d.errors and not d.simulated
     assert (d.reference, d.ref_origin, d.duration_clock) == ("hold", "start", "wall")
-    assert d.max_tracking_error_m == REAL_MAX_TRACKING_ERROR_M
+    assert d.max_tracking_error_m == 2.0
     d = decide(ARDUSUB, opts(vehicle="bluerov", output="ardusub-lua", duration=60.0, reference="path-at-engage",
                              max_tracking_error=0.5))
     assert not d.errors and d.reference == "path-at-engage" and d.max_tracking_error_m == 0.5
 
 
 def test_the_hil_plant_keeps_its_defaults_and_a_declared_simulation_gets_them():
-    d = decide(PLANT, opts())
+    d = decide(PLANT, opts(max_tracking_error=None))
     assert not d.errors and (d.reference, d.ref_origin, d.duration_clock) == ("scenario", "vehicle", "reference")
-    assert d.max_tracking_error_m is None
+    assert d.max_tracking_error_m is None  # off is allowed on a simulation
     d = decide(ARDUSUB, opts(vehicle_is_simulated=True))
     assert not d.errors and d.simulated and d.notes
 

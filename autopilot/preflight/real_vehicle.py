@@ -13,7 +13,8 @@ personality). Everything else is a **real vehicle**, and on it ``run``:
   path-at-engage`` flies the scenario's path moved to start there; ``--reference scenario`` (the path
   about the local origin) is refused;
 * counts the reference time from the first ACTIVE cycle and ``--duration`` on the wall clock;
-* bounds the tracking error (``--max-tracking-error``, default :data:`REAL_MAX_TRACKING_ERROR_M`).
+* keeps the tracking-error bound on (``--max-tracking-error``, 2 m by default: ``autopilot.safety.config``;
+  ``off`` is refused).
 
 On a simulation the HIL plant's behaviour is unchanged: the scenario's path on the plant's clock.
 """
@@ -21,14 +22,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-__all__ = ["Decision", "decide", "REAL_MAX_TRACKING_ERROR_M"]
-
-REAL_MAX_TRACKING_ERROR_M = 1.0
-"""Default latched bound on ‖η1 − η_d‖ on a real vehicle (m). η_d is the reference the law tracks (the
-approach blend while it runs, then the path or the held point): bluerov-helix flies at 0.07 m and
-re-engages after a 10 s dropout within 0.35 m of its blend (tests/test_recovery.py); 1 m is a law that
-has lost the vehicle, not a disturbance it is correcting."""
-
+__all__ = ["Decision", "decide"]
 
 @dataclass
 class Decision:
@@ -61,8 +55,11 @@ def decide(hello, args, default_vehicle: str = "the scenario's") -> Decision:
         return d
     who = hello.describe()
     d = Decision(False, reference=ref or "hold", ref_origin="start", duration_clock="wall",
-                 max_tracking_error_m=getattr(args, "max_tracking_error", None) or REAL_MAX_TRACKING_ERROR_M)
+                 max_tracking_error_m=getattr(args, "max_tracking_error", None))
     e = d.errors
+    if d.max_tracking_error_m is None:
+        e.append("--max-tracking-error off on a real vehicle: refused (a law that has lost the vehicle must "
+                 "latch neutral); give a bound in metres")
     if getattr(args, "vehicle", None) is None:
         e.append(f"{who} is a real vehicle: --vehicle is required, the file of this vehicle (the default would "
                  f"be the scenario's, {default_vehicle!r}, which knows nothing of it: the paper's vehicle, for "
