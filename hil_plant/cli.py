@@ -75,6 +75,9 @@ def parser() -> argparse.ArgumentParser:
                     help="firmware to emulate: px4-hil (HIL_ACTUATOR_CONTROLS), ardusub, px4 (hil_plant.firmware.personalities)")
     ap.add_argument("--param", type=_param, action="append", default=[], metavar="NAME=VALUE",
                     help="set a personality parameter (VALUE 'none' removes it); repeatable")
+    ap.add_argument("--flight-mode", type=int, default=None, metavar="N",
+                    help="the HEARTBEAT custom mode of --personality ardusub or px4 at boot (default: ArduSub 19 "
+                         "MANUAL, PX4 65536 main mode MANUAL; hil_plant.firmware.personalities)")
     ap.add_argument("--signing-key", default=None, metavar="FILE", help="MAVLink 2 signing key (32 bytes or 64 hex)")
     ap.add_argument("--signing-allow-unsigned", action="store_true", help="with --signing-key: accept unsigned too")
     ap.add_argument("--can", default=None, metavar="CHANNEL",
@@ -103,6 +106,10 @@ def main(argv: list[str] | None = None) -> int:
         if bad:
             raise ConfigError(f"--sensor-rate {bad[0]}: unknown stream (known: {', '.join(server.link.intervals)})")
         server.link.sensor_hz.update({n: hz for n, hz in args.sensor_rate if hz and hz > 0})
+        if args.flight_mode is not None:
+            if args.personality == "px4-hil":
+                raise ConfigError("--flight-mode: personality px4-hil has no flight mode (use ardusub or px4)")
+            server.link.custom_mode = int(args.flight_mode)
     except (ConfigError, LinkSetupError) as exc:
         print(f"hil-plant: error: {exc}", file=sys.stderr)
         return 2

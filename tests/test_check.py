@@ -51,19 +51,24 @@ def end(p):
             p.wait()
 
 
-def check(route_name, personality, *params, system_id=255):
+def check(route_name, personality, *params, system_id=255, accept=False):
     link = MavlinkLink("udpin:127.0.0.1:0", system_id, 191, peer_system=1)
     p = plant(link.local_address[1], personality, *params)
     try:
         route = make_route(route_name, VEH, system_id=system_id)
-        return run_check(link, route, 100.0, LISTEN, True, system_id=system_id)
+        return run_check(link, route, 100.0, LISTEN, True, system_id=system_id, accept_non_neutral_stop=accept)
     finally:
         end(p)
         link.close()
 
 
 def setup_params(route_name):
-    return [a for a in demo_plan(route_name, VEH).plant_args[2:] if a != "--param"]
+    """The route's vehicle setup as plant ``--param`` values; ardusub-lua with NNT_FALLBACK = 0 (neutral after
+    NNT_TIMEOUT), which a thrusters.lua with that parameter has by default."""
+    out = [a for a in demo_plan(route_name, VEH).plant_args[2:] if a != "--param"]
+    if route_name == "ardusub-lua" and not any(a.startswith("NNT_FALLBACK=") for a in out):
+        out.append("NNT_FALLBACK=0")
+    return out
 
 
 def errors(rep):
@@ -85,7 +90,8 @@ def test_firmware_version_decoding():
 
 def _ardusub_names() -> set[str]:
     names = set(SUB["scalars"]) | set(SUB["group_params"]) | set(SUB["renamed_in_4_7"])
-    return names | {SUB["servo_function_pattern"].format(n=n) for n in range(1, SUB["servo_channels"] + 1)}
+    patterns = [SUB["servo_function_pattern"], *SUB["servo_range_patterns"]]
+    return names | {p.format(n=n) for p in patterns for n in range(1, SUB["servo_channels"] + 1)}
 
 
 def _script_param_names() -> set[str]:
@@ -252,8 +258,9 @@ def test_check_lua_script_missing_then_good():
 
 
 def test_check_px4_actuator_good_and_wrong_firmware():
-    rep = check("px4-actuator", "px4", *setup_params("px4-actuator"))
+    rep = check("px4-actuator", "px4", *setup_params("px4-actuator"), accept=True)  # no timeout: accepted
     assert rep.ok, rep.text()
+    assert any(f.what == "on link loss" and f.level == UNSAFE for f in rep.findings)
     assert rep.params["PWM_MAIN_FUNC1"] == PX4["actuator_set1"]  # decoded from PX4's bytewise integer encoding
     rep = check("px4-actuator", "ardusub")
     assert "needs PX4" in errors(rep)["firmware"]

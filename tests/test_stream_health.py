@@ -10,7 +10,7 @@ from autopilot.logs.audit import audit_inputs
 from autopilot.logs.streams import StreamMonitor, sensor_all_zero, sequence_lost, silences
 from autopilot.logs.tlog import decode_record
 from autopilot.loop.settings import GROUPS, REQUIRED
-from autopilot.preflight.check import _Listener
+from autopilot.preflight.listen import Listener
 
 
 class Sender:
@@ -67,7 +67,7 @@ def test_window_rates_count_what_arrived_in_the_window():
 
 def test_checks_listener_judges_the_vehicles_system_through_the_monitor():
     """check counts every component of the vehicle's system, not other systems (heard as "others") nor replies."""
-    L = _Listener(1, 1)
+    L = Listener(1, 1)
     v, v2, gcs = Sender(1, 1), Sender(1, 2), Sender(255, 190)
     for k in range(17):  # 0 .. 2 s
         t = k / 8

@@ -9,10 +9,18 @@ it waits up to ``max(5, 2 × --listen)`` s for one):
    (PARAM_REQUEST_READ by name, retried), and, unless ``--no-request``, the loop's
    streams at the loop rate (SET_MESSAGE_INTERVAL, as ``run`` will); listens again
    and measures the rates the loop would get;
-3. reports: the vehicle, the streams, whether LOCAL_POSITION_NED is there, the
+3. compares the vehicle file with the vehicle (:mod:`autopilot.preflight.vehicle_match`:
+   frame and motor count, each thruster output's function and PWM range, the
+   flight mode, the HIL plant for ``--output hil``) and says what the outputs do
+   on their own once our commands stop: a route whose outputs do not go neutral
+   then is NOT READY unless ``--accept-non-neutral-stop``;
+4. reports: the vehicle, the streams, whether LOCAL_POSITION_NED is there, the
    parameters, and a plain list of findings, each ``error`` (the route cannot
    work), ``unsafe`` (it works, but a fault is not bounded), ``warn``, ``ok``,
    ``info``; with ``--json`` one JSON object.
+
+``autopilot run`` asks the same of the vehicle before its loop, without the
+stream measurement (:func:`autopilot.preflight.gate.preflight_gate`).
 
 Exit status: 0 no error, 1 at least one error, 2 bad arguments, 3 the link could
 not be opened. The stream-rate requests change the vehicle's rates until it reboots
@@ -22,31 +30,26 @@ from __future__ import annotations
 
 import json
 import math
-import struct
 import time
 from dataclasses import dataclass, field
 from typing import Callable
 
 from auv.wire import mavlink as codec
 from auv.wire.mavlink import MSG_ID, mavlink2
-from autopilot.logs.streams import StreamMonitor
 from autopilot.loop.settings import GROUPS, REQUIRED, STREAMS
+from autopilot.preflight.listen import TYPES, Listener, ParamAsker, Pump
+from autopilot.preflight.vehicle_match import ACCEPT_FLAG, compare, match_params, mode_name
 from autopilot.routes.registry import make_route
 from autopilot.routes.base import ERROR, INFO, OK, UNSAFE, WARN, CheckContext, Finding
 
-__all__ = ["add_check_arguments", "main", "run_check", "CheckReport", "firmware_version", "RATE_MARGIN"]
+__all__ = ["add_check_arguments", "main", "run_check", "CheckReport", "firmware_version", "RATE_MARGIN",
+           "vehicle_side", "params_of", "add_accept_argument"]
 
 RATE_MARGIN = 0.9
 """A stream counts as "at the loop rate" from this fraction of it up (measurement over a short window)."""
-_INT_TYPES = {mavlink2.MAV_PARAM_TYPE_INT8, mavlink2.MAV_PARAM_TYPE_UINT8, mavlink2.MAV_PARAM_TYPE_INT16,
-              mavlink2.MAV_PARAM_TYPE_UINT16, mavlink2.MAV_PARAM_TYPE_INT32, mavlink2.MAV_PARAM_TYPE_UINT32}
 _AUTOPILOT = {mavlink2.MAV_AUTOPILOT_ARDUPILOTMEGA: "ArduPilot", mavlink2.MAV_AUTOPILOT_PX4: "PX4",
               mavlink2.MAV_AUTOPILOT_GENERIC: "generic"}
-_TYPES = {mavlink2.MAV_TYPE_SUBMARINE: "submarine", mavlink2.MAV_TYPE_GCS: "ground station",
-          mavlink2.MAV_TYPE_ONBOARD_CONTROLLER: "onboard controller"}
 _FW_TYPE = {0: "dev", 64: "alpha", 128: "beta", 192: "rc", 255: "official"}
-_REPLIES = ("PARAM_VALUE", "COMMAND_ACK", "AUTOPILOT_VERSION", "STATUSTEXT")
-"""Messages the vehicle sends in answer to our requests (or once), not as streams: no rate is reported for them."""
 
 
 def firmware_version(flight_sw_version: int) -> str:
@@ -70,8 +73,17 @@ def add_check_arguments(p) -> None:
     p.add_argument("--no-request", action="store_true", help="do not change the vehicle's stream rates")
     p.add_argument("--delay-ms", type=float, default=20.0, metavar="MS",
                    help="loop delay for the stability report (default 20 ms; autopilot run measures it in flight)")
+    add_accept_argument(p)
     add_signing_arguments(p)
     add_can_arguments(p)  # --output can: listen to the ESCs on the bus too (autopilot.preflight.can_bus)
+
+
+def add_accept_argument(p) -> None:
+    """``--accept-non-neutral-stop`` (check and run)."""
+    p.add_argument(ACCEPT_FLAG, dest="accept_non_neutral_stop", action="store_true",
+                   help="count a route as READY although its outputs do not go neutral on their own when our "
+                        "commands stop (ardusub-servo, px4-actuator, ardusub-lua with NNT_FALLBACK 1, ardusub-rc "
+                        "with FS_PILOT_INPUT 0): a bench or a tethered vehicle")
 
 
 @dataclass
@@ -89,6 +101,7 @@ class CheckReport:
     signing: dict = field(default_factory=dict)
     can: dict | None = None  # --output can --can CHANNEL: the ESCs heard on the bus (autopilot.preflight.can_bus)
     stability: dict | None = None  # the loops at the assumed delay (stability_report)
+    stop: dict | None = None  # what the outputs do once our commands stop (vehicle_match.StopBehaviour)
     findings: list[Finding] = field(default_factory=list)
 
     @property
@@ -108,8 +121,8 @@ class CheckReport:
         lines = [f"autopilot check, output route {self.route}"]
         if v.get("heartbeat"):
             lines.append(f"vehicle: system {v['system']} {v['type']} autopilot {v['autopilot']}, firmware "
-                         f"{v.get('firmware', 'unknown')}, {'ARMED' if v['armed'] else 'disarmed'}, custom mode "
-                         f"{v['custom_mode']}, heartbeat {v['heartbeat_hz']:.1f} Hz")
+                         f"{v.get('firmware', 'unknown')}, {'ARMED' if v['armed'] else 'disarmed'}, mode "
+                         f"{v.get('mode', v['custom_mode'])}, heartbeat {v['heartbeat_hz']:.1f} Hz")
         else:
             lines.append("vehicle: no heartbeat")
         lines.append("streams (Hz, default -> requested): " + ", ".join(
@@ -122,8 +135,8 @@ class CheckReport:
             lines.append(f"CAN ({self.can['listen_s']:g} s): " + ", ".join(
                 f"ESC {e['esc_index']} " + (f"node {e['node']} {e['status_hz']:.0f} Hz" if e["node"] else "silent")
                 for e in self.can["escs"]))
-        t = self.vehicle_timeout_s
-        lines.append(f"outputs neutral after link loss: {'never (no vehicle-side timeout)' if t is None else f'{t:g} s'}")
+        if self.stop is not None:
+            lines.append(f"once our commands stop: {self.stop['text']}")
         for level in (ERROR, UNSAFE, WARN, OK, INFO):
             for f in self.findings:
                 if f.level == level:
@@ -138,73 +151,16 @@ def _fmt(v) -> str:
     return "missing" if v is None else f"{v:g}"
 
 
-class _Listener:
-    """What the vehicle's system sends (its streams: :class:`~autopilot.logs.streams.StreamMonitor`, any
-    component), its heartbeats, version, parameters and status texts, and the other systems on the link."""
-
-    def __init__(self, vehicle_system: int, vehicle_component: int):
-        self.vs, self.vc = vehicle_system, vehicle_component
-        self.streams = StreamMonitor()
-        self.heartbeats: list[float] = []
-        self.hb = None
-        self.others: dict[int, str] = {}
-        self.version = None
-        self.params: dict[str, tuple[float, int]] = {}
-        self.statustext: list[str] = []
-
-    def take(self, m, t: float) -> None:
-        src = m.get_srcSystem()
-        kind = m.get_type()
-        if src != self.vs:
-            if kind == "HEARTBEAT":
-                self.others[src] = _TYPES.get(m.type, f"type {m.type}")
-            return
-        self.streams.take(t, m)
-        if kind == "HEARTBEAT" and m.get_srcComponent() == self.vc:
-            self.heartbeats.append(t)
-            self.hb = m
-        elif kind == "AUTOPILOT_VERSION":
-            self.version = m
-        elif kind == "PARAM_VALUE":
-            name = m.param_id if isinstance(m.param_id, str) else m.param_id.decode(errors="replace")
-            self.params[name.rstrip("\x00")] = (m.param_value, m.param_type)
-        elif kind == "STATUSTEXT":
-            self.statustext.append(m.text if isinstance(m.text, str) else m.text.decode(errors="replace"))
-
-    def rates(self, t0: float, t1: float) -> dict[str, float]:
-        """Stream → rate (Hz) in the window ``[t0, t1]`` (s), replies left out."""
-        return self.streams.rates(t0, t1, exclude=_REPLIES)
-
-
-def _param_value(value: float, ptype: int, bytewise: bool) -> float:
-    if bytewise and ptype in _INT_TYPES:
-        return float(struct.unpack("<i", struct.pack("<f", value))[0])  # PX4: the integer's bytes in the float
-    return float(value)
-
-
 def run_check(link, route, rate_hz: float, listen_s: float = 2.0, request: bool = True,
-              clock: Callable[[], float] = time.monotonic, system_id: int = 255) -> CheckReport:
-    """The preflight report (see the module docstring). ``link``: a :class:`~autopilot.io.mavlink_link.Link`."""
+              clock: Callable[[], float] = time.monotonic, system_id: int = 255, *,
+              accept_non_neutral_stop: bool = False, vehicle_file: str = "the vehicle file",
+              thruster_names=None) -> CheckReport:
+    """The preflight report (see the module docstring). ``link``: a :class:`~autopilot.io.mavlink_link.Link`;
+    ``vehicle_file``: how the findings name the vehicle file; ``thruster_names``: its thrusters' names."""
     vs, vc = route.target_system, route.target_component
-    L = _Listener(vs, vc)
+    L = Listener(vs, vc)
     rep = CheckReport(route=route.name)
-    next_hb = [0.0]
-
-    def pump(until: float, each: Callable[[float], None] | None = None,
-             done: Callable[[], bool] | None = None) -> None:
-        while True:
-            now = clock()
-            if now >= until or (done is not None and done()):
-                return
-            if now >= next_hb[0]:
-                next_hb[0] = now + 1.0
-                link.send(codec.heartbeat(mavlink2.MAV_TYPE_ONBOARD_CONTROLLER, mavlink2.MAV_STATE_STANDBY))
-            if each is not None:
-                each(now)
-            if link.poll(min(0.05, until - now)):
-                t = clock()
-                for m in link.read(2000):
-                    L.take(m, t)
+    pump = Pump(link, L, clock)
 
     # 0. wait for the vehicle (a vehicle that is still booting, a link that is slow to come up): the windows
     # below measure rates, and our requests can only reach a udpin peer once it has been heard from
@@ -217,29 +173,22 @@ def run_check(link, route, rate_hz: float, listen_s: float = 2.0, request: bool 
     rep.streams_default_hz = {k: round(v, 2) for k, v in L.rates(t0, t1).items()}
 
     # 2. ask
-    names = list(dict.fromkeys(route.params_to_read()))
-    last_ask = [-1.0]
+    names = params_of(route)
+    asker = ParamAsker(link, L, names)
+    asked_streams = [False]
 
-    def ask(now: float) -> None:
-        if now - last_ask[0] < 0.5:
-            return
-        last_ask[0] = now
-        if request and L.hb is not None and not asked_streams[0]:  # the vehicle was not heard before step 2
+    def ask_streams() -> None:
+        if request and L.hb is not None and not asked_streams[0]:  # late: the vehicle was not heard before
             asked_streams[0] = True
             for name in STREAMS:
                 link.send(codec.set_message_interval(vs, vc, MSG_ID[name], 1e6 / rate_hz))
-        if L.version is None:
-            link.send(codec._command_long(vs, vc, mavlink2.MAV_CMD_REQUEST_MESSAGE,
-                                          float(mavlink2.MAVLINK_MSG_ID_AUTOPILOT_VERSION)))
-        for n in names:
-            if n not in L.params:
-                link.send(mavlink2.MAVLink_param_request_read_message(vs, vc, n.encode(), -1))
 
-    asked_streams = [False]
-    if request and L.hb is not None:
-        asked_streams[0] = True
-        for name in STREAMS:
-            link.send(codec.set_message_interval(vs, vc, MSG_ID[name], 1e6 / rate_hz))
+    def ask(now: float) -> None:
+        if now - asker.last >= asker.every_s:
+            ask_streams()
+        asker(now)
+
+    ask_streams()
     t2 = clock()
     settle = min(0.3, listen_s / 4)
     pump(t2 + settle + listen_s, ask)
@@ -250,24 +199,11 @@ def run_check(link, route, rate_hz: float, listen_s: float = 2.0, request: bool 
     # 3. report
     F = rep.findings
     hb = L.hb
-    autopilot = None if hb is None else hb.autopilot
+    autopilot = L.autopilot
     if hb is None:
         heard = ", ".join(f"{s} ({t})" for s, t in sorted(L.others.items())) or "nothing"
         F.append(Finding(ERROR, "heartbeat", f"none from system {vs} in {t3 - t0:.1f} s (heard: {heard}); "
                                              "check --connect and --vehicle-system-id"))
-    else:
-        span = (L.heartbeats[-1] - L.heartbeats[0]) if len(L.heartbeats) > 1 else 0.0
-        rep.vehicle = {"heartbeat": True, "system": vs, "type": _TYPES.get(hb.type, f"type {hb.type}"),
-                       "autopilot": _AUTOPILOT.get(hb.autopilot, f"autopilot {hb.autopilot}"),
-                       "armed": bool(hb.base_mode & mavlink2.MAV_MODE_FLAG_SAFETY_ARMED),
-                       "hil": bool(hb.base_mode & mavlink2.MAV_MODE_FLAG_HIL_ENABLED),
-                       "custom_mode": int(hb.custom_mode),
-                       "heartbeat_hz": (len(L.heartbeats) - 1) / span if span > 0 else 0.0}
-        if L.version is not None:
-            rep.vehicle["firmware"] = firmware_version(L.version.flight_sw_version)
-        else:
-            F.append(Finding(WARN, "AUTOPILOT_VERSION", "no answer to MAV_CMD_REQUEST_MESSAGE"))
-        F.extend(_vehicle_findings(route, rep.vehicle, autopilot))
     rep.other_systems = [{"system": s, "type": t} for s, t in sorted(L.others.items())]
     for s, t in sorted(L.others.items()):
         if t == "ground station":
@@ -299,28 +235,77 @@ def run_check(link, route, rate_hz: float, listen_s: float = 2.0, request: bool 
         F.append(Finding(INFO, "stream rates", "a ground station (or SRn_ parameters) may re-request rates: "
                                                "re-run check with it connected"))
 
-    # parameters
-    bytewise = autopilot == mavlink2.MAV_AUTOPILOT_PX4 or (
-        L.version is not None and L.version.capabilities & mavlink2.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE)
-    params = {n: _param_value(*L.params[n], bytewise) for n in names if n in L.params}
+    # the vehicle, its parameters, the vehicle file
+    params = L.decoded(names)
     rep.params = {n: params.get(n) for n in names}
-    if hb is not None:
-        F.extend(route.check_params(params, CheckContext(system_id=system_id, autopilot=autopilot)))
     rep.vehicle_timeout_s = route.vehicle_timeout_s(params)
+    if hb is not None:
+        rep.vehicle, found, stop = vehicle_side(route, L, params, system_id, accept_non_neutral_stop,
+                                                vehicle_file, thruster_names)
+        F.extend(found)
+        rep.stop = {**stop.as_dict(), "text": stop.text()}
+    F.extend(signing_findings(link, rep))
+    return rep
 
-    # signing
+
+def params_of(route) -> list[str]:
+    """Every parameter the preflight reads for ``route``: the route's, then the vehicle comparison's."""
+    return list(dict.fromkeys([*route.params_to_read(), *match_params(route)]))
+
+
+def vehicle_side(route, L: Listener, params: dict, system_id: int, accept_non_neutral_stop: bool,
+                 vehicle_file: str, thruster_names=None):
+    """``(vehicle, findings, stop)`` from what ``L`` heard (a HEARTBEAT at least) and the decoded ``params``:
+    the vehicle's description, the firmware / route / vehicle-file findings, the
+    :class:`~autopilot.preflight.vehicle_match.StopBehaviour`."""
+    hb = L.hb
+    autopilot = L.autopilot
+    span = (L.heartbeats[-1] - L.heartbeats[0]) if len(L.heartbeats) > 1 else 0.0
+    v = {"heartbeat": True, "system": L.vs, "type": TYPES.get(hb.type, f"type {hb.type}"),
+         "autopilot": _AUTOPILOT.get(hb.autopilot, f"autopilot {hb.autopilot}"),
+         "armed": bool(hb.base_mode & mavlink2.MAV_MODE_FLAG_SAFETY_ARMED),
+         "hil": bool(hb.base_mode & mavlink2.MAV_MODE_FLAG_HIL_ENABLED),
+         "custom_mode": int(hb.custom_mode), "mode": mode_name(autopilot, int(hb.custom_mode)),
+         "heartbeat_hz": (len(L.heartbeats) - 1) / span if span > 0 else 0.0}
+    F = []
+    if L.version is not None:
+        v["firmware"] = firmware_version(L.version.flight_sw_version)
+    else:
+        F.append(Finding(WARN, "AUTOPILOT_VERSION", "no answer to MAV_CMD_REQUEST_MESSAGE"))
+    F.extend(_vehicle_findings(route, v, autopilot))
+    own = route.check_params(params, CheckContext(system_id=system_id, autopilot=autopilot))
+    mine, stop = compare(route, params, autopilot=autopilot, base_mode=int(hb.base_mode),
+                         custom_mode=int(hb.custom_mode), vehicle_file=vehicle_file,
+                         accept_non_neutral_stop=accept_non_neutral_stop, thruster_names=thruster_names)
+    F.extend(_merge(own, mine))
+    return v, F, stop
+
+
+_RANK = {INFO: 0, OK: 1, WARN: 2, UNSAFE: 3, ERROR: 4}
+
+
+def _merge(own: list[Finding], mine: list[Finding]) -> list[Finding]:
+    """The route's findings and the comparison's, where a more severe finding of the comparison on the same
+    ``what`` replaces the route's (the route's "HIL vehicle" OK goes when the comparison says it is not one)."""
+    worst = {}
+    for f in mine:
+        worst[f.what] = max(worst.get(f.what, -1), _RANK[f.level])
+    if any(f.what == "output route" and f.level == ERROR for f in mine):
+        own = [f for f in own if f.what != "HIL vehicle"]
+    kept = [f for f in own if _RANK[f.level] >= worst.get(f.what, -1)]
+    return kept + mine
+
+
+def signing_findings(link, rep: CheckReport) -> list[Finding]:
     sig = link.parser.mav.signing if hasattr(link, "parser") else None
     if sig is not None and sig.secret_key is not None:
         rep.signing = {"key": True, "good": sig.goodsig_count, "bad": sig.badsig_count, "rejected": sig.reject_count}
         if sig.goodsig_count == 0:
-            F.append(Finding(ERROR, "signing", f"no validly signed message ({sig.reject_count} rejected): the vehicle "
-                                               "does not sign, or with another key"))
-        else:
-            F.append(Finding(OK, "signing", f"{sig.goodsig_count} signed messages verified"))
-    else:
-        rep.signing = {"key": False}
-        F.append(Finding(INFO, "signing", "link not signed (--signing-key to require it)"))
-    return rep
+            return [Finding(ERROR, "signing", f"no validly signed message ({sig.reject_count} rejected): the vehicle "
+                                              "does not sign, or with another key")]
+        return [Finding(OK, "signing", f"{sig.goodsig_count} signed messages verified")]
+    rep.signing = {"key": False}
+    return [Finding(INFO, "signing", "link not signed (--signing-key to require it)")]
 
 
 def _vehicle_findings(route, v: dict, autopilot: int | None) -> list[Finding]:
@@ -388,6 +373,11 @@ def stability_report(sc, veh, controller: str, rate_hz: float, delay_s: float) -
     return out, F
 
 
+def vehicle_label(args, sc) -> str:
+    """How the findings name the vehicle file: ``vehicle file NAME`` (``--vehicle`` or the scenario's)."""
+    return f"vehicle file {args.vehicle or sc.vehicle}"
+
+
 def main(args, console: Callable[[str], None]) -> int:
     """``autopilot check`` (arguments from :func:`add_check_arguments` and the common ones)."""
     from auv.config import load_scenario, load_vehicle
@@ -413,7 +403,9 @@ def main(args, console: Callable[[str], None]) -> int:
     try:
         if args.signing_key:
             enable_on_link(link, load_key(args.signing_key), link_id=1, allow_unsigned=args.allow_unsigned)
-        rep = run_check(link, route, rate, args.listen, not args.no_request, system_id=args.system_id)
+        rep = run_check(link, route, rate, args.listen, not args.no_request, system_id=args.system_id,
+                        accept_non_neutral_stop=args.accept_non_neutral_stop, vehicle_file=vehicle_label(args, sc),
+                        thruster_names=[t.name for t in veh.thrusters])
         if route.name == "can" and getattr(args, "can", None):
             _check_can(args, veh, rep)
     except SigningError as exc:

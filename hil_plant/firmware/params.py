@@ -7,6 +7,21 @@ ArduPilot does (an unknown name gets no answer) or, for ``px4``, with integer
 parameters encoded bytewise. ArduSub with ``SCR_ENABLE = 1`` also has the
 parameters thrusters.lua creates (:data:`SCRIPT_PARAM_DEFAULTS`). The
 personalities themselves: :mod:`hil_plant.firmware.personalities`.
+
+The emulated vehicle's frame follows the plant's thrusters (``channels``, the
+output channel of each thruster of the plant's vehicle file, in file order), so
+that ``autopilot check`` finds the firmware set up for the vehicle it flies:
+
+* ``ardusub``: thruster ``i`` on output ``c`` → ``SERVOc_FUNCTION = 33 + i``
+  (Motor ``i + 1``), every other output of 1–16 disabled (0); ``FRAME_CONFIG``
+  the ArduSub frame with that many motors (:data:`ARDUSUB_FRAME_OF_COUNT`: 6 →
+  1 VECTORED, 8 → 2 VECTORED_6DOF, 3 → 4 SIMPLEROV_3, else 7 CUSTOM);
+  ``SERVOn_MIN/MAX/TRIM`` 1100/1900/1500 (ArduPilot's defaults).
+* ``px4``: ``PWM_MAIN_FUNCc = 101 + i`` (Motor ``i + 1``), the other outputs of
+  1–8 disabled (0); ``CA_ROTOR_COUNT`` = the number of thrusters.
+
+``--param`` overrides any of it (a mismatched frame for a test: ``FRAME_CONFIG=2
+SERVO7_FUNCTION=39 SERVO8_FUNCTION=40``). Without ``channels``: outputs 1–6.
 """
 from __future__ import annotations
 
@@ -14,16 +29,32 @@ import struct
 
 from auv.wire.mavlink import mavlink2
 
-__all__ = ["ParamTable", "default_params", "parse_param", "SCRIPT_PARAM_DEFAULTS"]
+__all__ = ["ParamTable", "default_params", "parse_param", "SCRIPT_PARAM_DEFAULTS", "ARDUSUB_FRAME_OF_COUNT",
+           "DEFAULT_CHANNELS"]
 
 SCRIPT_PARAM_DEFAULTS = {"NNT_ENABLE": 1.0, "NNT_TIMEOUT": 300.0, "NNT_SYSID": 255.0, "NNT_CHMASK": 63.0,
                          "NNT_ARMREQ": 1.0}
 """thrusters.lua's parameters and defaults (the script's add_param calls; a test keeps them equal)."""
 
 
-def default_params(personality: str) -> dict[str, float]:
+ARDUSUB_FRAME_OF_COUNT = {6: 1, 8: 2, 3: 4}
+"""Thrusters → the ArduSub ``FRAME_CONFIG`` with that many motors (1 VECTORED, 2 VECTORED_6DOF, 4 SIMPLEROV_3;
+AP_Motors6DOF::setup_motors); any other count: 7 CUSTOM."""
+DEFAULT_CHANNELS = (1, 2, 3, 4, 5, 6)
+"""The thruster outputs when the plant's are not given (a six-thruster vehicle on outputs 1–6)."""
+
+
+def default_params(personality: str, channels=None) -> dict[str, float]:
+    """The personality's parameters for thrusters on output ``channels`` (1-based, vehicle-file order)."""
+    channels = tuple(int(c) for c in (DEFAULT_CHANNELS if channels is None else channels))
+    motor_of = {c: i for i, c in enumerate(channels)}  # output → motor index (0-based)
     if personality == "ardusub":
-        p = {f"SERVO{n}_FUNCTION": float(32 + n if n <= 6 else 0) for n in range(1, 17)}  # BlueROV: motors 1-6
+        p = {}
+        for n in range(1, 17):  # BlueROV: Motor i + 1 on the output of thruster i
+            p[f"SERVO{n}_FUNCTION"] = float(33 + motor_of[n] if n in motor_of else 0)
+        for n in range(1, 17):
+            p.update({f"SERVO{n}_MIN": 1100.0, f"SERVO{n}_MAX": 1900.0, f"SERVO{n}_TRIM": 1500.0})
+        p["FRAME_CONFIG"] = float(ARDUSUB_FRAME_OF_COUNT.get(len(channels), 7))
         p.update({"SYSID_THISMAV": 1.0, "SYSID_MYGCS": 255.0, "RC_OVERRIDE_TIME": 3.0, "FS_PILOT_INPUT": 2.0,
                   "FS_PILOT_TIMEOUT": 3.0, "FS_GCS_ENABLE": 0.0, "MOT_PWM_MIN": 1100.0, "MOT_PWM_MAX": 1900.0,
                   "SCR_ENABLE": 0.0, "POSITION_SOURCE": 1.0})
@@ -31,8 +62,9 @@ def default_params(personality: str) -> dict[str, float]:
     if personality == "px4":
         p = {}
         for n in range(1, 9):
-            p.update({f"PWM_MAIN_FUNC{n}": float(100 + n), f"PWM_MAIN_MIN{n}": 1100.0, f"PWM_MAIN_MAX{n}": 1900.0,
-                      f"PWM_MAIN_DIS{n}": 1500.0})
+            p.update({f"PWM_MAIN_FUNC{n}": float(101 + motor_of[n] if n in motor_of else 0),
+                      f"PWM_MAIN_MIN{n}": 1100.0, f"PWM_MAIN_MAX{n}": 1900.0, f"PWM_MAIN_DIS{n}": 1500.0})
+        p["CA_ROTOR_COUNT"] = float(len(channels))
         p.update({"SYS_HITL": 0.0, "NAV_DLL_ACT": 0.0, "COM_DL_LOSS_T": 10.0, "MAV_SYS_ID": 1.0})
         return p
     return {"SYS_HITL": 1.0}
@@ -53,15 +85,16 @@ def parse_param(text: str) -> tuple[str, float | None]:
 
 
 _INT_NAMES = ("_FUNCTION", "SYSID_", "FS_PILOT_INPUT", "FS_GCS_ENABLE", "MOT_PWM_", "SCR_ENABLE", "PWM_MAIN_",
-              "SYS_HITL", "NAV_DLL_ACT", "COM_DL_LOSS_T", "MAV_SYS_ID", "POSITION_SOURCE", "MAV_GCS_SYSID")
+              "SYS_HITL", "NAV_DLL_ACT", "COM_DL_LOSS_T", "MAV_SYS_ID", "POSITION_SOURCE", "MAV_GCS_SYSID",
+              "FRAME_CONFIG", "CA_ROTOR_COUNT", "_MIN", "_MAX", "_TRIM")
 
 
 class ParamTable:
     """The personality's parameters, answered over PARAM_REQUEST_READ / PARAM_REQUEST_LIST."""
 
-    def __init__(self, personality: str, overrides: dict[str, float | None] | None = None):
+    def __init__(self, personality: str, overrides: dict[str, float | None] | None = None, channels=None):
         self.bytewise = personality == "px4"
-        p = default_params(personality)
+        p = default_params(personality, channels)
         overrides = dict(overrides or {})
         p.update({k: v for k, v in overrides.items() if v is not None})
         if personality == "ardusub" and p.get("SCR_ENABLE") == 1.0:  # the script creates its parameters

@@ -29,7 +29,11 @@
       COMMAND_LONG MAV_CMD_USER_1 of route ``ardusub-lua``, with the script's
       semantics (sysid, enable, arm requirement, channel mask, clamp, per-output
       timeout ``NNT_TIMEOUT`` ms, NAMED_VALUE_FLOAT NNT_RX at 1 Hz).
-    * HEARTBEAT SUBMARINE / ARDUPILOTMEGA, custom mode MANUAL; AUTOPILOT_VERSION
+    * HEARTBEAT SUBMARINE / ARDUPILOTMEGA, custom mode MANUAL (19; another with
+      ``hil-plant --flight-mode N`` or MAV_CMD_DO_SET_MODE, param1 with
+      MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, param2 the mode: ArduSub's mode numbers,
+      ArduSub/mode.h; the mode is reported only, the plant does not emulate
+      ArduSub's controllers); AUTOPILOT_VERSION
       4.5.7; default streams ATTITUDE 10 Hz, LOCAL_POSITION_NED 3 Hz (none with
       ``--param POSITION_SOURCE=0``: no position source / EKF origin), RAW_IMU
       2 Hz, SCALED_PRESSURE 2 Hz, the rest off until requested.
@@ -37,8 +41,13 @@
     PX4 1.14: MAV_CMD_DO_SET_ACTUATOR (param7 = 0 → Actuator Set 1–6, acknowledged;
     NaN = disarmed value) drives outputs with ``PWM_MAIN_FUNCn = 301..306``, mapped
     −1..1 → PWM_MAIN_MINn..MAXn while armed, ``PWM_MAIN_DISn`` while disarmed; no
-    timeout. Motors 101–108 output the disarmed value. HEARTBEAT SUBMARINE / PX4;
-    PARAM_VALUE of integer parameters encoded bytewise (as PX4 does).
+    timeout. Motors 101–112 output the disarmed value. HEARTBEAT SUBMARINE / PX4,
+    custom mode main mode MANUAL (``1 << 16``; MAV_CMD_DO_SET_MODE param2 main mode,
+    param3 sub mode, or ``--flight-mode`` the whole custom mode); PARAM_VALUE of
+    integer parameters encoded bytewise (as PX4 does).
+
+The frame of ``ardusub`` and ``px4`` (their FRAME_CONFIG / CA_ROTOR_COUNT and
+output functions) follows the plant's vehicle file: :mod:`hil_plant.firmware.params`.
 
 Every personality answers PARAM_REQUEST_READ (by name or index) and
 PARAM_REQUEST_LIST, and MAV_CMD_REQUEST_MESSAGE for AUTOPILOT_VERSION. The
@@ -76,9 +85,15 @@ from hil_plant.firmware.params import SCRIPT_PARAM_DEFAULTS, ParamTable, default
 from hil_plant.firmware.px4 import PX4_VERSION, Px4Firmware
 
 __all__ = ["PERSONALITIES", "attach", "PersonalityLink", "ArduSubFirmware", "Px4Firmware", "ParamTable",
-           "default_params", "parse_param", "load_signing_key", "SCRIPT_PARAM_DEFAULTS", "PwmOutputs"]
+           "default_params", "parse_param", "load_signing_key", "SCRIPT_PARAM_DEFAULTS", "PwmOutputs",
+           "ARDUSUB_MODES", "DEFAULT_CUSTOM_MODE"]
 
 PERSONALITIES = ("px4-hil", "ardusub", "px4")
+ARDUSUB_MODES = {0: "STABILIZE", 1: "ACRO", 2: "ALT_HOLD", 3: "AUTO", 4: "GUIDED", 7: "CIRCLE", 9: "SURFACE",
+                 16: "POSHOLD", 19: "MANUAL", 20: "MOTOR_DETECT", 21: "SURFTRAK"}
+"""ArduSub's flight modes (HEARTBEAT custom_mode; ArduSub/mode.h Mode::Number): DO_SET_MODE accepts these."""
+DEFAULT_CUSTOM_MODE = {"ardusub": 19, "px4": 1 << 16, "px4-hil": 0}
+"""The HEARTBEAT custom_mode at boot: ArduSub MANUAL, PX4 main mode MANUAL."""
 
 
 # ------------------------------------------------------------------ the link
@@ -106,6 +121,7 @@ class PersonalityLink:
         self.firmware = {"ardusub": ArduSubFirmware, "px4": Px4Firmware}.get(personality, _Firmware)(
             params, inner, now, log)
         self.suppressed: set[str] = set()
+        self.custom_mode = DEFAULT_CUSTOM_MODE.get(personality, 0)
         if personality == "ardusub":
             if params.get("POSITION_SOURCE", 1) == 0:
                 self.suppressed.add("LOCAL_POSITION_NED")  # no position source / EKF origin: never sent
@@ -125,19 +141,38 @@ class PersonalityLink:
     # ------------------------------------------------------------ sending
 
     def heartbeat(self) -> None:
+        self.inner.send(self.heartbeat_message())
+
+    def heartbeat_message(self):
         inner = self.inner
         armed = mavlink2.MAV_MODE_FLAG_SAFETY_ARMED if inner.armed else 0
         state = mavlink2.MAV_STATE_ACTIVE if inner.armed else mavlink2.MAV_STATE_STANDBY
         if self.personality == "ardusub":
             hb = mavlink2.MAVLink_heartbeat_message(mavlink2.MAV_TYPE_SUBMARINE, mavlink2.MAV_AUTOPILOT_ARDUPILOTMEGA,
-                                                    mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | armed, 19, state, 3)
+                                                    mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | armed,
+                                                    self.custom_mode, state, 3)
         elif self.personality == "px4":
             hb = mavlink2.MAVLink_heartbeat_message(mavlink2.MAV_TYPE_SUBMARINE, mavlink2.MAV_AUTOPILOT_PX4,
-                                                    mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | armed, 1 << 16,
-                                                    state, 3)
+                                                    mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | armed,
+                                                    self.custom_mode, state, 3)
         else:
             hb = codec.vehicle_heartbeat(inner.armed)
-        inner.send(hb)
+        return hb
+
+    def _set_mode(self, m) -> int:
+        """MAV_CMD_DO_SET_MODE (param1 base mode with CUSTOM_MODE_ENABLED, param2 custom mode; PX4: param2 main
+        mode, param3 sub mode) → the MAV_RESULT."""
+        if not int(m.param1) & mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+            return mavlink2.MAV_RESULT_UNSUPPORTED
+        if self.personality == "ardusub":
+            mode = int(m.param2)
+            if mode not in ARDUSUB_MODES:
+                return mavlink2.MAV_RESULT_FAILED
+            self.custom_mode = mode
+        else:
+            self.custom_mode = (int(m.param2) & 0xFF) << 16 | (int(m.param3) & 0xFF) << 24
+        self.firmware.log(f"mode {self.custom_mode}")
+        return mavlink2.MAV_RESULT_ACCEPTED
 
     def frame_datagrams(self, frame, k: int, lockstep: bool) -> list[bytes]:
         if not self.suppressed:
@@ -195,6 +230,10 @@ class PersonalityLink:
             return []
         if kind == "COMMAND_LONG" and m.target_system not in (0, inner.system_id):
             return []
+        if kind == "COMMAND_LONG" and m.command == mavlink2.MAV_CMD_DO_SET_MODE and self.personality != "px4-hil":
+            inner._ack(m, self._set_mode(m))
+            inner.send(self.heartbeat_message())
+            return []
         if kind == "COMMAND_LONG" and m.command == mavlink2.MAV_CMD_REQUEST_MESSAGE:
             if int(m.param1) == mavlink2.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
                 inner._ack(m, mavlink2.MAV_RESULT_ACCEPTED)
@@ -240,7 +279,7 @@ def attach(cfg, link, esc, channels, log=None, now: Callable[[], float] = time.m
         key = load_signing_key(key_path)
         allow = bool(getattr(cfg, "signing_allow_unsigned", False))
         enable_on_link(link, key, allow_unsigned=allow)
-    params = ParamTable(name, getattr(cfg, "params", None) or {})
+    params = ParamTable(name, getattr(cfg, "params", None) or {}, channels=channels)
     plink = PersonalityLink(link, name, params, now=now, log=log)
     if name == "px4-hil":
         return plink, esc

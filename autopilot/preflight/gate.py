@@ -1,0 +1,93 @@
+"""The preflight gate of ``autopilot run``: would ``autopilot check`` say NOT READY? Then do not start.
+
+:func:`preflight_gate` runs on the link ``run`` has already opened, before its
+loop: it waits for the vehicle's HEARTBEAT, reads the parameters ``check`` reads
+(the route's and :mod:`autopilot.preflight.vehicle_match`'s) and judges them as
+``check`` does (:func:`autopilot.preflight.check.vehicle_side`): firmware and
+route, the vehicle file against the vehicle, what the outputs do once our
+commands stop, signing. It does not measure stream rates (the loop requests them
+and goes to FAILSAFE on a stale input), and it sends only our HEARTBEAT,
+PARAM_REQUEST_READ and a request for AUTOPILOT_VERSION: nothing that moves the
+vehicle, nothing that changes it. Against the HIL plant it takes the first
+HEARTBEAT (≤ 1 s) and one round of parameter answers; a name the vehicle does not
+answer (ArduPilot stays silent on unknown names) costs ``retries`` × 0.5 s.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Callable
+
+from autopilot.preflight.check import CheckReport, params_of, signing_findings, vehicle_side
+from autopilot.preflight.listen import Listener, ParamAsker, Pump
+from autopilot.preflight.vehicle_match import is_hil_plant
+from autopilot.routes.base import ERROR, Finding
+
+__all__ = ["Readiness", "preflight_gate", "SKIP_FLAG"]
+
+SKIP_FLAG = "--skip-preflight"
+"""The ``run`` option that starts the loop although the gate says NOT READY (a bench)."""
+
+
+@dataclass
+class Readiness:
+    """The gate's verdict: ``ready`` (no error), ``is_hil_plant`` (the vehicle's HEARTBEAT is the HIL plant's),
+    ``reasons`` (each error as ``what: detail``), ``report`` (the :class:`~autopilot.preflight.check.CheckReport`
+    without stream rates), ``elapsed_s`` (how long the gate took)."""
+
+    ready: bool
+    is_hil_plant: bool
+    reasons: list[str] = field(default_factory=list)
+    report: CheckReport | None = None
+    elapsed_s: float = 0.0
+
+    def text(self) -> str:
+        """What ``run`` prints when it refuses: the verdict and each reason."""
+        head = "preflight: READY" if self.ready else "preflight: NOT READY"
+        lines = [head] + [f"  {r}" for r in self.reasons]
+        if not self.ready:
+            lines.append(f"  (autopilot check --output {self.report.route if self.report else '...'} gives the "
+                         f"whole report; {SKIP_FLAG} starts anyway, on a bench)")
+        return "\n".join(lines)
+
+
+def preflight_gate(link, route, vehicle_file: str = "the vehicle file", *, accept_non_neutral_stop: bool = False,
+                   timeout_s: float = 5.0, system_id: int = 255, thruster_names=None, retries: int = 3,
+                   clock: Callable[[], float] = time.monotonic) -> Readiness:
+    """Readiness of ``route`` (a :class:`~autopilot.routes.base.Route`, or ``run``'s dry-run wrapper of one) on
+    the vehicle behind ``link`` (see the module docstring).
+
+    ``timeout_s``: how long to wait for the vehicle's first HEARTBEAT (none: NOT READY); ``retries``: requests
+    per parameter before it counts as not answered; ``vehicle_file``, ``thruster_names``: how the findings name
+    the vehicle file and its thrusters.
+    """
+    route = getattr(route, "route", route)  # DryRun wraps the route
+    t0 = clock()
+    L = Listener(route.target_system, route.target_component)
+    pump = Pump(link, L, clock)
+    pump(t0 + timeout_s, done=lambda: L.hb is not None)
+    rep = CheckReport(route=route.name)
+    if L.hb is None:
+        heard = ", ".join(f"{s} ({t})" for s, t in sorted(L.others.items())) or "nothing"
+        rep.findings.append(Finding(ERROR, "heartbeat", f"none from system {route.target_system} in {timeout_s:g} s "
+                                                        f"(heard: {heard}); check --connect and --vehicle-system-id"))
+        return _verdict(rep, False, clock() - t0)
+    names = params_of(route)
+    asker = ParamAsker(link, L, names)
+    pump(clock() + (retries + 0.5) * asker.every_s, asker,
+         done=lambda: asker.rounds > 0 and not asker.missing() and L.version is not None)
+    params = L.decoded(names)
+    rep.params = {n: params.get(n) for n in names}
+    rep.vehicle_timeout_s = route.vehicle_timeout_s(params)
+    rep.vehicle, found, stop = vehicle_side(route, L, params, system_id, accept_non_neutral_stop, vehicle_file,
+                                            thruster_names)
+    rep.stop = {**stop.as_dict(), "text": stop.text()}
+    rep.findings.extend(found)
+    rep.findings.extend(signing_findings(link, rep))
+    rep.statustext = L.statustext[-20:]
+    return _verdict(rep, is_hil_plant(L.autopilot, int(L.hb.base_mode)), clock() - t0)
+
+
+def _verdict(rep: CheckReport, hil: bool, elapsed_s: float) -> Readiness:
+    reasons = [f"{f.what}: {f.detail}" for f in rep.findings if f.level == ERROR]
+    return Readiness(ready=not reasons, is_hil_plant=hil, reasons=reasons, report=rep, elapsed_s=elapsed_s)
