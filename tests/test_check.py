@@ -33,8 +33,8 @@ ENV = dict(os.environ, PYTHONPATH=str(ROOT))
 LISTEN = 0.8
 
 
-def plant(port, personality, *params, duration=30):
-    args = [a for p in params for a in ("--param", p)]
+def plant(port, personality, *params, duration=30, extra=()):
+    args = [a for p in params for a in ("--param", p)] + list(extra)
     return subprocess.Popen([sys.executable, "-m", "hil_plant", "--url", f"udpout:127.0.0.1:{port}", "--mode",
                              "realtime", "--personality", personality, "--duration", str(duration),
                              "--exit-with-parent", "--no-wait-arm", *args],  # --no-wait-arm: a real vehicle does not hold
