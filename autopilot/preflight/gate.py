@@ -8,12 +8,14 @@ route, the vehicle file against the vehicle, what the outputs do once our
 commands stop, signing. It does not measure stream rates (the loop requests them
 and goes to FAILSAFE on a stale input), and it sends only our HEARTBEAT,
 PARAM_REQUEST_READ and a request for AUTOPILOT_VERSION: nothing that moves the
-vehicle, nothing that changes it. Against the HIL plant it takes the first
-HEARTBEAT (≤ 1 s) and one round of parameter answers; a name the vehicle does not
-answer (ArduPilot stays silent on unknown names) costs ``retries`` × 0.5 s.
+vehicle, nothing that changes it. It takes the first HEARTBEAT (the HIL plant:
+no more; it needs no parameter) and one round of parameter answers; a name the
+vehicle does not answer (ArduPilot stays silent on unknown names) costs
+``retries`` × 0.5 s.
 """
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field
 from typing import Callable
@@ -52,30 +54,38 @@ class Readiness:
 
 
 def preflight_gate(link, route, vehicle_file: str = "the vehicle file", *, accept_non_neutral_stop: bool = False,
-                   timeout_s: float = 5.0, system_id: int = 255, thruster_names=None, retries: int = 3,
-                   clock: Callable[[], float] = time.monotonic) -> Readiness:
+                   timeout_s: float | None = 5.0, system_id: int = 255, thruster_names=None, retries: int = 3,
+                   clock: Callable[[], float] = time.monotonic,
+                   stop: Callable[[], bool] | None = None) -> Readiness:
     """Readiness of ``route`` (a :class:`~autopilot.routes.base.Route`, or ``run``'s dry-run wrapper of one) on
     the vehicle behind ``link`` (see the module docstring).
 
-    ``timeout_s``: how long to wait for the vehicle's first HEARTBEAT (none: NOT READY); ``retries``: requests
+    ``timeout_s``: how long to wait for the vehicle's first HEARTBEAT (none: NOT READY; None: as long as it takes,
+    as the loop would: ``run`` started before the vehicle or the plant); ``retries``: requests
     per parameter before it counts as not answered; ``vehicle_file``, ``thruster_names``: how the findings name
-    the vehicle file and its thrusters.
+    the vehicle file and its thrusters; ``stop``: polled while waiting (True: give up, NOT READY).
     """
     route = getattr(route, "route", route)  # DryRun wraps the route
     t0 = clock()
     L = Listener(route.target_system, route.target_component)
     pump = Pump(link, L, clock)
-    pump(t0 + timeout_s, done=lambda: L.hb is not None)
+    stopped = stop or (lambda: False)
+    pump(t0 + (math.inf if timeout_s is None else timeout_s), done=lambda: L.hb is not None or stopped())
     rep = CheckReport(route=route.name)
+    if L.hb is None and stopped():
+        rep.findings.append(Finding(ERROR, "preflight", "stopped before the vehicle was heard"))
+        return _verdict(rep, False, clock() - t0)
     if L.hb is None:
         heard = ", ".join(f"{s} ({t})" for s, t in sorted(L.others.items())) or "nothing"
         rep.findings.append(Finding(ERROR, "heartbeat", f"none from system {route.target_system} in {timeout_s:g} s "
                                                         f"(heard: {heard}); check --connect and --vehicle-system-id"))
         return _verdict(rep, False, clock() - t0)
-    names = params_of(route)
+    plant = is_hil_plant(L.autopilot, int(L.hb.base_mode))
+    names = [] if plant else params_of(route)  # the HIL plant (px4-hil) needs no parameter
     asker = ParamAsker(link, L, names)
-    pump(clock() + (retries + 0.5) * asker.every_s, asker,
-         done=lambda: asker.rounds > 0 and not asker.missing() and L.version is not None)
+    pump(clock() + (retries + 0.5) * asker.every_s, asker, done=lambda: asker.rounds > 0 and not asker.missing())
+    if L.version is None and not plant:  # asked with the parameters: give it the time of one more answer
+        pump(clock() + 0.2, done=lambda: L.version is not None)
     params = L.decoded(names)
     rep.params = {n: params.get(n) for n in names}
     rep.vehicle_timeout_s = route.vehicle_timeout_s(params)
@@ -85,7 +95,7 @@ def preflight_gate(link, route, vehicle_file: str = "the vehicle file", *, accep
     rep.findings.extend(found)
     rep.findings.extend(signing_findings(link, rep))
     rep.statustext = L.statustext[-20:]
-    return _verdict(rep, is_hil_plant(L.autopilot, int(L.hb.base_mode)), clock() - t0)
+    return _verdict(rep, plant, clock() - t0)
 
 
 def _verdict(rep: CheckReport, hil: bool, elapsed_s: float) -> Readiness:

@@ -104,7 +104,7 @@ class Pump:
                 self.link.send(codec.heartbeat(mavlink2.MAV_TYPE_ONBOARD_CONTROLLER, mavlink2.MAV_STATE_STANDBY))
             if each is not None:
                 each(now)
-            if self.link.poll(min(0.05, until - now)):
+            if self.link.poll(min(0.05, until - now)):  # (until may be math.inf)
                 t = self.clock()
                 for m in self.link.read(2000):
                     self.L.take(m, t)

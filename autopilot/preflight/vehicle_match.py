@@ -169,7 +169,11 @@ def compare(route, params: dict, *, autopilot: int | None, base_mode: int, custo
     elif route.firmware == "hil":
         F += _hil(params, autopilot, base_mode)
     stop = stop_behaviour(route, params, autopilot, base_mode)
-    if stop.neutral:
+    wrong_fw = (route.firmware == "ardusub" and autopilot != mavlink2.MAV_AUTOPILOT_ARDUPILOTMEGA) or (
+        route.firmware == "px4" and autopilot != mavlink2.MAV_AUTOPILOT_PX4)
+    if wrong_fw or any(f.what == "output route" and f.level == ERROR for f in F):
+        F.append(Finding(INFO, "on link loss", stop.text()))  # the route itself is the error
+    elif stop.neutral:
         F.append(Finding(OK, "on link loss", stop.text()))
     elif accept_non_neutral_stop:
         F.append(Finding(UNSAFE, "on link loss", f"{stop.text()}: accepted ({ACCEPT_FLAG})"))
