@@ -9,9 +9,8 @@ commands stop, signing. It does not measure stream rates (the loop requests them
 and goes to FAILSAFE on a stale input), and it sends only our HEARTBEAT,
 PARAM_REQUEST_READ and a request for AUTOPILOT_VERSION: nothing that moves the
 vehicle, nothing that changes it. It takes the first HEARTBEAT (the HIL plant:
-no more; it needs no parameter) and one round of parameter answers; a name the
-vehicle does not answer (ArduPilot stays silent on unknown names) costs
-``retries`` × 0.5 s.
+no more; it needs no parameter) and the parameters' answers; names the vehicle
+does not answer (ArduPilot stays silent on unknown names) cost about 0.5 s.
 """
 from __future__ import annotations
 
@@ -54,7 +53,8 @@ class Readiness:
 
 
 def preflight_gate(link, route, vehicle_file: str = "the vehicle file", *, accept_non_neutral_stop: bool = False,
-                   timeout_s: float | None = 5.0, system_id: int = 255, thruster_names=None, retries: int = 3,
+                   timeout_s: float | None = 5.0, system_id: int = 255, thruster_names=None, retries: int = 8,
+                   quiet_s: float = 0.5,
                    clock: Callable[[], float] = time.monotonic,
                    stop: Callable[[], bool] | None = None) -> Readiness:
     """Readiness of ``route`` (a :class:`~autopilot.routes.base.Route`, or ``run``'s dry-run wrapper of one) on
@@ -63,7 +63,10 @@ def preflight_gate(link, route, vehicle_file: str = "the vehicle file", *, accep
     ``timeout_s``: how long to wait for the vehicle's first HEARTBEAT (none: NOT READY; None: as long as it takes,
     as the loop would: ``run`` started before the vehicle or the plant); ``retries``: requests
     per parameter before it counts as not answered; ``vehicle_file``, ``thruster_names``: how the findings name
-    the vehicle file and its thrusters; ``stop``: polled while waiting (True: give up, NOT READY).
+    the vehicle file and its thrusters; ``stop``: polled while waiting (True: give up, NOT READY). Names not
+    answered are asked again every 0.25 s, at most ``retries`` times; the gate stops asking once every name is
+    answered, or after two rounds when no new answer came for ``quiet_s`` (ArduPilot does not answer a name it
+    does not have).
     """
     route = getattr(route, "route", route)  # DryRun wraps the route
     t0 = clock()
@@ -82,8 +85,15 @@ def preflight_gate(link, route, vehicle_file: str = "the vehicle file", *, accep
         return _verdict(rep, False, clock() - t0)
     plant = is_hil_plant(L.autopilot, int(L.hb.base_mode))
     names = [] if plant else params_of(route)  # the HIL plant (px4-hil) needs no parameter
-    asker = ParamAsker(link, L, names)
-    pump(clock() + (retries + 0.5) * asker.every_s, asker, done=lambda: asker.rounds > 0 and not asker.missing())
+    asker = ParamAsker(link, L, names, every_s=0.25)
+    last = [clock(), len(L.params)]
+
+    def settled() -> bool:  # all answered, or two rounds asked and no new answer for quiet_s
+        if len(L.params) != last[1]:
+            last[:] = [clock(), len(L.params)]
+        return asker.rounds > 0 and (not asker.missing() or (asker.rounds >= 2 and clock() - last[0] >= quiet_s))
+
+    pump(clock() + (retries + 0.5) * asker.every_s + quiet_s, asker, done=settled)
     if L.version is None and not plant:  # asked with the parameters: give it the time of one more answer
         pump(clock() + 0.2, done=lambda: L.version is not None)
     params = L.decoded(names)
