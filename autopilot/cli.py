@@ -131,6 +131,10 @@ def parser() -> argparse.ArgumentParser:
     from autopilot.routes.options import add_output_argument, add_run_arguments
     add_run_arguments(run)
     run.set_defaults(output=None)  # on a real vehicle it must be given (autopilot.preflight.real_vehicle)
+    from autopilot.preflight.check import add_accept_argument
+    add_accept_argument(run)
+    run.add_argument("--skip-preflight", action="store_true",
+                     help="start although the preflight (what autopilot check says) is NOT READY: a bench only")
 
     demo = sub.add_parser("demo", help="HIL plant child process + autopilot over UDP loopback", epilog=EXIT_STATUS_HELP)
     _common(demo)
@@ -329,10 +333,13 @@ def _run(ap, args) -> int:
                 f"thrust scale {args.thrust_scale:g}")
     stop = {"now": False}
     _install_signals(lambda: stop.update(now=True))
-    # Who answers decides the safe defaults (autopilot.preflight.real_vehicle). What the wait read goes to the
-    # loop first (recorded in the tlog, so replay feeds it the same).
-    hello, early = wait_for_vehicle(live.link, args.vehicle_system_id, args.vehicle_component_id,
-                                    args.vehicle_timeout, None if args.quiet else _stderr, lambda: stop["now"])
+    # Who answers decides the safe defaults (autopilot.preflight.real_vehicle). Lockstep (the HIL plant): what the
+    # wait read, the plant's first frame among it, goes to the loop first, through the recorder (replay feeds the
+    # same). Realtime: read on the raw link and dropped (the loop starts on fresh samples; the tlog holds what
+    # the loop read).
+    hello, early = wait_for_vehicle(live.link if args.lockstep else raw, args.vehicle_system_id,
+                                    args.vehicle_component_id, args.vehicle_timeout,
+                                    None if args.quiet else _stderr, lambda: stop["now"])
     if hello is None:
         link.close()
         recorder.close_streams()
@@ -364,6 +371,26 @@ def _run(ap, args) -> int:
     cfg = make_config(decision.ref_origin, decision.duration_clock)
     if decision.reference != pipe.reference:
         pipe = make_pipeline(decision.reference, cfg)
+    if not (hello.simulated or args.dry_run or args.skip_preflight):
+        # What `autopilot check` would say, on the raw link (its traffic stays out of the tlog): the vehicle file
+        # against the vehicle (frame, outputs, PWM ranges, flight mode), what the outputs do when we stop.
+        from autopilot.preflight.gate import preflight_gate
+        ready = preflight_gate(raw, live.route, f"vehicle file {args.vehicle or sc.vehicle}",
+                               accept_non_neutral_stop=args.accept_non_neutral_stop, system_id=args.system_id,
+                               thruster_names=[t.name for t in veh.thrusters], timeout_s=None,
+                               stop=lambda: stop["now"])
+        if not ready.ready:
+            _stderr(ready.text())
+            if args.json:
+                print(json.dumps({"preflight": {"ready": False, "reasons": ready.reasons,
+                                                "report": ready.report.as_dict()}}, default=str))
+            live.route.close()
+            link.close()
+            recorder.close_streams()
+            _stderr("refused: preflight NOT READY, nothing was commanded (--skip-preflight on a bench only)")
+            return 2
+        if not args.quiet:
+            _stderr(f"preflight: READY ({ready.elapsed_s:.1f} s)")
     if hasattr(live.route, "log_frames"):  # --output can: every CAN frame into the run's can.blf
         live.route.log_frames(recorder.can_log)
     cfg.arm = cfg.arm and live.route.arms and not args.dry_run
@@ -372,7 +399,8 @@ def _run(ap, args) -> int:
     runner = Runner(live.link, pipe, veh, cfg, console=None if args.quiet else _stderr, initial_thrust_N=init,
                     route=live.route, safety=live.safety, operator=live.operator, **recorder.runner_clocks())
     recorder.attach(runner)
-    runner.preload(early)
+    if args.lockstep:
+        runner.preload(early)
     _install_signals(runner.request_stop)
     if stop["now"]:
         runner.request_stop()

@@ -122,6 +122,9 @@ class PersonalityLink:
             params, inner, now, log)
         self.suppressed: set[str] = set()
         self.custom_mode = DEFAULT_CUSTOM_MODE.get(personality, 0)
+        # The inner link sends a HEARTBEAT of its own when it arms or disarms: it must be the personality's
+        # (a generic, HIL-flagged, custom_mode-0 HEARTBEAT from an "ArduSub" reads as a mode change).
+        inner.heartbeat = self.heartbeat
         if personality == "ardusub":
             if params.get("POSITION_SOURCE", 1) == 0:
                 self.suppressed.add("LOCAL_POSITION_NED")  # no position source / EKF origin: never sent
