@@ -37,7 +37,7 @@ from auv.config.validate import ConfigError
 from auv.config import builtin_scenarios
 
 CONTROLLER_CHOICES = ("mlnn", "slnn-s", "slnn-l", "pid")
-REFERENCES = ("hold", "path-at-engage", "scenario")  # autopilot.pipeline.REFERENCES (not imported: --help stays fast)
+REFERENCES = ("hold", "station", "path-at-engage", "scenario")  # autopilot.pipeline.REFERENCES (not imported: --help stays fast)
 
 EXIT_STATUS_HELP = __doc__[__doc__.index("Exit status:"):].strip()
 """The exit statuses (the module docstring's last paragraph), also at the end of ``run --help`` and ``demo --help``."""
@@ -111,10 +111,11 @@ def parser() -> argparse.ArgumentParser:
                      help="reference time: the vehicle's clock (default on a simulation) or since the first "
                           "ACTIVE cycle (always on a real vehicle)")
     run.add_argument("--reference", choices=REFERENCES, default=None,
-                     help="what the law tracks: hold = the position the loop finds when it engages (default on a "
-                          "real vehicle); path-at-engage = the scenario's path moved to start there; scenario = the "
-                          "scenario's path about the local origin (default on a simulation, refused on a real "
-                          "vehicle)")
+                     help="what the law tracks: hold = a slow circle (1 m, 0.2 m/s) through the pose the loop "
+                          "finds when it engages (default on a real vehicle: an underactuated vehicle held at a point "
+                          "spins in place); station = that point; path-at-engage = the scenario's path moved to start "
+                          "there; scenario = the scenario's path about the local origin (default on a simulation, "
+                          "refused on a real vehicle)")
     run.add_argument("--vehicle-is-simulated", action="store_true",
                      help="treat a vehicle without the HIL flag as a simulation (ArduSub SITL, the plant's ardusub "
                           "personality): the HIL plant's defaults apply. Never on a real vehicle")

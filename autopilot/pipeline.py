@@ -53,13 +53,15 @@ from autopilot.core.types import RefSample, StateEstimate
 from autopilot.core.schedule import ScheduleRequest
 from autopilot.core.stability import LoopGains, LoopTiming
 from autopilot.guidance.approach import ApproachBlend
-from autopilot.guidance.station import Shifted, Station
+from autopilot.guidance.station import LOITER_RADIUS_M, LOITER_SPEED_MPS, Shifted, Station, loiter_through
 from auv.path import reference_of
 from mixers.allocation import Allocator
 
-REFERENCES = ("scenario", "hold", "path-at-engage")
-"""What the law tracks: ``scenario``: the scenario's path as written (HIL plant, paper); ``hold``: the
-position at the first engage (station keeping; the default on a real vehicle); ``path-at-engage``: the
+REFERENCES = ("scenario", "hold", "station", "path-at-engage")
+"""What the law tracks: ``scenario``: the scenario's path as written (HIL plant, paper); ``hold``: a slow
+loiter circle through the pose at the first engage (the default on a real vehicle:
+:func:`autopilot.guidance.station.loiter_through`); ``station``: the position at the first engage (the
+vehicle keeps it but spins in place, see :mod:`autopilot.guidance.station`); ``path-at-engage``: the
 scenario's path moved so that it starts where the loop engaged (with the runner's ``ref_origin = "start"``)."""
 REENGAGE_MIN_M = 1e-3
 """A re-engage blends from any distance above this (m; below it the blend is the path itself)."""
@@ -116,7 +118,8 @@ class ControlPipeline:
     def __init__(self, vehicle: Vehicle, scenario: Scenario, controller: str, dt: float,
                  actuators: str = "thrusters", thrust_scale: float = 1.0, lag_compensation: bool = True,
                  anti_windup: str = "compensate", loop_delay_s: float = 0.0, loop_delay_spread_s: float = 0.0,
-                 horizon_s: float | None = None, check_gains: bool = False, reference: str = "scenario"):
+                 horizon_s: float | None = None, check_gains: bool = False, reference: str = "scenario",
+                 loiter: tuple[float, float] = (LOITER_RADIUS_M, LOITER_SPEED_MPS)):
         if anti_windup not in ("compensate", "freeze", "none"):
             raise ValueError(f"anti_windup must be compensate, freeze or none (got {anti_windup!r})")
         self.anti_windup = anti_windup
@@ -127,7 +130,13 @@ class ControlPipeline:
         if reference not in REFERENCES:
             raise ValueError(f"reference must be one of {', '.join(REFERENCES)} (got {reference!r})")
         self.reference = reference
-        self.path = Station((math.nan,) * 3) if reference == "hold" else reference_of(scenario)
+        self.loiter = (float(loiter[0]), float(loiter[1]))
+        if reference == "station":
+            self.path = Station((math.nan,) * 3)
+        elif reference == "hold":  # a placeholder of the loiter's speed (the schedule's linearisation)
+            self.path = loiter_through((0.0, 0.0, 0.0), 0.0, 0.0, *self.loiter)
+        else:
+            self.path = reference_of(scenario)
         self.ref = self.path
         self._approach = (scenario.approach_speed_mps, scenario.approach_min_m) if scenario.approach else None
         self._engaged = False
@@ -257,7 +266,8 @@ class ControlPipeline:
         reference blends from the vehicle's position onto it (``ApproachBlend``).
         """
         if not self._engaged and np.isfinite(eta1).all():
-            self._engage(t, eta1, np.asarray(R, float) @ np.asarray(v1, float) if self.reengagements else None)
+            moving = self.reengagements or self.reference != "scenario"
+            self._engage(t, eta1, np.asarray(R, float) @ np.asarray(v1, float) if moving else None, R)
         eta_d, deta_d, ddeta_d = self.ref(t) if self.predictor is None else self.ref(t + self._lead)
         ref = RefSample(eta_d, deta_d, ddeta_d)
         if not _all_finite(eta1, R, v1, v2):
@@ -313,7 +323,7 @@ class ControlPipeline:
                 self._force_prev = np.array(achieved[:2], float)
         return PipelineOutput(wrench, achieved, thrust, saturated, adapt, ref, est, diag)
 
-    def _engage(self, t: float, eta1: np.ndarray, v_ned: np.ndarray | None = None) -> None:
+    def _engage(self, t: float, eta1: np.ndarray, v_ned: np.ndarray | None = None, R: np.ndarray | None = None) -> None:
         """The guidance from this measurement on: anchor the reference at the first engage (``hold``: the
         point; ``path-at-engage``: the path moved there), then the approach blend onto it. A re-engage (after
         :meth:`reengage`) always blends, from any distance (a step in η_d is a step in the command)."""
@@ -321,8 +331,14 @@ class ControlPipeline:
         if not self._anchored:
             self._anchored = True
             p = tuple(float(v) for v in eta1)
-            self.path = Station(p) if self.reference == "hold" else Shifted.starting_at(self.path, p)
-        if self.reengagements:
+            if self.reference == "station":
+                self.path = Station(p)
+            elif self.reference == "hold":
+                yaw = 0.0 if R is None else math.atan2(float(R[1, 0]), float(R[0, 0]))
+                self.path = loiter_through(p, yaw, t, *self.loiter)
+            else:
+                self.path = Shifted.starting_at(self.path, p)
+        if self.reengagements or self.reference != "scenario":  # from the vehicle's state, C²
             speed = self._approach[0] if self._approach is not None else REENGAGE_SPEED_MPS
             self.ref = ApproachBlend.engage_moving(self.path, t, eta1, np.zeros(3) if v_ned is None else v_ned,
                                                    speed, REENGAGE_ACCEL_MPS2, REENGAGE_MIN_M)

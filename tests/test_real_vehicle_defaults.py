@@ -1,6 +1,7 @@
 """Safe defaults on a real vehicle (issue 13, hazards 1–3): the reference is anchored at engage time and
 place, `run` refuses the paper vehicle, `--output hil` and an endless run on a vehicle that is not a
 simulation, and the HIL plant's behaviour is unchanged."""
+import math
 import os
 import socket
 import subprocess
@@ -105,7 +106,7 @@ def test_the_reference_is_where_the_loop_engaged_not_the_helix_at_boot_time():
     link = FakeLink(clock=clock)
     old = ControlPipeline(VEH, SC, "pid", 0.01, actuators="thrusters")
     eta_boot = old.path(600.0)[0]
-    pipe = ControlPipeline(VEH, SC, "pid", 0.01, actuators="thrusters", reference="hold")
+    pipe = ControlPipeline(VEH, SC, "pid", 0.01, actuators="thrusters", reference="station")
     runner = Runner(link, pipe, VEH, RunnerConfig(ref_origin="start", duration_clock="wall", duration_s=60.0),
                     clock=clock, watchdog=clock)
     for _ in range(20):
@@ -137,24 +138,23 @@ def test_duration_is_wall_time_on_a_real_vehicle():
     assert 199 <= n <= 201
 
 
-def test_station_keeping_holds_the_engage_position_through_the_disturbances():
-    """The hold reference flown against the plant (bluerov-helix's vehicle, gains, Table 2 disturbances,
-    noise, thrusters), starting at rest with a yaw the law did not choose. Measured: the true error to the
-    engage point 0.086 m at most over the last 30 s (the law's floor M ρ1/λ1 is 0.066 m), saturated 0.4 %
-    of the periods. Bounds: 1.5 × the measured error, and 5 %."""
+def _hold_against_the_plant(reference, seconds=60.0):
+    """``reference`` flown against the plant (bluerov-helix's vehicle, gains, Table 2 disturbances, noise,
+    thrusters) from rest at a pose the law did not choose. (true distance to the engage point per period,
+    saturated flags, yaw per period (rad, unwrapped), the pipeline)."""
     import dataclasses
     sc = load_scenario("bluerov-helix")
     sc = dataclasses.replace(sc, initial=dataclasses.replace(sc.initial, position_ned_m=(3.0, -2.0, 1.5), yaw_rad=0.5,
                                                              velocity="rest", thrusters="off"))
     veh = load_vehicle(sc.vehicle)
     dt = 1.0 / sc.rate_hz
-    pipe = ControlPipeline(veh, sc, "mlnn", dt, actuators="thrusters", reference="hold")
+    pipe = ControlPipeline(veh, sc, "mlnn", dt, actuators="thrusters", reference=reference)
     plant = build_plant(sc, veh, sc.rate_hz, thrusters=True)
     pp, bank, dist, noise, rng, x = plant.params, plant.bank, plant.dist, plant.noise, plant.rng, plant.x
     x0 = np.array(x[0:3])
     hdt = dt / sc.plant_substeps
-    err, sat = [], []
-    for k in range(round(60.0 * sc.rate_hz)):
+    err, sat, yaw, path_err = [], [], [], []
+    for k in range(round(seconds * sc.rate_hz)):
         t = k * dt
         m = measure(x, noise, rng)
         out = pipe.step(t, m.eta1, m.R, m.v1, m.v2)
@@ -163,9 +163,37 @@ def test_station_keeping_holds_the_engage_position_through_the_disturbances():
         for j in range(sc.plant_substeps):
             x = rk4_step(x, bank.step(hdt), t + j * hdt, hdt, pp, dist)
         err.append(float(np.linalg.norm(x[0:3] - x0)))
-    assert np.linalg.norm(np.array(pipe.path(0.0)[0]) - x0) < 0.1  # anchored at the (noisy) first fix
-    assert max(err[-3000:]) < 1.5 * 0.086, max(err[-3000:])
+        path_err.append(float(np.linalg.norm(x[0:3] - pipe.path(t + dt)[0])))
+        q = x[3:7]
+        yaw.append(math.atan2(2 * (q[0] * q[3] + q[1] * q[2]), 1 - 2 * (q[2] ** 2 + q[3] ** 2)))
+    return np.array(err), np.array(sat), np.unwrap(yaw), np.array(path_err), pipe
+
+
+def test_hold_loiters_on_a_circle_through_the_engage_pose():
+    """The default hold on a real vehicle: a 1 m circle at 0.2 m/s through the pose found at engage, tangent to
+    the heading. Measured (60 s): within 2.011 m of the engage point (the circle's diameter and the floor),
+    0.068 m from the circle over the last 30 s, saturated 1.1 % of the periods, 1.48 turns (the circle is
+    1.91 turns in 60 s; the blend from rest takes the first seconds). Bounds: the diameter + 0.15 m;
+    1.5 × the measured path error; 5 %; 1.2–2.0 turns."""
+    err, sat, yaw, path_err, pipe = _hold_against_the_plant("hold")
+    c = np.array(pipe.path.centre_ned_m)
+    p0 = np.array(pipe.path(0.0)[0])
+    assert abs(np.linalg.norm(p0[:2] - c[:2]) - 1.0) < 1e-9
+    assert err.max() < 2.0 + 0.15, err.max()
+    assert path_err[-3000:].max() < 1.5 * 0.068, path_err[-3000:].max()
+    assert sat.mean() < 0.05
+    turns = (yaw[-1] - yaw[0]) / (2 * math.pi)
+    assert 1.2 < turns < 2.0  # it turns with the circle (to starboard), no faster
+
+
+def test_station_keeps_the_point_but_spins():
+    """``--reference station``: measured 0.086 m from the point over the last 30 s, saturated 0.65 %, but the
+    vehicle spins in place (8.6 turns in 60 s): why it is not the default. Bounds: 1.5 × the error; the spin
+    is more than 5 turns (the reason, asserted so that a law that stops it would show up here)."""
+    err, sat, yaw, _, _ = _hold_against_the_plant("station")
+    assert err[-3000:].max() < 1.5 * 0.086, err[-3000:].max()
     assert np.mean(sat) < 0.05
+    assert abs(yaw[-1] - yaw[0]) / (2 * math.pi) > 5
 
 
 def _free_port():

@@ -9,9 +9,10 @@ personality). Everything else is a **real vehicle**, and on it ``run``:
   HIL_ACTUATOR_CONTROLS and its own mixer would drive the vehicle we armed) and ``--duration``
   (seconds of wall time, or ``inf`` said explicitly);
 * tracks a reference anchored where and when the loop engaged, never the vehicle's boot time or local
-  origin: by default it **holds the position it finds** (``--reference hold``); ``--reference
-  path-at-engage`` flies the scenario's path moved to start there; ``--reference scenario`` (the path
-  about the local origin) is refused;
+  origin: by default it **holds where it is** (``--reference hold``: a slow 1 m circle through the pose it
+  finds, :mod:`autopilot.guidance.station` says why not a point); ``--reference station`` holds the point
+  (and spins); ``--reference path-at-engage`` flies the scenario's path moved to start there;
+  ``--reference scenario`` (the path about the local origin) is refused;
 * counts the reference time from the first ACTIVE cycle and ``--duration`` on the wall clock;
 * keeps the tracking-error bound on (``--max-tracking-error``, 2 m by default: ``autopilot.safety.config``;
   ``off`` is refused).
