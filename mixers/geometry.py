@@ -29,12 +29,14 @@ __all__ = [
     "CONTROLLED_DOF",
     "CONTROLLED_LABELS",
     "DOF_LABELS",
+    "PASSIVE_ROW",
     "Thruster",
     "ThrusterConfigError",
     "controlled_matrix",
     "effectiveness_matrix",
     "parse_thrusters",
     "select_controlled",
+    "unactuated_rows",
 ]
 
 #: Row labels of the 6-DOF wrench [X, Y, Z, K, M, N] (N, N, N, N·m, N·m, N·m), body FRD.
@@ -46,6 +48,12 @@ CONTROLLED_DOF: tuple[int, ...] = (0, 2, 3, 4, 5)
 
 #: Labels of the controlled wrench, in the order of :data:`CONTROLLED_DOF`.
 CONTROLLED_LABELS: tuple[str, ...] = tuple(DOF_LABELS[i] for i in CONTROLLED_DOF)
+
+#: A vehicle file's ``passive_dofs`` name → the controlled wrench row it leaves to the restoring moment.
+PASSIVE_ROW: dict[str, str] = {"roll": "K", "pitch": "M"}
+
+#: Singular values below this fraction of the largest count as zero in :func:`unactuated_rows`.
+RANK_RTOL: float = 1e-9
 
 #: An axis whose Euclidean norm is within this of 1 is normalised; anything else is
 #: rejected as a typo (an axis of [1, 0, 1] is not a unit vector and is not guessed at).
@@ -309,3 +317,35 @@ def select_controlled(matrix: np.ndarray) -> np.ndarray:
 def controlled_matrix(thrusters: Sequence[Thruster]) -> np.ndarray:
     """Controlled-DOF effectiveness matrix B, shape (5, n): rows [X, Z, K, M, N]."""
     return select_controlled(effectiveness_matrix(thrusters))
+
+
+def unactuated_rows(thrusters: Sequence[Thruster], passive_dofs: Sequence[str] = ()) -> tuple[str, ...]:
+    """Controlled rows the thrusters cannot produce independently of the others.
+
+    Parameters
+    ----------
+    thrusters : sequence of Thruster
+    passive_dofs : names of :data:`PASSIVE_ROW` (``"roll"``, ``"pitch"``) whose rows are left out
+
+    Returns
+    -------
+    tuple of str
+        Labels from :data:`CONTROLLED_LABELS` (in that order), passive rows excluded, of every row that lies in
+        the span of the other remaining rows (a zero row, or rows only produced together): empty when the
+        remaining rows of :func:`controlled_matrix` have full row rank (singular values below
+        :data:`RANK_RTOL` of the largest count as zero).
+    """
+    skip = {PASSIVE_ROW[d] for d in passive_dofs}
+    keep = [i for i, label in enumerate(CONTROLLED_LABELS) if label not in skip]
+    B = controlled_matrix(thrusters)[keep]
+
+    def rank(m: np.ndarray) -> int:
+        if m.size == 0:
+            return 0
+        s = np.linalg.svd(m, compute_uv=False)
+        return int((s > RANK_RTOL * max(float(s.max()), 1e-300)).sum()) if s.size else 0
+
+    full = rank(B)
+    if full == len(keep):
+        return ()
+    return tuple(CONTROLLED_LABELS[i] for j, i in enumerate(keep) if rank(np.delete(B, j, axis=0)) == full)

@@ -21,8 +21,8 @@ VEHICLE_DIR = HERE / "vehicles"
 SCENARIO_DIR = HERE / "scenarios"
 
 __all__ = [
-    "ConfigError", "Vehicle", "Scenario", "load_vehicle", "load_scenario",
-    "builtin_vehicles", "builtin_scenarios", "resolve",
+    "ConfigError", "Vehicle", "DepthEnvelope", "Scenario", "load_vehicle", "load_scenario",
+    "builtin_vehicles", "builtin_scenarios", "resolve", "PASSIVE_DOFS", "MAX_DEPTH_LIMIT_M",
 ]
 
 
@@ -62,6 +62,34 @@ def _read(path: Path) -> dict[str, Any]:
 # ---------------------------------------------------------------- vehicle
 
 
+PASSIVE_DOFS = ("roll", "pitch")
+"""What ``[vehicle] passive_dofs`` may name: the rotations a vehicle may leave to its restoring moment (the centre
+of buoyancy above the centre of gravity). Not surge, heave or yaw: the law tracks position with the surge and
+heave forces and the yaw rate (docs/design.md §4), so without them it cannot fly a path. Not sway: the law never
+commands it (the design is underactuated in sway and steers with yaw), whatever the thrusters can do."""
+
+MAX_DEPTH_LIMIT_M = 11000.0
+"""The deepest ``[envelope] max_depth_m`` accepted (m): deeper than any ocean, so a larger value is a typo."""
+
+
+@dataclass(frozen=True)
+class DepthEnvelope:
+    """The depth band the vehicle is allowed in (``[envelope]`` of the vehicle file).
+
+    Depth is the NED ``z`` of the vehicle's origin (its centre of gravity), m, positive down below the surface
+    (0 = at the surface): allowed is ``min_depth_m <= depth <= max_depth_m``. The loader checks
+    ``0 <= min_depth_m < max_depth_m <= MAX_DEPTH_LIMIT_M``; what happens outside the band is the safety
+    monitor's business, not the loader's.
+    """
+
+    min_depth_m: float
+    max_depth_m: float
+
+    def contains(self, depth_m: float) -> bool:
+        """``min_depth_m <= depth_m <= max_depth_m`` (False for NaN)."""
+        return self.min_depth_m <= depth_m <= self.max_depth_m
+
+
 @dataclass(frozen=True)
 class Vehicle:
     """A vehicle: rigid body, hydrodynamics and thrusters (SI, body FRD).
@@ -83,6 +111,12 @@ class Vehicle:
     quadratic_damping: tuple[float, ...]
     cob_m: tuple[float, float, float]
     thrusters: tuple = ()
+    # [vehicle] passive_dofs: rotations (names of PASSIVE_DOFS) the vehicle leaves to its restoring moment: the
+    # law demands no rate and no moment about them and does not adapt on them, the allocation spends no thrust
+    # on them (docs/design.md §4, "Passive roll or pitch").
+    passive_dofs: tuple[str, ...] = ()
+    # [envelope]: the allowed depth band, or None when the file has no [envelope] table.
+    envelope: DepthEnvelope | None = None
 
     @property
     def M(self) -> tuple[float, float, float]:
@@ -109,6 +143,7 @@ def load_vehicle(name_or_path: str) -> Vehicle:
     root = Table(_read(path), src)
     v = root.sub("vehicle", required=True)
     thr_tables = root.raw("thrusters", [])
+    env = _envelope(root.sub("envelope")) if root.has("envelope") else None
     root.check_unknown()
     thrusters: tuple = ()
     if thr_tables:
@@ -132,9 +167,62 @@ def load_vehicle(name_or_path: str) -> Vehicle:
         quadratic_damping=v.vector("quadratic_damping", 6, (0.0,) * 6, lo=0.0),
         cob_m=v.vector("cob_m", 3, (0.0, 0.0, 0.0), lo=-1.0, hi=1.0),
         thrusters=thrusters,
+        passive_dofs=_passive_dofs(v),
+        envelope=env,
     )
     v.check_unknown()
+    _check_passive(veh, v)
     return veh
+
+
+def _envelope(t: Table) -> DepthEnvelope:
+    lo = t.float("min_depth_m", 0.0, lo=0.0, hi=MAX_DEPTH_LIMIT_M)
+    hi = t.float("max_depth_m", lo=0.0, lo_open=True, hi=MAX_DEPTH_LIMIT_M)
+    if not hi > lo:
+        raise t.error("max_depth_m", f"{hi!r} must be deeper than min_depth_m = {lo!r} (depth is positive down, "
+                                     "below the surface: e.g. min_depth_m = 0.5, max_depth_m = 50)")
+    t.check_unknown()
+    return DepthEnvelope(min_depth_m=lo, max_depth_m=hi)
+
+
+def _passive_dofs(v: Table) -> tuple[str, ...]:
+    raw = v.raw("passive_dofs", [])
+    if not isinstance(raw, list) or not all(isinstance(d, str) for d in raw):
+        raise v.error("passive_dofs", f"expected a list of names ({', '.join(PASSIVE_DOFS)}), got {raw!r}")
+    for d in raw:
+        if d not in PASSIVE_DOFS:
+            raise v.error("passive_dofs", f"{d!r} cannot be passive (allowed: {', '.join(PASSIVE_DOFS)}): surge, "
+                                          "heave and yaw carry the law's path tracking, and sway is never "
+                                          "commanded (the law steers with yaw)")
+    if len(set(raw)) != len(raw):
+        raise v.error("passive_dofs", f"{raw!r} names a DOF twice")
+    return tuple(d for d in PASSIVE_DOFS if d in raw)  # canonical order
+
+
+def _check_passive(veh: Vehicle, v: Table) -> None:
+    """A passive rotation needs a restoring moment; a rotation the thrusters cannot produce must be passive."""
+    if veh.passive_dofs:
+        lever = -veh.cob_m[2]  # height of the centre of buoyancy above the centre of gravity (FRD z is down)
+        if not (lever > 0.0 and veh.buoyancy_N > 0.0):
+            raise v.error("cob_m", f"{list(veh.cob_m)!r} gives no restoring moment for the passive "
+                                   f"{' and '.join(veh.passive_dofs)}: put the centre of buoyancy above the centre "
+                                   "of gravity (cob_m[2] < 0, FRD z is down; e.g. [0, 0, -0.02]) with buoyancy_N "
+                                   "> 0, or remove the DOF from passive_dofs")
+    if veh.thrusters:
+        from mixers.geometry import PASSIVE_ROW, unactuated_rows
+
+        missing = [d for d, row in PASSIVE_ROW.items()
+                   if d not in veh.passive_dofs and row in unactuated_rows(veh.thrusters, veh.passive_dofs)]
+        if missing:
+            raise v.error("passive_dofs", f"the thrusters produce no {' and no '.join(missing)} moment (their "
+                                          "effectiveness rows are zero): add "
+                                          f"{', '.join(repr(d) for d in missing)} to passive_dofs (the vehicle must "
+                                          "then be stable in it by itself) or fix the thrusters' positions and axes")
+        other = [r for r in unactuated_rows(veh.thrusters, veh.passive_dofs) if r not in PASSIVE_ROW.values()]
+        if other:
+            raise v.error("thrusters", f"the thrusters cannot produce {', '.join(other)} independently of the other "
+                                       "controlled DOFs (rows of [X, Z, K, M, N] the law needs): check their "
+                                       "positions and axes (tools/mixer.py prints the effectiveness matrix)")
 
 
 # ---------------------------------------------------------------- scenario
