@@ -37,6 +37,25 @@ the primary and secondary DOFs are served by disjoint thrusters (the 2 + 4 layou
 the problem separates and the priority is exact (lexicographic); with shared
 (tilted) thrusters it is lexicographic up to a factor 10⁻⁶.
 
+Sway
+----
+The law commands no sway force (it steers with yaw), and the 2 + 4 layouts cannot make one. Thrusters with a sway
+component (the vectored BlueROV2 frames: every horizontal thruster pushes along forward and lateral at once) can,
+so the allocation then solves for a sixth row, sway, requested 0 at the primary weight: saturated, it does not
+buy surge or yaw with a sway force the law never asked for (measured on bluerov2, before this: a request of
+X = 100 N, N = 20 N·m got 8 N of sway). Unsaturated, on a layout symmetric about the x axis, the minimum-norm
+solution makes no sway anyway. ``B``, ``P``, ``achieved`` and ``unallocated`` stay the five controlled rows;
+``holds_sway`` says whether the sixth row is there (layouts without it allocate exactly as before).
+
+Passive rows
+------------
+``passive`` names rows (``"K"``, ``"M"``: a vehicle file's ``passive_dofs`` through
+:data:`mixers.geometry.PASSIVE_ROW`) the vehicle leaves to its restoring moment: their weight in ``W`` is 0, so
+the allocation spends no thrust on them, neither unsaturated (``P``'s column is 0) nor saturated (their
+residual costs nothing). ``achieved`` still reports the moment the thrusters make there incidentally (``B f``);
+``unallocated`` is 0 there (nothing was asked) and ``feasible`` ignores them, so a passive axis never reads as
+saturation.
+
 Non-finite input: zero thrust, ``feasible = False``, ``finite_input = False``,
 ``achieved = 0`` and ``unallocated`` = the request with non-finite entries set to 0
 (so no NaN leaves the mixer).
@@ -66,7 +85,7 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import ArrayLike
 
-from mixers.geometry import CONTROLLED_LABELS, Thruster, controlled_matrix, effectiveness_matrix
+from mixers.geometry import CONTROLLED_LABELS, PASSIVE_ROW, Thruster, controlled_matrix, effectiveness_matrix
 
 __all__ = [
     "DEFAULT_PRIMARY",
@@ -148,6 +167,8 @@ class Allocator:
         Extra weight (>= 1) on the primary DOFs, default 1e3.
     limit_scale : float, optional
         Factor in (0, 1] on every thrust limit, e.g. 0.3 for a first dive.
+    passive : sequence of str, optional
+        Rows left to the vehicle (module docstring, Passive rows), labels ``"K"`` and/or ``"M"``; default none.
     max_iterations : int, optional
         Bound on active-set iterations of the saturated solve (default 3n).
     """
@@ -155,7 +176,8 @@ class Allocator:
     def __init__(self, thrusters: Sequence[Thruster], *, dof_weights: ArrayLike | None = None,
                  primary: Sequence[str] = DEFAULT_PRIMARY,
                  priority_weight: float = DEFAULT_PRIORITY_WEIGHT,
-                 limit_scale: float = 1.0, max_iterations: int | None = None) -> None:
+                 limit_scale: float = 1.0, max_iterations: int | None = None,
+                 passive: Sequence[str] = ()) -> None:
         thrusters = tuple(thrusters)
         n = len(thrusters)
         if n == 0:
@@ -171,9 +193,17 @@ class Allocator:
         weights = np.ones(5) if dof_weights is None else np.array(dof_weights, dtype=float)
         if weights.shape != (5,) or not np.all(np.isfinite(weights)) or np.any(weights <= 0):
             raise ValueError(f"dof_weights must be 5 finite positive numbers [X, Z, K, M, N], got {dof_weights!r}")
+        bad = [p for p in passive if p not in PASSIVE_ROW.values()]
+        if bad:
+            raise ValueError(f"passive rows {bad} unknown; choose from {tuple(PASSIVE_ROW.values())}")
         for i, label in enumerate(CONTROLLED_LABELS):
             if label in primary:
                 weights[i] *= priority_weight
+            if label in passive:
+                weights[i] = 0.0
+        self.passive: tuple[str, ...] = tuple(label for label in CONTROLLED_LABELS if label in passive)
+        self._active = _readonly(weights > 0.0)
+        self._all_active = bool(self._active.all())
         self.max_iterations = 3 * n if max_iterations is None else int(max_iterations)
         if self.max_iterations < 1:
             raise ValueError(f"max_iterations must be >= 1, got {max_iterations!r}")
@@ -185,10 +215,20 @@ class Allocator:
         self.B = _readonly(controlled_matrix(thrusters))
         self.upper_N = _readonly(np.array([limit_scale * t.max_forward_N for t in thrusters]))
         self.lower_N = _readonly(np.array([-limit_scale * t.max_reverse_N for t in thrusters]))
-        # P = (W B)⁺ W: the weighted minimum-norm least-squares inverse (= B⁺ at full row rank).
-        self.P = _readonly(self._subset_inverse(np.ones(n, dtype=bool)))
-        self._gradient = weights[None, :] ** 2 * self.B.T  # Bᵀ W², (n, 5)
-        self._gradient_scale = _GRADIENT_RTOL * float(weights.max()) ** 2 * float(np.abs(self.B).max())
+        # The rows solved for: B, and the sway row held at zero when a thruster has a sway component (module
+        # docstring, Sway); its weight is the primary one.
+        sway = effectiveness_matrix(thrusters)[1]
+        self.holds_sway = bool(np.any(sway != 0.0))
+        if self.holds_sway:
+            self._Bs = np.vstack([self.B, sway])
+            self._ws = np.append(weights, float(priority_weight))
+        else:
+            self._Bs, self._ws = self.B, weights
+        # P = (W B)⁺ W: the weighted minimum-norm least-squares inverse (= B⁺ at full row rank); with the sway
+        # row, the columns of the five controlled rows of (W B_s)⁺ W_s (the sway request is always 0).
+        self.P = _readonly(self._subset_inverse(np.ones(n, dtype=bool))[:, :5].copy())
+        self._gradient = self._ws[None, :] ** 2 * self._Bs.T  # Bᵀ W², (n, m)
+        self._gradient_scale = _GRADIENT_RTOL * float(self._ws.max()) ** 2 * float(np.abs(self._Bs).max())
         self._thrust_scale = float(np.abs(self.B).max()) * float(np.maximum(self.upper_N, -self.lower_N).sum())
         self._saturation_tol = SATURATION_RTOL * np.maximum(self.upper_N, -self.lower_N)
         # Saturation thresholds (upper − tol, lower + tol) and the limits as floats, for allocate().
@@ -199,14 +239,15 @@ class Allocator:
         self._subsets: np.ndarray | None = None
         if n <= _MAX_PRECOMPUTED_THRUSTERS:
             masks = np.arange(1 << n)[:, None] & self._bit_values[None, :] != 0
-            self._subsets = np.stack([self._subset_inverse(m) for m in masks])  # (2**n, n, 5)
+            self._subsets = np.stack([self._subset_inverse(k) for k in masks])  # (2**n, n, m)
 
     def _subset_inverse(self, free: np.ndarray) -> np.ndarray:
-        """(W B_S)⁺ W scattered into an (n, 5) array, zero rows for thrusters not in S."""
-        out = np.zeros((self.B.shape[1], 5))
+        """(W B_S)⁺ W scattered into an (n, m) array (m = 5, or 6 with the sway row), zero rows for thrusters not
+        in S."""
+        out = np.zeros(self._Bs.shape[::-1])
         if free.any():
-            weighted = self.weights[:, None] * self.B[:, free]
-            out[free] = np.linalg.pinv(weighted, rcond=_PINV_RCOND) * self.weights[None, :]
+            weighted = self._ws[:, None] * self._Bs[:, free]
+            out[free] = np.linalg.pinv(weighted, rcond=_PINV_RCOND) * self._ws[None, :]
         return out
 
     def _step_matrix(self, free: np.ndarray) -> np.ndarray:
@@ -235,13 +276,16 @@ class Allocator:
             return self._fault(w)
         f = self.P @ w
         if any(x < lo or x > hi for x, (lo, hi) in zip(f.tolist(), self._limits)):
-            f = self._solve_box(w, f)
+            f = self._solve_box(np.append(w, 0.0) if self.holds_sway else w, f)
             np.clip(f, self.lower_N, self.upper_N, out=f)  # final guard: limits are never exceeded
         achieved = self.B @ f
-        unallocated = w - achieved
+        unallocated = w - achieved if self._all_active else np.where(self._active, w - achieved, 0.0)
         saturated = (f >= self._upper_sat) | (f <= self._lower_sat)
         # max|unallocated| <= tol (False when an entry is NaN, as the array max would give)
-        tol = FEASIBLE_RTOL * (1.0 + max(map(abs, wl)))
+        if self._all_active:
+            tol = FEASIBLE_RTOL * (1.0 + max(map(abs, wl)))
+        else:
+            tol = FEASIBLE_RTOL * (1.0 + max(abs(x) for x, a in zip(wl, self._active.tolist()) if a))
         feasible = all(abs(u) <= tol for u in unallocated.tolist())
         return AllocationResult(_readonly(f), _readonly(achieved), _readonly(unallocated),
                                 _readonly(saturated), feasible, True)
@@ -258,7 +302,7 @@ class Allocator:
         ``side`` is +1 for a thruster fixed at its upper limit, -1 at its lower
         limit and 0 for a free one.
         """
-        upper, lower, B = self.upper_N, self.lower_N, self.B
+        upper, lower, B = self.upper_N, self.lower_N, self._Bs
         side = (f >= upper).astype(float) - (f <= lower)
         np.clip(f, lower, upper, out=f)
         gradient_tol = self._gradient_scale * (1.0 + float(np.abs(w).max()) + self._thrust_scale)
