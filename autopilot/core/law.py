@@ -55,6 +55,27 @@ derivative. Closed loop along one axis near level (``φ̇ = p``, ``I ṗ = τ + 
 ``d`` leaves ``φ = d / (λ3 k)`` until NN2 has learnt ``d``. The rate-loop model of
 :mod:`autopilot.core.stability` carries the attitude state when ``attitude_gain > 0``.
 
+Passive roll or pitch (``VehicleModel.passive_dofs``; not in the paper): a vehicle without a moment about an
+axis (the BlueROV2's VECTORED frame has no pitch authority) leaves that rotation to its restoring moment. Left
+as above the law would ask for a rate and a moment there that nothing delivers: e3 about that axis never falls,
+NN2 learns an ever larger moment (weights to their bound) and the attitude feedback winds up on a tilt it cannot
+move. For each passive rate (p for roll, q for pitch) the law
+
+* gives that rate zero weight in the right inverse, ``D² = diag(t², t², w_p², w_q², w²)`` with the passive
+  entry 0: ``L = D² Θᵀ (Θ D² Θᵀ)⁻¹`` still solves ``Θ ω_d = −bracket`` (Θ L = I) with that rate's demand exactly
+  0, the other rates and the thrusts taking its share (the pitch rate only moves the surge and heave rows of A,
+  which the thrusts cover; the roll rate also moves the sway row, which is then left to the yaw rate alone:
+  ``Θ D² Θᵀ`` is singular where ``A[1, 2] = M_y c_x − M_x (ρ1 + c_x)`` vanishes, at ``c_x = M_x ρ1/(M_y − M_x)``,
+  0.46 m/s on bluerov2);
+* drops that axis's attitude feedback (``k = 0`` there);
+* demands no moment there (τ's entry 0) and counts no error there: e3's entry is 0 (the rate is the plant's own
+  motion, not a tracking error), so NN2 neither learns from it (its update and robust term see a zero error)
+  nor is its estimate used, and the compensating signal ξ3 there stays 0.
+
+The rate still enters e2's dynamics through ``A e3`` as the motion the plant makes (a bounded disturbance on a
+passively stable vehicle, which NN1 may learn). The stability analysis (:mod:`autopilot.core.stability`) has no
+loop to close there. With ``passive_dofs = ()`` the law is the one above, bit for bit.
+
 The same class gives the single-layer baselines (SLNN-S, SLNN-L) with
 ``gamma_v = 0`` (fixed random V̂, only Ŵ adapted).
 """
@@ -70,6 +91,10 @@ from autopilot.core.td import TrackingDifferentiator
 from autopilot.core.types import RefSample, StateEstimate
 
 
+PASSIVE_RATES = ("roll", "pitch")
+"""``VehicleModel.passive_dofs`` names, in the order of the rates they name (p, q)."""
+
+
 @dataclass(frozen=True)
 class VehicleModel:
     """What the law knows of the vehicle (may differ from the plant's truth).
@@ -82,11 +107,15 @@ class VehicleModel:
         Diagonal of the inertia matrix incl. added inertia (kg·m²).
     net_weight_N : float
         ``m g − b`` (N), positive when the vehicle is heavy (sinks in NED).
+    passive_dofs : tuple of str
+        ``"roll"`` and/or ``"pitch"``: rotations the vehicle leaves to its restoring moment (the vehicle file's
+        ``passive_dofs``; module docstring, "Passive roll or pitch"). Empty: every rotation is controlled.
     """
 
     M: tuple[float, float, float]
     I: tuple[float, float, float]
     net_weight_N: float
+    passive_dofs: tuple[str, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -251,6 +280,16 @@ class NNBacksteppingLaw:
         k_att = tuple(float(k) for k in cfg.attitude_gain)
         if len(k_att) != 2 or not all(k >= 0.0 and math.isfinite(k) for k in k_att):
             raise ValueError(f"attitude_gain needs two finite gains ≥ 0 (got {cfg.attitude_gain!r})")
+        passive = tuple(model.passive_dofs)
+        unknown = [d for d in passive if d not in PASSIVE_RATES]
+        if unknown:
+            raise ValueError(f"passive_dofs {unknown} unknown (known: {', '.join(PASSIVE_RATES)})")
+        #: indices into [p, q, r] of the passive rates (module docstring, "Passive roll or pitch")
+        self.passive_rates = tuple(i for i, d in enumerate(PASSIVE_RATES) if d in passive)
+        # weights of [p, q, r] in the right inverse (None: all 1, the expressions below as without passive DOFs)
+        self._rate_w = None if not self.passive_rates else np.array(
+            [0.0 if i in self.passive_rates else 1.0 for i in range(3)])
+        k_att = tuple(0.0 if i in self.passive_rates else k for i, k in enumerate(k_att))
         self._k_att = k_att if any(k_att) else None  # None: the paper's law, bit for bit
         self.xi2 = np.zeros(3)
         self.xi3 = np.zeros(3)
@@ -359,7 +398,8 @@ class NNBacksteppingLaw:
         # ω_d = −L bracket with L = D²Θᵀ(ΘD²Θᵀ)⁻¹, Θ = [u_x, u_z, A], D² = diag(t², t², w², w², w²):
         # G = ΘD²Θᵀ = t² diag(1, 0, 1) + w² A Aᵀ (symmetric, invertible when ρ1 > 0).
         t2, w2 = self._t2, self._w2
-        AAt = (A @ A.T).tolist()
+        Aw = A if self._rate_w is None else A * self._rate_w  # A D_ω² / w² (passive rates' columns 0)
+        AAt = (Aw @ A.T).tolist()
         G = [
             [w2 * AAt[0][0] + t2, w2 * AAt[0][1], w2 * AAt[0][2]],
             [None, w2 * AAt[1][1], w2 * AAt[1][2]],
@@ -367,13 +407,15 @@ class NNBacksteppingLaw:
         ]
         y = _solve_sym3(G, bracket)
         T = [-t2 * y[0], -t2 * y[2]]
-        v2d_v = -w2 * (A.T @ np.array(y))
+        v2d_v = -w2 * (Aw.T @ np.array(y))
         if self._k_att is not None:
             v2d_v[0] += d_p
             v2d_v[1] += d_q
         if cfg.command_filter:
             v2d_c_v, nu_v = self.td_nu.step_limited_floats(v2d_v.tolist(), self._vmax_f, self._amax_f)
             e3_v = est.v2 - v2d_c_v
+            for i in self.passive_rates:  # not a tracking error: the plant's own motion
+                e3_v[i] = 0.0
             e3 = e3_v.tolist()
             u2 = (A @ (v2d_c_v - v2d_v)).tolist()
             u3 = (0.0, 0.0, 0.0)
@@ -382,6 +424,8 @@ class NNBacksteppingLaw:
                 u2[0] += we[0]
                 u2[2] += we[1]
                 u3 = we[2:]
+                for i in self.passive_rates:  # no moment was asked there: nothing to compensate
+                    u3[i] = 0.0
             # ξ2 = k2 ξ2 + g2 u2,  ξ3 = k3 ξ3 + g3 u3
             xi2 = [k * x + g * u for k, x, g, u in zip(self._k2f, self.xi2.tolist(), self._g2f, u2)]
             xi3 = [k * x + g * u for k, x, g, u in zip(self._k3f, self.xi3.tolist(), self._g3f, u3)]
@@ -392,6 +436,8 @@ class NNBacksteppingLaw:
             v2d_c_v = v2d_v
             _, nu_v = self.td_nu.step(v2d_v)
             e3_v = est.v2 - v2d_v
+            for i in self.passive_rates:
+                e3_v[i] = 0.0
             e3 = e3_v.tolist()
             e_adapt1, e_adapt2 = Me2_v, e3_v
 
@@ -402,6 +448,8 @@ class NNBacksteppingLaw:
             -l3 * e - a - f + i * n
             for e, a, f, i, n in zip(e3, (A.T @ Me2_v).tolist(), out2.f_hat.tolist(), I, nu_v.tolist())
         ]
+        for i in self.passive_rates:  # no moment about a passive axis
+            tau[i] = 0.0
 
         if adapt:  # the updates give the squared norms of the new weights
             w1n, v1n = map(math.sqrt, self.nn1.update(out1, e_adapt1, dt))

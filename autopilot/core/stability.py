@@ -60,9 +60,15 @@ from autopilot.core.actuator import lag_mean_factor
 from autopilot.core.estimator import FilterConfig
 from autopilot.core.td import td_matrices
 
-__all__ = ["LoopTiming", "LoopGains", "LoopReport", "analyse", "loop_radius", "LOOPS"]
+__all__ = ["LoopTiming", "LoopGains", "LoopReport", "analyse", "loop_radius", "LOOPS", "PASSIVE_LOOP"]
 
 LOOPS = ("rate p", "rate q", "rate r", "surge", "heave", "sway")
+
+PASSIVE_LOOP = {"roll": "rate p", "pitch": "rate q"}
+"""A passive DOF (``LoopGains.passive_dofs``) → the rate loop the law does not close about it. Its radius is
+reported as 0 (no loop: the axis is the vehicle's own, stable by its restoring moment, which the vehicle file's
+loader requires), so a margin on it never limits the gain schedule, and :func:`analyse` leaves it out. The
+sway-yaw loop is unchanged by a passive roll (its model has no roll rate: the design's yaw-rate path)."""
 
 
 @dataclass(frozen=True)
@@ -106,6 +112,9 @@ class LoopGains:
         plant has them; the law's own model (and the predictor) has none.
     attitude_gain : (2,) the law's roll/pitch attitude feedback ``(k_φ, k_θ)`` (1/s; ``LawConfig.attitude_gain``);
         ``(0, 0)``: the rate loops without it (the paper's law).
+    passive_dofs : ``"roll"`` and/or ``"pitch"``: rotations the law leaves to the vehicle's restoring moment (the
+        vehicle file's ``passive_dofs``, ``VehicleModel.passive_dofs``): their rate loop (``rate p``, ``rate q``)
+        is not closed, so there is nothing to analyse (see :data:`PASSIVE_LOOP`).
     """
 
     M: tuple[float, float, float]
@@ -118,6 +127,12 @@ class LoopGains:
     speed_mps: float
     damping: tuple[float, float, float, float, float, float] = (0.0,) * 6
     attitude_gain: tuple[float, float] = (0.0, 0.0)
+    passive_dofs: tuple[str, ...] = ()
+
+    def closed_loops(self, loops: tuple[str, ...] | None = None) -> tuple[str, ...]:
+        """``loops`` (default :data:`LOOPS`) without the rate loops of the passive DOFs."""
+        skip = {PASSIVE_LOOP[d] for d in self.passive_dofs}
+        return tuple(loop for loop in (LOOPS if loops is None else loops) if loop not in skip)
 
 
 @dataclass
@@ -550,7 +565,9 @@ def _build(loop: str, g: LoopGains, timing: LoopTiming, flt: FilterConfig, comma
 
 def loop_radius(loop: str, g: LoopGains, timing: LoopTiming, flt: FilterConfig = FilterConfig("none"),
                 command_filter: bool = True) -> float:
-    """Spectral radius of ``loop``'s one-period map (< 1: stable)."""
+    """Spectral radius of ``loop``'s one-period map (< 1: stable); 0 for the rate loop of a passive DOF."""
+    if g.passive_dofs and loop not in g.closed_loops((loop,)):
+        return 0.0
     return _build(loop, g, timing, flt, command_filter).radius()
 
 
@@ -605,9 +622,10 @@ def delay_margin(loop: str, g: LoopGains, timing: LoopTiming, flt: FilterConfig,
 
 def analyse(g: LoopGains, timing: LoopTiming, flt: FilterConfig, command_filter: bool = True,
             loops: tuple[str, ...] = LOOPS) -> list[LoopReport]:
-    """Radius, gain margin and delay margin of every loop (see the module docstring)."""
+    """Radius, gain margin and delay margin of every loop (see the module docstring), the passive DOFs' rate
+    loops left out (:data:`PASSIVE_LOOP`)."""
     out = []
-    for loop in loops:
+    for loop in g.closed_loops(loops):
         r = loop_radius(loop, g, timing, flt, command_filter)
         gm = gain_margin(loop, g, timing, flt, command_filter) if r < 1.0 else 0.0
         dm = delay_margin(loop, g, timing, flt, command_filter) if r < 1.0 else 0.0
