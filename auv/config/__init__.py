@@ -113,9 +113,9 @@ class Vehicle:
     thrusters: tuple = ()
     # [vehicle] passive_dofs: rotations (names of PASSIVE_DOFS) the vehicle leaves to its restoring moment: the
     # law demands no rate and no moment about them and does not adapt on them, the allocation spends no thrust
-    # on them (docs/design.md §4, "Passive roll or pitch").
+    # on them (autopilot/core/law.py, "Passive roll or pitch"; docs/ardusub-frames.md, "Vehicle-file keys").
     passive_dofs: tuple[str, ...] = ()
-    # [envelope]: the allowed depth band, or None when the file has no [envelope] table.
+    # [envelope]: the allowed depth band (DepthEnvelope), or None when the file has no [envelope] table.
     envelope: DepthEnvelope | None = None
 
     @property
