@@ -56,6 +56,7 @@ from autopilot.guidance.approach import ApproachBlend
 from autopilot.guidance.station import LOITER_RADIUS_M, LOITER_SPEED_MPS, Shifted, Station, loiter_through
 from auv.path import reference_of
 from mixers.allocation import Allocator
+from mixers.geometry import PASSIVE_ROW
 
 REFERENCES = ("scenario", "hold", "station", "path-at-engage")
 """What the law tracks: ``scenario``: the scenario's path as written (HIL plant, paper); ``hold``: a slow
@@ -74,7 +75,7 @@ SATURATION_TOL = 1e-6
 
 
 def model_of(veh: Vehicle) -> VehicleModel:
-    return VehicleModel(M=veh.M, I=veh.I, net_weight_N=veh.net_weight_N)
+    return VehicleModel(M=veh.M, I=veh.I, net_weight_N=veh.net_weight_N, passive_dofs=veh.passive_dofs)
 
 
 @dataclass
@@ -145,7 +146,9 @@ class ControlPipeline:
         self.filter = StateFilter(FilterConfig(**scenario.filter), dt)
         self.law = make_controller(controller, model_of(vehicle), dt, scenario.controller,
                                    source=scenario.source, seed=scenario.seed)
-        self.allocator = Allocator(vehicle.thrusters, limit_scale=thrust_scale) if actuators == "thrusters" else None
+        passive_rows = [PASSIVE_ROW[d] for d in vehicle.passive_dofs]  # no thrust on a passive axis
+        self.allocator = (Allocator(vehicle.thrusters, limit_scale=thrust_scale, passive=passive_rows)
+                          if actuators == "thrusters" else None)
         self.saturated_prev = False
         self.wrench_error_prev = np.zeros(5)
         self.n_thrusters = len(vehicle.thrusters)
@@ -221,7 +224,8 @@ class ControlPipeline:
         quad = tuple(self.vehicle.quadratic_damping)
         damping = tuple(l + (q * U if i == 0 else 0.0) for i, (l, q) in enumerate(zip(lin, quad)))
         return LoopGains(M=tuple(self.vehicle.M), I=tuple(self.vehicle.I), lambda1=c.lambda1, lambda2=c.lambda2,
-                         lambda3=c.lambda3, rho1=c.rho[0], nu_k=c.nu_k, speed_mps=U, damping=damping)
+                         lambda3=c.lambda3, rho1=c.rho[0], nu_k=c.nu_k, speed_mps=U, damping=damping,
+                         passive_dofs=tuple(self.vehicle.passive_dofs))
 
     def schedule_request(self, delay_s: float, spread_s: float = 0.0,
                          predictor_s: float | None = None) -> ScheduleRequest:

@@ -12,7 +12,7 @@ def test_builtins_load():
     assert {"paper-helix", "paper-helix-noise", "paper-far-1", "paper-far-2", "paper-far-3"} <= set(builtin_scenarios())
     for v in builtin_vehicles():
         veh = load_vehicle(v)
-        assert len(veh.thrusters) == 6
+        assert len(veh.thrusters) == (8 if v == "bluerov2-heavy" else 6)  # VECTORED_6DOF: 8 motors
     for s in builtin_scenarios():
         load_scenario(s)
 
