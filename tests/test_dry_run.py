@@ -34,7 +34,7 @@ def fly_fake_vehicle(*args, seconds=6.0):
     """Run ``autopilot run ARGS`` against a vehicle played by this test; (everything it sent, its JSON, stderr)."""
     port = _free_port()
     p = subprocess.Popen([sys.executable, "-m", "autopilot", "run", "--connect", f"udpin:127.0.0.1:{port}",
-                          "--controller", "pid", "--duration", "2.0", "--json",
+                          "--controller", "pid", "--duration", "2.0", "--json", "--ref-origin", "start",
                           "--log-dir", tempfile.mkdtemp(prefix="autopilot-dry-run-"), *args], env=ENV, cwd=ROOT,
                          stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)

@@ -20,6 +20,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+
+from autopilot.loop.settings import RunnerConfig
 from pymavlink import mavutil
 
 from autopilot.replay.foreign import replay_foreign
@@ -116,7 +118,8 @@ def _codes(r: dict) -> dict:
 
 
 def _transitions(r: dict) -> list[tuple[float, str]]:
-    return [(e["t_s"], e["text"]) for e in r["loop"]["transitions"]]
+    """The announcements but a re-engage's (what the loop resets on going ACTIVE again)."""
+    return [(e["t_s"], e["text"]) for e in r["loop"]["transitions"] if not e["text"].startswith("re-engaging")]
 
 
 @pytest.fixture(scope="module")
@@ -225,9 +228,10 @@ def test_arducopter_log_flies_open_loop_while_it_has_a_position(copter, copter_v
     (t_on, on), (t_fs, fs), (t_back, back), (t_end, _) = _transitions(copter)
     assert on == "ACTIVE: all sensors fresh" and lpn[0] <= t_on <= lpn[0] + period
     assert fs == "FAILSAFE: stale position" and abs(t_fs - (lpn[k] + stale_pos)) <= period
-    assert back == "ACTIVE: sensors resumed" and abs(t_back - (lpn[k + 1] + 5 * period)) <= period
+    recover = RunnerConfig().recover_s  # healthy for 1 s before ACTIVE again
+    assert back == "ACTIVE: sensors resumed" and abs(t_back - (lpn[k + 1] + recover)) <= period
     assert c["stale_input"][0]["count"] == 1
-    predicted = ((lpn[k] + stale_pos - lpn[0]) + (v.span_s - lpn[k + 1] - 5 * period)) / v.span_s
+    predicted = ((lpn[k] + stale_pos - lpn[0]) + (v.span_s - lpn[k + 1] - recover)) / v.span_s
     assert copter["loop"]["active_fraction"] == pytest.approx(predicted, abs=2 * period / v.span_s)  # 0.7806
     assert abs(copter["cycles"] - v.span_s * RATE_HZ) <= 1.0
     assert c["sequence_gaps"][0]["count"] == v.lost and "mavlink1" not in c  # MAVLink 1 only: not a mix

@@ -114,7 +114,8 @@ def test_killed_autopilot_ardusub_rc_outputs_neutral_within_fs_pilot_timeout(tmp
                               "realtime", "--duration", "4", "--run-dir", str(tmp_path), "--exit-with-parent", *args],
                              env=ENV, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     ap = subprocess.Popen([sys.executable, "-m", "autopilot", "run", "--connect", f"udpin:127.0.0.1:{port}",
-                           "--output", "ardusub-rc", "--controller", "pid", "--quiet",
+                           "--output", "ardusub-rc", "--controller", "pid", "--quiet", "--vehicle", "paper",
+                           "--vehicle-is-simulated", "--skip-preflight",  # the plant's ArduSub: no HIL flag
                            "--log-dir", str(tmp_path / "autopilot")], env=ENV, cwd=ROOT,
                           stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
