@@ -13,21 +13,50 @@ address, learned from the first datagram carrying a message from
 ``peer_system``, so a stray sender never receives commands), ``udpout:HOST:PORT``
 (send to a listener; bound to 127.0.0.1 when the destination is loopback),
 ``tcp:HOST:PORT``, or a serial device ``/dev/ttyACM0[,BAUD]``.
+
+Who may talk (UDP). The vehicle's address is fixed once known: on ``udpin`` by the
+first datagram carrying a message from ``peer_system``, on ``udpout`` it is the
+destination. After that, a message that claims ``peer_system`` but comes from
+another address is dropped and counted (``LinkStats.spoofed_dropped``), unless it
+carries a valid MAVLink 2 signature (signing enabled on the link,
+:func:`auv.wire.signing.enable_on_link`): then it is the vehicle, and on ``udpin``
+replies follow it to the new address (``peer_changes``). Messages of other systems
+(a ground station's commands) pass, whatever their address. A vehicle that
+legitimately changes address without signing (its companion router restarted on
+another port) is re-learned on ``udpin`` only after the fixed address has been
+silent for ``peer_relearn_s`` (:data:`PEER_RELEARN_S`, 5 s: by then every input is
+stale and the loop is in FAILSAFE, so a new address is never taken mid-flight);
+counted in ``peer_changes``. This stops cross-talk and a careless sender, not an
+attacker: anyone on the network can forge a UDP source address. Against that, sign.
+
+Floods. :meth:`MavlinkLink.read` parses for at most ``budget_s`` (default
+``read_budget_s`` = :data:`READ_BUDGET_S`); past it, datagrams from the vehicle's
+address are still parsed (at most ``max_datagrams``) and the others are read and
+dropped unparsed, counted in ``overload_dropped``, so that bad input costs the loop
+a bounded time per call and the vehicle's own datagrams are not queued behind it.
 """
 from __future__ import annotations
 
 import errno
 import select
 import socket
+import time
 from collections import deque
 from dataclasses import dataclass, field
 from typing import Callable, Protocol
 
 from auv.wire.mavlink import Parser, new_codec, pack
 
-__all__ = ["Link", "LinkError", "LinkOpenError", "LinkIOError", "LinkStats", "MavlinkLink", "MemoryLink", "FakeLink"]
+__all__ = ["Link", "LinkError", "LinkOpenError", "LinkIOError", "LinkStats", "MavlinkLink", "MemoryLink", "FakeLink",
+           "PEER_RELEARN_S", "READ_BUDGET_S"]
 
 UDP_MAX = 65535
+PEER_RELEARN_S = 5.0
+"""udpin: silence (s) of the vehicle's fixed address after which another address claiming its id is taken (unsigned).
+5 s: longer than any staleness limit (≤ 1 s) and the heartbeat timeout, so the loop is in FAILSAFE by then."""
+READ_BUDGET_S = 0.002
+"""Parse time (s) per :meth:`MavlinkLink.read` before datagrams from other addresses are dropped unparsed: a fifth of
+a 100 Hz period; the vehicle's own frame (3–7 messages) parses in about 0.1 ms."""
 _TRANSIENT = (errno.EAGAIN, errno.EWOULDBLOCK, errno.ECONNREFUSED, errno.ENOBUFS, errno.EINTR)
 
 
@@ -52,6 +81,9 @@ class LinkStats:
     bytes_out: int = 0
     send_dropped: int = 0  # no peer known yet (udpin before the vehicle spoke)
     send_errors: int = 0  # transient errors (ECONNREFUSED, ENOBUFS)
+    spoofed_dropped: int = 0  # messages claiming the vehicle's id from another address (unsigned), dropped
+    peer_changes: int = 0  # the vehicle's address re-learned (after silence, or signed from a new address)
+    overload_dropped: int = 0  # datagrams from other addresses dropped unparsed past the read budget
     parser: object = field(default=None)
 
     def as_dict(self) -> dict:
@@ -66,7 +98,7 @@ class Link(Protocol):
 
     def poll(self, timeout_s: float) -> bool: ...
 
-    def read(self, max_datagrams: int = 1000) -> list: ...
+    def read(self, max_datagrams: int = 1000, budget_s: float | None = None) -> list: ...
 
     def send(self, msg) -> bool: ...
 
@@ -87,15 +119,27 @@ class MavlinkLink:
         Our MAVLink ids (the header of everything we send).
     peer_system : int
         System id of the vehicle: on ``udpin`` its datagrams set the reply address.
+    peer_relearn_s : float or None
+        ``udpin``: silence of the vehicle's address (s) after which an unsigned datagram from another
+        address claiming ``peer_system`` moves it (None: never; see the module docstring).
+    read_budget_s : float or None
+        Default parse budget of :meth:`read` (s; None: no budget).
+    clock : callable returning seconds (default ``time.monotonic``), for the silence and the budget.
     """
 
-    def __init__(self, url: str, system_id: int = 255, component_id: int = 191, peer_system: int = 1):
+    def __init__(self, url: str, system_id: int = 255, component_id: int = 191, peer_system: int = 1,
+                 peer_relearn_s: float | None = PEER_RELEARN_S, read_budget_s: float | None = READ_BUDGET_S,
+                 clock: Callable[[], float] = time.monotonic):
         from pymavlink import mavutil
 
         self.url = url
         self.peer_system = peer_system
+        self.peer_relearn_s = peer_relearn_s
+        self.read_budget_s = read_budget_s
+        self._clock = clock
         self.mav = new_codec(system_id, component_id)
         self._peer: tuple | None = None
+        self._peer_heard_s = 0.0
         kind, _, rest = url.partition(":")
         self.kind = {"udp": "udpin"}.get(kind, kind)
         try:
@@ -150,12 +194,26 @@ class MavlinkLink:
             raise LinkIOError(f"{self.url}: poll failed: {exc}") from None
         return bool(r)
 
-    def read(self, max_datagrams: int = 1000) -> list:
+    @property
+    def peer(self) -> tuple | None:
+        """The vehicle's (host, port) on UDP: learned (udpin) or the destination (udpout); None before."""
+        return self._peer
+
+    def read(self, max_datagrams: int = 1000, budget_s: float | None = None) -> list:
+        """Parsed messages of up to ``max_datagrams`` datagrams (non-blocking).
+
+        ``budget_s`` (default ``read_budget_s``): parse time after which datagrams from addresses other
+        than the vehicle's are read and dropped unparsed (``overload_dropped``); see the module docstring.
+        """
         out: list = []
         st = self.stats
+        udp = self.kind in ("udpin", "udpout")
+        budget = self.read_budget_s if budget_s is None else budget_s
+        clock = self._clock
+        t_end = None if budget is None or not udp else clock() + budget
         for _ in range(max_datagrams):
             try:
-                if self.kind in ("udpin", "udpout"):
+                if udp:
                     data, addr = self._sock.recvfrom(UDP_MAX)
                 elif self.kind == "tcp":
                     data, addr = self._sock.recv(UDP_MAX), None
@@ -174,13 +232,39 @@ class MavlinkLink:
                 raise LinkIOError(f"{self.url}: receive failed: {exc}") from None
             st.datagrams_in += 1
             st.bytes_in += len(data)
+            if t_end is not None and addr != self._peer and clock() > t_end:
+                st.overload_dropped += 1
+                continue
             msgs = self.parser.feed(data)
-            if self.kind == "udpin" and addr != self._peer and any(
-                    m.get_srcSystem() == self.peer_system for m in msgs):
-                self._peer = addr
+            if udp and msgs:
+                msgs = self._screen(msgs, addr)
             st.messages_in += len(msgs)
             out.extend(msgs)
         return out
+
+    def _screen(self, msgs: list, addr: tuple) -> list:
+        """The messages of one datagram from ``addr`` that may pass (see "Who may talk" in the module docstring)."""
+        ps = self.peer_system
+        if addr == self._peer:
+            self._peer_heard_s = self._clock()
+            return msgs
+        if not any(m.get_srcSystem() == ps for m in msgs):
+            return msgs  # another system (a ground station): the runner decides
+        st = self.stats
+        if self._peer is None:  # udpin: the first datagram of the vehicle
+            self._peer, self._peer_heard_s = addr, self._clock()
+            return msgs
+        now = self._clock()
+        if self.kind == "udpin" and self.peer_relearn_s is not None and now - self._peer_heard_s >= self.peer_relearn_s:
+            self._peer, self._peer_heard_s = addr, now
+            st.peer_changes += 1
+            return msgs
+        kept = [m for m in msgs if m.get_srcSystem() != ps or m.get_signed()]
+        st.spoofed_dropped += len(msgs) - len(kept)
+        if self.kind == "udpin" and any(m.get_srcSystem() == ps for m in kept):  # signed: it is the vehicle
+            self._peer, self._peer_heard_s = addr, now
+            st.peer_changes += 1
+        return kept
 
     def send(self, msg) -> bool:
         """Send one message; False if it could not go out (no peer yet, transient error)."""
@@ -300,7 +384,8 @@ class FakeLink(MemoryLink):
             self.clock.advance(max(0.0, timeout_s))
         return bool(self.inbox)
 
-    def read(self, max_datagrams: int = 1000) -> list:
+    def read(self, max_datagrams: int = 1000, budget_s: float | None = None) -> list:
+        """Up to ``max_datagrams`` queued datagrams, parsed (``budget_s`` is accepted and ignored: no wall time here)."""
         out: list = []
         for _ in range(min(max_datagrams, len(self.inbox))):
             data = self.inbox.popleft()

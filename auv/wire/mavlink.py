@@ -348,6 +348,13 @@ def _bounded(name: str, a: np.ndarray, limit: float) -> np.ndarray:
     return a
 
 
+def _gyro_mradps(msg) -> np.ndarray:
+    """Body rates (rad/s) of a RAW_IMU or SCALED_IMU* (int16 mrad/s), with the float messages' checks: finite and
+    within ±:data:`MAX_RATE_RADPS`. A parsed int16 always passes both (it spans ±32.8 rad/s); a message built in
+    code or by another decoder (a log reader, a test) can hold anything, and then the same rules hold."""
+    return 1e-3 * _bounded("gyro (mrad/s)", _finite("gyro", (msg.xgyro, msg.ygyro, msg.zgyro)), 1e3 * MAX_RATE_RADPS)
+
+
 def decode_sensor(msg: mavlink2.MAVLink_message) -> Sample | None:
     """SI sample from a sensor message; None for any other message type.
 
@@ -381,9 +388,9 @@ def decode_sensor(msg: mavlink2.MAVLink_message) -> Sample | None:
         rate = _bounded("gyro", _finite("gyro", (msg.xgyro, msg.ygyro, msg.zgyro)), MAX_RATE_RADPS)
         return RateSample(msg.time_usec * 1e-6, rate, kind)
     if kind == "RAW_IMU":
-        return RateSample(msg.time_usec * 1e-6, 1e-3 * np.array((msg.xgyro, msg.ygyro, msg.zgyro), float), kind)
+        return RateSample(msg.time_usec * 1e-6, _gyro_mradps(msg), kind)
     if kind in ("SCALED_IMU", "SCALED_IMU2", "SCALED_IMU3"):
-        return RateSample(msg.time_boot_ms * 1e-3, 1e-3 * np.array((msg.xgyro, msg.ygyro, msg.zgyro), float), kind)
+        return RateSample(msg.time_boot_ms * 1e-3, _gyro_mradps(msg), kind)
     if kind == "SCALED_PRESSURE":
         (p,) = _finite("press_abs", (msg.press_abs,))
         if not -MAX_PRESSURE_HPA <= p <= MAX_PRESSURE_HPA:
