@@ -50,6 +50,7 @@ from auv.wire import mavlink as codec
 from auv.wire.mavlink import FRAME_MARKER, MSG_ID, SampleRejected, mavlink2
 from autopilot.core.estimator import attitude_at
 from autopilot.loop.clock import NS_PER_S, Clock, MonotonicClock, SimulatedClock
+from autopilot.loop.liveness import LivenessCheck
 from autopilot.loop.scheduler import LoopStats, Scheduler, phase_shift_ns
 from autopilot.loop.settings import DATA_STREAMS, GROUPS, REQUIRED, STREAMS, RunnerConfig
 from autopilot.loop.state import Mode, StateMachine, Transition
@@ -99,6 +100,7 @@ class Runner:
         self.route = route if route is not None else HilRoute(thr)
         self.safety, self.operator = safety, operator
         self.hold = config.sample_hold()  # staleness limits from the streams' measured intervals
+        self.liveness = LivenessCheck()  # gyros stuck at exactly zero: rejected; dead after alive is missing
         self.sm = StateMachine(config.recover, config.recover_cycles)
         self.counters: Counter = Counter()
         self.log = CycleLog(len(thr))
@@ -360,6 +362,7 @@ class Runner:
             if s is None:
                 c["ignored"] += 1
                 return
+            self.liveness.check(kind, s)
             if self.cfg.lockstep:
                 self.hold.put(kind, s, s.time_s, self._frame_t)
             else:
@@ -437,7 +440,7 @@ class Runner:
     def _control(self, now_ns: int, t_vehicle: float | None, wake) -> None:
         wall0 = self.watchdog.now_ns()
         now_s = now_ns / NS_PER_S
-        missing = self.hold.missing(now_s)
+        missing = self.hold.missing(now_s) + self.liveness.missing()
         if t_vehicle is None and not missing:
             missing = ["vehicle time"]
         if self._gate_on_phase and not self._aligned and not missing and self.sm.mode is Mode.WAIT_SENSORS:
