@@ -296,17 +296,20 @@ def test_flood_of_10000_messages_per_second_keeps_the_loop_period(tmp_path):
             runner.cycle(wake)
             wake = sched.wait_next()
         assert runner.mode is Mode.ACTIVE
-        foreign0, cycles0, over0, t0 = runner.counters["foreign_system"], runner.log.n, sched.stats.overruns, clock.now_ns()
+        def flood_count():  # parsed (system 2: foreign_system) or, past a read's budget, dropped unparsed
+            return runner.counters["foreign_system"] + link.stats.overload_dropped
+
+        foreign0, cycles0, over0, t0 = flood_count(), runner.log.n, sched.stats.overruns, clock.now_ns()
         while clock.now_ns() - t0 < 2_000_000_000:
             runner.cycle(wake)
             wake = sched.wait_next()
         cycles = runner.log.n - cycles0
-        flooded = runner.counters["foreign_system"] - foreign0
+        flooded = flood_count() - foreign0
         assert flooded > 5000  # ~10 000/s × 2 s, half of them valid MAVLink from system 2
         assert 180 <= cycles <= 202  # the period is kept (deadlines are absolute)
         assert sched.stats.overruns - over0 < 20
         assert runner.mode is Mode.ACTIVE
-        assert link.stats.as_dict()["bad_frames"] > 1000
+        assert link.stats.as_dict()["bad_frames"] + link.stats.overload_dropped > 1000
     finally:
         for p in procs:
             p.terminate()

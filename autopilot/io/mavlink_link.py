@@ -29,11 +29,14 @@ stale and the loop is in FAILSAFE, so a new address is never taken mid-flight);
 counted in ``peer_changes``. This stops cross-talk and a careless sender, not an
 attacker: anyone on the network can forge a UDP source address. Against that, sign.
 
-Floods. :meth:`MavlinkLink.read` parses for at most ``budget_s`` (default
+Floods. :meth:`MavlinkLink.read` parses everything for ``budget_s`` (default
 ``read_budget_s`` = :data:`READ_BUDGET_S`); past it, datagrams from the vehicle's
-address are still parsed (at most ``max_datagrams``) and the others are read and
-dropped unparsed, counted in ``overload_dropped``, so that bad input costs the loop
-a bounded time per call and the vehicle's own datagrams are not queued behind it.
+address are still parsed and the others are read and dropped unparsed (counted in
+``overload_dropped``; only once the call has handled :data:`OVERLOAD_MIN_DATAGRAMS`),
+so the vehicle's own datagrams are not queued behind a flood;
+past twice the budget the call returns and the rest waits in the socket (what the
+socket buffer cannot hold the kernel drops: ``/proc/net/udp``). So one call costs the
+loop at most about twice the budget, whatever arrives.
 """
 from __future__ import annotations
 
@@ -48,15 +51,19 @@ from typing import Callable, Protocol
 from auv.wire.mavlink import Parser, new_codec, pack
 
 __all__ = ["Link", "LinkError", "LinkOpenError", "LinkIOError", "LinkStats", "MavlinkLink", "MemoryLink", "FakeLink",
-           "PEER_RELEARN_S", "READ_BUDGET_S"]
+           "PEER_RELEARN_S", "READ_BUDGET_S", "OVERLOAD_MIN_DATAGRAMS"]
 
 UDP_MAX = 65535
 PEER_RELEARN_S = 5.0
 """udpin: silence (s) of the vehicle's fixed address after which another address claiming its id is taken (unsigned).
 5 s: longer than any staleness limit (≤ 1 s) and the heartbeat timeout, so the loop is in FAILSAFE by then."""
-READ_BUDGET_S = 0.002
-"""Parse time (s) per :meth:`MavlinkLink.read` before datagrams from other addresses are dropped unparsed: a fifth of
-a 100 Hz period; the vehicle's own frame (3–7 messages) parses in about 0.1 ms."""
+READ_BUDGET_S = 0.001
+"""Parse time (s) per :meth:`MavlinkLink.read` before datagrams from other addresses are dropped unparsed; the call
+returns after twice this. A tenth of a 100 Hz period: the vehicle's own frame (3–7 messages) parses in about 0.2 ms,
+and the runner calls read again while it waits for the next deadline."""
+OVERLOAD_MIN_DATAGRAMS = 16
+"""Datagrams a read handles before it may drop any unparsed: a call that was only preempted (a few datagrams, the
+budget spent asleep) drops nothing, e.g. an operator's command from a ground station at another address."""
 _TRANSIENT = (errno.EAGAIN, errno.EWOULDBLOCK, errno.ECONNREFUSED, errno.ENOBUFS, errno.EINTR)
 
 
@@ -210,8 +217,11 @@ class MavlinkLink:
         udp = self.kind in ("udpin", "udpout")
         budget = self.read_budget_s if budget_s is None else budget_s
         clock = self._clock
-        t_end = None if budget is None or not udp else clock() + budget
-        for _ in range(max_datagrams):
+        t_end = hard_end = None
+        if budget is not None and udp:
+            t_end = clock() + budget
+            hard_end = t_end + budget
+        for i in range(max_datagrams):
             try:
                 if udp:
                     data, addr = self._sock.recvfrom(UDP_MAX)
@@ -232,14 +242,23 @@ class MavlinkLink:
                 raise LinkIOError(f"{self.url}: receive failed: {exc}") from None
             st.datagrams_in += 1
             st.bytes_in += len(data)
-            if t_end is not None and addr != self._peer and clock() > t_end:
-                st.overload_dropped += 1
-                continue
+            last = False
+            if t_end is not None:
+                now = clock()
+                if now > t_end:
+                    last = now > hard_end  # twice the budget: the rest waits in the socket for the next read
+                    if addr != self._peer and i >= OVERLOAD_MIN_DATAGRAMS:
+                        st.overload_dropped += 1
+                        if last:
+                            break
+                        continue
             msgs = self.parser.feed(data)
             if udp and msgs:
                 msgs = self._screen(msgs, addr)
             st.messages_in += len(msgs)
             out.extend(msgs)
+            if last:
+                break
         return out
 
     def _screen(self, msgs: list, addr: tuple) -> list:

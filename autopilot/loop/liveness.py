@@ -108,5 +108,5 @@ class LivenessCheck:
 
     def missing(self) -> list[str]:
         """The kinds that have read non-zero and are dead now, as the runner's missing inputs (FAILSAFE)."""
-        return [f"{k} gyro dead (exactly 0 for {self.stuck_s:g} s)" for k, st in self.kinds.items()
+        return [f"{k} (gyro dead: exactly 0 for >= {self.stuck_s:g} s)" for k, st in self.kinds.items()
                 if st.dead and st.alive_once]
