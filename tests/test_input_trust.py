@@ -20,7 +20,7 @@ from auv.path import reference_of
 from auv.wire import mavlink as codec
 from auv.wire import signing
 from auv.wire.mavlink import SampleRejected, SensorFrame, mavlink2
-from autopilot.io.mavlink_link import OVERLOAD_MIN_DATAGRAMS, PEER_RELEARN_S, MavlinkLink
+from autopilot.io.mavlink_link import PEER_RELEARN_S, MavlinkLink
 from autopilot.loop.liveness import MIN_SAMPLES, STUCK_S, LivenessCheck
 from autopilot.loop.state import Mode
 from tests.test_autopilot_bad_input import PERIOD_NS, SC, make_runner
@@ -173,15 +173,13 @@ def test_udpout_accepts_the_vehicle_only_from_its_destination():
 
 
 def test_a_read_past_its_budget_drops_other_addresses_unparsed_and_returns_in_twice_the_budget():
-    """Clock: 20 µs per reading. Budget 1 ms: past ~50 readings, datagrams from other addresses are dropped, past ~100
-    the call returns; nothing is lost from the vehicle, every flood datagram counted once."""
-    t = [0.0]
-
-    def clock():
-        t[0] += 2e-5
-        return t[0]
-
-    link = MavlinkLink("udpin:127.0.0.1:0", peer_system=1, clock=clock, read_budget_s=1e-3)
+    """CPU clock: 40 µs per datagram read (a flood datagram's measured parse cost). Budget 1 ms: past ~25 datagrams
+    those from other addresses are dropped unparsed, past ~50 the call returns and the rest waits in the socket;
+    nothing is lost from the vehicle, every flood datagram is counted once."""
+    holder = {}
+    link = MavlinkLink("udpin:127.0.0.1:0", peer_system=1, read_budget_s=1e-3,
+                       cpu_clock=lambda: 40e-6 * holder["link"].stats.datagrams_in)
+    holder["link"] = link
     port = link.local_address[1]
     vehicle, flooder = Udp(1), Udp(2)
     try:
@@ -194,47 +192,39 @@ def test_a_read_past_its_budget_drops_other_addresses_unparsed_and_returns_in_tw
             if i % (n_flood // n_vehicle) == 0:
                 vehicle.send(port, _position(float(i)))
         time.sleep(0.1)
-        calls, got = 0, []
+        per_call, got = [], []
         while True:
-            t0, n0 = t[0], link.stats.datagrams_in
+            n0 = link.stats.datagrams_in
             msgs = link.read(2000)
             if link.stats.datagrams_in == n0:
                 break
-            calls += 1
+            per_call.append(link.stats.datagrams_in - n0)
             got += msgs
-            assert t[0] - t0 <= 2 * 1e-3 + 1e-4  # twice the budget, and the last datagram's readings
         st, truncated = link.stats, link.stats.parser.truncated
-        assert calls >= 2  # the first call left the rest in the socket
+        assert len(per_call) >= 2 and max(per_call) <= 2e-3 / 40e-6 + 8  # twice the budget, checked every 8
         assert st.datagrams_in == 1 + n_flood + n_vehicle
         assert [m.x for m in got if m.get_srcSystem() == 1] == [float(i) for i in range(0, n_flood, n_flood // n_vehicle)]
         flood_parsed = sum(1 for m in got if m.get_srcSystem() == 2)
-        assert st.overload_dropped > n_flood // 4  # about half of each call's were never parsed
+        assert st.overload_dropped > n_flood // 4  # about half of each call's flood datagrams were never parsed
         assert st.overload_dropped + flood_parsed + truncated == n_flood  # each flood datagram counted once
-        assert flood_parsed + truncated >= OVERLOAD_MIN_DATAGRAMS  # the first ones of each call are parsed
     finally:
         link.close()
         vehicle.close()
         flooder.close()
 
 
-def test_a_short_preempted_read_drops_nothing():
-    """A call whose budget went by asleep (the clock jumps 50 ms per reading) still parses its first datagrams."""
-    t = [0.0]
-
-    def clock():
-        t[0] += 0.05
-        return t[0]
-
-    link = MavlinkLink("udpin:127.0.0.1:0", peer_system=1, clock=clock, read_budget_s=1e-3)
+def test_a_preempted_read_drops_nothing():
+    """A call whose wall time went by asleep (under load) has used no CPU: it parses everything, however much."""
+    link = MavlinkLink("udpin:127.0.0.1:0", peer_system=1, read_budget_s=1e-3, cpu_clock=lambda: 0.0)
     port = link.local_address[1]
     vehicle, gcs = Udp(1), Udp(255)
     try:
         vehicle.send(port, codec.vehicle_heartbeat(False))
         _read_all(link, 1)
-        gcs.send(port, *[codec.heartbeat(mavlink2.MAV_TYPE_GCS, 4) for _ in range(OVERLOAD_MIN_DATAGRAMS)])
+        gcs.send(port, *[codec.heartbeat(mavlink2.MAV_TYPE_GCS, 4) for _ in range(200)])
         time.sleep(0.05)
-        got = _read_all(link, OVERLOAD_MIN_DATAGRAMS)
-        assert len(got) == OVERLOAD_MIN_DATAGRAMS and link.stats.overload_dropped == 0
+        got = _read_all(link, 200)
+        assert len(got) == 200 and link.stats.overload_dropped == 0
     finally:
         link.close()
         vehicle.close()

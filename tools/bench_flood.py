@@ -247,11 +247,17 @@ def _window(workdir: Path, summary: dict, fl: dict) -> dict:
     """Cycle intervals and true error during the flood (whole run when there was none), rejections, what was sent."""
     from autopilot.logs.cycle_log import load_times
 
-    t_ns = load_times(workdir / "ap")["t_clock_ns"].astype(np.int64)
+    times = load_times(workdir / "ap")
+    t_ns = times["t_clock_ns"].astype(np.int64)
     t0, t1 = fl.get("flood_start_ns"), fl.get("flood_end_ns")
     dt = np.diff(t_ns)
     out: dict = {"cycles": int(t_ns.size), "max_interval_ms_run": float(dt.max() / 1e6) if dt.size else None,
                  "intervals_over_2_periods_run": int(np.sum(dt > 2 * PERIOD_NS))}
+    if dt.size:  # where the longest one was: seconds after the first cycle, relative to the flood, mode before it
+        k = int(np.argmax(dt))
+        out["max_interval_at"] = {"s_after_first_cycle": round(float(t_ns[k] - t_ns[0]) / 1e9, 3),
+                                  "s_after_flood_start": None if t0 is None else round(float(t_ns[k] - t0) / 1e9, 3),
+                                  "mode": int(times["mode"][k])}
     if t0 is not None and t1 is not None:
         sel = (t_ns[1:] >= t0) & (t_ns[1:] <= t1)
         d = dt[sel]

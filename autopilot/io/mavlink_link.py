@@ -29,14 +29,16 @@ stale and the loop is in FAILSAFE, so a new address is never taken mid-flight);
 counted in ``peer_changes``. This stops cross-talk and a careless sender, not an
 attacker: anyone on the network can forge a UDP source address. Against that, sign.
 
-Floods. :meth:`MavlinkLink.read` parses everything for ``budget_s`` (default
-``read_budget_s`` = :data:`READ_BUDGET_S`); past it, datagrams from the vehicle's
-address are still parsed and the others are read and dropped unparsed (counted in
-``overload_dropped``; only once the call has handled :data:`OVERLOAD_MIN_DATAGRAMS`),
-so the vehicle's own datagrams are not queued behind a flood;
-past twice the budget the call returns and the rest waits in the socket (what the
-socket buffer cannot hold the kernel drops: ``/proc/net/udp``). So one call costs the
-loop at most about twice the budget, whatever arrives.
+Floods. :meth:`MavlinkLink.read` parses everything until it has used ``budget_s`` of
+CPU time (default ``read_budget_s`` = :data:`READ_BUDGET_S`); past it, datagrams from
+the vehicle's address are still parsed and the others are read and dropped unparsed
+(counted in ``overload_dropped``), so the vehicle's own datagrams are not queued behind
+a flood; past twice the budget the call returns and the rest waits in the socket (what
+the socket buffer cannot hold the kernel drops: ``/proc/net/udp``). So one call costs
+the loop at most about twice the budget of CPU, whatever arrives. CPU time, not wall
+time: a call that was only preempted (its wall time spent asleep, under load) has used
+none of its budget, so it drops nothing (an operator's command from a ground station
+at another address) and does not leave the vehicle's newest frame in the socket.
 """
 from __future__ import annotations
 
@@ -51,20 +53,17 @@ from typing import Callable, Protocol
 from auv.wire.mavlink import Parser, new_codec, pack
 
 __all__ = ["Link", "LinkError", "LinkOpenError", "LinkIOError", "LinkStats", "MavlinkLink", "MemoryLink", "FakeLink",
-           "PEER_RELEARN_S", "READ_BUDGET_S", "OVERLOAD_MIN_DATAGRAMS"]
+           "PEER_RELEARN_S", "READ_BUDGET_S"]
 
 UDP_MAX = 65535
 PEER_RELEARN_S = 5.0
 """udpin: silence (s) of the vehicle's fixed address after which another address claiming its id is taken (unsigned).
 5 s: longer than any staleness limit (≤ 1 s) and the heartbeat timeout, so the loop is in FAILSAFE by then."""
 READ_BUDGET_S = 0.001
-"""Parse time (s) per :meth:`MavlinkLink.read` before datagrams from other addresses are dropped unparsed; the call
-returns after twice this. A tenth of a 100 Hz period: the vehicle's own frame (3–7 messages) parses in about 0.2 ms,
-and the runner calls read again while it waits for the next deadline."""
-OVERLOAD_MIN_DATAGRAMS = 16
-"""Datagrams a read handles before it may drop any unparsed: a call that was only preempted (a few datagrams, the
-budget spent asleep) drops nothing, e.g. an operator's command from a ground station at another address."""
-_TRANSIENT = (errno.EAGAIN, errno.EWOULDBLOCK, errno.ECONNREFUSED, errno.ENOBUFS, errno.EINTR)
+"""CPU time (s) a :meth:`MavlinkLink.read` parses everything for; it returns after twice this. A tenth of a 100 Hz
+period: the vehicle's own frame (3–7 messages) parses in about 0.2 ms, a flood datagram in 25–40 µs (measured:
+pymavlink, this 2-core machine), and the runner calls read again while it waits for the next deadline."""
+_BUDGET_EVERY = 8  # datagrams between two readings of the CPU clock (time.thread_time is a system call, ~3 µs)
 
 
 class LinkError(Exception):
@@ -131,12 +130,13 @@ class MavlinkLink:
         address claiming ``peer_system`` moves it (None: never; see the module docstring).
     read_budget_s : float or None
         Default parse budget of :meth:`read` (s; None: no budget).
-    clock : callable returning seconds (default ``time.monotonic``), for the silence and the budget.
+    clock : callable returning seconds (default ``time.monotonic``), for the peer's silence.
+    cpu_clock : callable returning this thread's CPU time (s; default ``time.thread_time``), for the read budget.
     """
 
     def __init__(self, url: str, system_id: int = 255, component_id: int = 191, peer_system: int = 1,
                  peer_relearn_s: float | None = PEER_RELEARN_S, read_budget_s: float | None = READ_BUDGET_S,
-                 clock: Callable[[], float] = time.monotonic):
+                 clock: Callable[[], float] = time.monotonic, cpu_clock: Callable[[], float] = time.thread_time):
         from pymavlink import mavutil
 
         self.url = url
@@ -144,6 +144,7 @@ class MavlinkLink:
         self.peer_relearn_s = peer_relearn_s
         self.read_budget_s = read_budget_s
         self._clock = clock
+        self._cpu_clock = cpu_clock
         self.mav = new_codec(system_id, component_id)
         self._peer: tuple | None = None
         self._peer_heard_s = 0.0
@@ -209,18 +210,20 @@ class MavlinkLink:
     def read(self, max_datagrams: int = 1000, budget_s: float | None = None) -> list:
         """Parsed messages of up to ``max_datagrams`` datagrams (non-blocking).
 
-        ``budget_s`` (default ``read_budget_s``): parse time after which datagrams from addresses other
-        than the vehicle's are read and dropped unparsed (``overload_dropped``); see the module docstring.
+        ``budget_s`` (default ``read_budget_s``): CPU time after which datagrams from addresses other than the
+        vehicle's are read and dropped unparsed (``overload_dropped``), and after twice which the call returns;
+        see the module docstring.
         """
         out: list = []
         st = self.stats
         udp = self.kind in ("udpin", "udpout")
         budget = self.read_budget_s if budget_s is None else budget_s
-        clock = self._clock
-        t_end = hard_end = None
+        cpu = self._cpu_clock
+        c_end = c_hard = None
         if budget is not None and udp:
-            t_end = clock() + budget
-            hard_end = t_end + budget
+            c_end = cpu() + budget
+            c_hard = c_end + budget
+        over = last = False
         for i in range(max_datagrams):
             try:
                 if udp:
@@ -242,16 +245,14 @@ class MavlinkLink:
                 raise LinkIOError(f"{self.url}: receive failed: {exc}") from None
             st.datagrams_in += 1
             st.bytes_in += len(data)
-            last = False
-            if t_end is not None:
-                now = clock()
-                if now > t_end:
-                    last = now > hard_end  # twice the budget: the rest waits in the socket for the next read
-                    if addr != self._peer and i >= OVERLOAD_MIN_DATAGRAMS:
-                        st.overload_dropped += 1
-                        if last:
-                            break
-                        continue
+            if c_end is not None and i % _BUDGET_EVERY == _BUDGET_EVERY - 1:
+                c = cpu()
+                over, last = c > c_end, c > c_hard  # past twice the budget: the rest waits in the socket
+            if over and addr != self._peer:
+                st.overload_dropped += 1
+                if last:
+                    break
+                continue
             msgs = self.parser.feed(data)
             if udp and msgs:
                 msgs = self._screen(msgs, addr)
