@@ -386,3 +386,4 @@ def test_flood_of_10000_bad_datagrams_per_second_for_10_s(tmp_path):
     assert run["cycles_in_flood"] >= 0.5 * run["expected_cycles_in_flood"]
     assert run["final_mode"] == "ACTIVE" and not run["diverged"]
     assert run["true_err_max_in_flood_m"] < 0.5  # 6× the measured 0.080 m
+

@@ -56,6 +56,7 @@ __all__ = ["Link", "LinkError", "LinkOpenError", "LinkIOError", "LinkStats", "Ma
            "PEER_RELEARN_S", "READ_BUDGET_S"]
 
 UDP_MAX = 65535
+_TRANSIENT = (errno.EAGAIN, errno.EWOULDBLOCK, errno.ECONNREFUSED, errno.ENOBUFS, errno.EINTR)
 PEER_RELEARN_S = 5.0
 """udpin: silence (s) of the vehicle's fixed address after which another address claiming its id is taken (unsigned).
 5 s: longer than any staleness limit (≤ 1 s) and the heartbeat timeout, so the loop is in FAILSAFE by then."""
