@@ -370,8 +370,11 @@ def test_a_gyro_that_is_zero_from_the_start_is_rejected_but_the_loop_flies_on_th
 def test_flood_of_10000_bad_datagrams_per_second_for_10_s(tmp_path):
     """tools/bench_flood.py (HIL plant realtime, the autopilot, a relay that floods; bluerov-helix): nothing crashes,
     every bad datagram is counted (by the autopilot, or by the kernel when its socket buffer was full), the loop keeps
-    most of its cycles and the path. Measured on the 2-core machine at load ~1: 1000 of 1000 cycles in the window,
-    longest interval 17 ms, true error 0.080 m (0.076 m without the flood); at load 5, 76 of 400 (other processes)."""
+    most of its cycles and the path. Measured on the 2-core machine at load average 1.6-2.5 (4 runs): 999-1000 of
+    1000 cycles in the window, longest interval 15-18 ms, no FAILSAFE, no kernel drop, all 100,000 counted. At load
+    5-8 (other processes) the loop is starved, the vehicle's frames queue behind the flood, the measured loop delay
+    reaches 0.3-0.9 s, and the gain schedule's answer for it (35 s of CPU at 0.3 s), which the loop waits for
+    (autopilot/loop/timing.py, ``job.future.result()``), stops the loop: this test then fails."""
     r = subprocess.run([sys.executable, str(ROOT / "tools" / "bench_flood.py"), "--json", "--no-reference"],
                        cwd=ROOT, env=dict(os.environ, PYTHONPATH=str(ROOT)), capture_output=True, text=True,
                        timeout=180)
