@@ -255,7 +255,7 @@ def _window(workdir: Path, summary: dict, fl: dict) -> dict:
                  "intervals_over_2_periods_run": int(np.sum(dt > 2 * PERIOD_NS))}
     if dt.size:  # where the longest one was: seconds after the first cycle, relative to the flood, mode before it
         k = int(np.argmax(dt))
-        out["max_interval_at"] = {"s_after_first_cycle": round(float(t_ns[k] - t_ns[0]) / 1e9, 3),
+        out["max_interval_at"] = {"cycle": k, "s_after_first_cycle": round(float(t_ns[k] - t_ns[0]) / 1e9, 3),
                                   "s_after_flood_start": None if t0 is None else round(float(t_ns[k] - t0) / 1e9, 3),
                                   "mode": int(times["mode"][k])}
     if t0 is not None and t1 is not None:
