@@ -158,3 +158,41 @@ def test_recovery_waits_for_recover_s_of_healthy_inputs():
     assert runner.mode is Mode.FAILSAFE
     step(runner, link, clock, 2)
     assert runner.mode is Mode.ACTIVE and runner.counters["reengagements"] == 1
+
+
+class _Pending:
+    """A schedule answer that is not ready until ``ready`` is set (a worker still computing)."""
+
+    def __init__(self, res):
+        self.res, self.ready = res, False
+
+    def done(self):
+        return self.ready
+
+    def result(self):
+        assert self.ready, "the loop waited for an answer that was not ready"
+        return self.res
+
+
+def test_the_live_loop_never_waits_for_a_gain_schedule_answer():
+    """Found under a flood on a loaded machine: the loop blocked on the worker's answer at its due cycle
+    (a schedule at 0.58 s of delay was still computing after 260 s) and sent nothing for 70 s. Live, a
+    late answer is applied when it is ready; in lockstep the loop waits (the plant waits for us)."""
+    from types import SimpleNamespace
+
+    from autopilot.loop.timing import LoopTimingTracker, _Job
+    from autopilot.pipeline import ControlPipeline
+    from tests.test_autopilot_bad_input import SC, VEH
+    pipe = ControlPipeline(VEH, SC, "mlnn", 0.01, actuators="thrusters")
+    tr = LoopTimingTracker(pipe, lockstep=False)
+    tr.active = True
+    res = SimpleNamespace(k2=0.5, k3=0.5, met=True, reason="")
+    fut = _Pending(res)
+    tr._job = _Job(100, fut, 0.05, 0.01, 0.05, True)
+    before = pipe.gain_target
+    for n in range(100, 150):
+        assert tr.cycle(n) is None  # due since cycle 100, not ready: nothing applied, nothing waited for
+    assert tr.late_cycles == 50 and pipe.gain_target == before
+    fut.ready = True
+    d = tr.cycle(150)
+    assert d is not None and d.cycle == 150 and pipe.gain_target == (0.5, 0.5)

@@ -24,6 +24,7 @@ and lets the disk cache answer repeated runs at once.
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass, field
 
 from autopilot.timing.clock_sync import ClockSync
@@ -104,6 +105,9 @@ class LoopTimingTracker:
         self.applied: tuple[float, float, bool] = (d0, s0, False)  # (delay, spread, converged) the gains are for
         self.estimate: DelayEstimate | None = None
         self.decisions: list[TimingDecision] = []
+        #: replay: the cycles at which the recorded run applied its decisions, in order (None: decide here)
+        self.replay_apply_cycles: deque | None = None
+        self.late_cycles = 0  #: live: cycles a due answer was not ready yet (the loop never waits for it)
         self.nn = hasattr(pipeline.law, "set_gain_scale")  # the analysis is of the NN law's loops
         self.active = pipeline.delay_auto or self.nn
         self.fault: str | None = None
@@ -168,12 +172,18 @@ class LoopTimingTracker:
     # ------------------------------------------------------------------ per cycle
 
     def cycle(self, n: int) -> TimingDecision | None:
-        """Cycle ``n`` ends: apply a due answer (waiting for it if need be), maybe ask for a new one."""
+        """Cycle ``n`` ends: apply a due answer, maybe ask for a new one.
+
+        Due: ``apply_at`` cycles after the request. In lockstep the loop waits for the answer there (the plant
+        waits for us). Live it **never waits**: an answer not ready yet (a schedule at a long delay costs
+        seconds of CPU on a loaded machine: 1.3 s at 0.1 s of delay, 35 s at 0.3 s) is applied at the first
+        cycle after it is, the gains staying as they are meanwhile (counted in ``late_cycles``); replay
+        applies each decision at the cycle the recorded run did (``replay_apply_cycles``)."""
         if not self.active:
             return None
         out = None
         job = self._job
-        if job is not None and n >= job.apply_at:
+        if job is not None and n >= job.apply_at and self._due(n, job):
             self._job = None
             out = self._apply(n, job, None if job.future is None else job.future.result())
         if n % self.every == 0 or not (self.estimate and self.estimate.converged):  # every cycle until measured
@@ -186,6 +196,19 @@ class LoopTimingTracker:
             if self._job is None and n % self.every == 0:
                 self._maybe_request(n, est)
         return out
+
+    def _due(self, n: int, job: _Job) -> bool:
+        if self.replay_apply_cycles is not None:
+            if not self.replay_apply_cycles:
+                return False  # the recorded run applied no more decisions
+            if n < self.replay_apply_cycles[0]:
+                return False
+            self.replay_apply_cycles.popleft()
+            return True
+        if self.lockstep or job.future is None or job.future.done():
+            return True
+        self.late_cycles += 1
+        return False
 
     def _maybe_request(self, n: int, est: DelayEstimate) -> None:
         ad, as_, ac = self.applied
@@ -248,7 +271,7 @@ class LoopTimingTracker:
             "clock_uncertainty_s": None if off is None else off.uncertainty_s,
             "timesync_answers": self.sync.answers, "clock_resets": self.sync.resets,
             "output_reports": cd.reports, "reports_matched": cd.matched, "reports_ambiguous": cd.ambiguous,
-            "predictor_s": self.pipeline.delay_compensation_s, "fault": self.fault,
+            "predictor_s": self.pipeline.delay_compensation_s, "fault": self.fault, "late_cycles": self.late_cycles,
             "gain_scale": list(getattr(self.pipeline.law, "gain_scale", (1.0, 1.0))),
             "decisions": [{"cycle": d.cycle, "delay_s": d.delay_s, "spread_s": d.spread_s, "k2": d.k2, "k3": d.k3,
                            "converged": d.converged, "met": d.met, "fault": d.fault} for d in self.decisions],

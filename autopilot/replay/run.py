@@ -58,10 +58,12 @@ import argparse
 import json
 import sys
 import time
+from collections import deque
 from pathlib import Path
 
 import numpy as np
 
+from autopilot.logs.recorder import SUMMARY_NAME
 from autopilot.logs.tlog import packet_header
 from autopilot.replay.link import Pacer, ReplayClock, ReplayLink, SentMessage
 from autopilot.replay.compare import (
@@ -86,6 +88,17 @@ from autopilot.replay.scheduler import ReplayScheduler
 __all__ = ["ReplayScheduler", "ReplayResult", "replay", "replay_run", "replay_foreign", "is_run_dir",
            "add_arguments", "main", "is_command", "ROW_FIELDS_SKIPPED"]
 
+
+
+def _recorded_decision_cycles(rd: Path) -> list[int] | None:
+    """The cycles at which the recorded run applied its timing decisions (its summary.json), None if unknown."""
+    try:
+        s = json.loads((rd / SUMMARY_NAME).read_text())
+    except (OSError, ValueError):
+        return None
+    timing = s.get("timing") or s.get("runner", {}).get("timing") or {}
+    d = timing.get("decisions")
+    return None if d is None else [int(x["cycle"]) for x in d]
 
 def replay_run(run_dir: str | Path, tolerance: float = 0.0, speed: float | None = None,
                out_dir: str | Path | None = None) -> ReplayResult:
@@ -127,6 +140,10 @@ def replay_run(run_dir: str | Path, tolerance: float = 0.0, speed: float | None 
     runner = Runner(link, pipe, veh, rcfg, clock=loop_clock, watchdog=watchdog, console=None,
                     initial_thrust_N=None if init is None else np.array(init, float), **extra)
     link.cycle_of = lambda: runner.log.n - 1
+    if not rcfg.lockstep:  # live, a timing decision applies when its answer is ready: at the recorded cycles
+        cycles_applied = _recorded_decision_cycles(rd)
+        if cycles_applied is not None:
+            runner.timing.replay_apply_cycles = deque(cycles_applied)
     if writer is not None:
         _copy_inbound(writer, link)
     sched_box: list = []
