@@ -196,3 +196,42 @@ def test_the_live_loop_never_waits_for_a_gain_schedule_answer():
     fut.ready = True
     d = tr.cycle(150)
     assert d is not None and d.cycle == 150 and pipe.gain_target == (0.5, 0.5)
+
+
+def test_a_tcp_link_reopens_after_the_peer_closes():
+    """MavlinkLink.reopen: the vehicle's TCP server (a companion computer's router) drops the connection and
+    comes back; the link raises LinkIOError, then reconnects and carries messages again."""
+    import socket
+    import time
+
+    from auv.wire.mavlink import Parser, new_codec, pack
+    from autopilot.io.mavlink_link import MavlinkLink
+
+    srv = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+    srv.bind(("127.0.0.1", 0))
+    srv.listen(2)
+    port = srv.getsockname()[1]
+    link = MavlinkLink(f"tcp:127.0.0.1:{port}")
+    try:
+        conn, _ = srv.accept()
+        conn.close()  # the peer goes away
+        deadline = time.monotonic() + 5.0
+        with pytest.raises(LinkIOError):
+            while time.monotonic() < deadline:
+                link.poll(0.1)
+                link.read()
+        link.reopen()
+        conn, _ = srv.accept()
+        conn.sendall(pack(new_codec(1, 1), codec.vehicle_heartbeat(False)))
+        got = []
+        while not got and time.monotonic() < deadline + 5.0:
+            if link.poll(0.1):
+                got = link.read()
+        assert got and got[0].get_type() == "HEARTBEAT"
+        assert link.send(codec.heartbeat(mavlink2.MAV_TYPE_ONBOARD_CONTROLLER, 0))
+        conn.settimeout(2.0)
+        assert Parser(datagram=False).feed(conn.recv(4096))[0].get_type() == "HEARTBEAT"
+        conn.close()
+    finally:
+        link.close()
+        srv.close()

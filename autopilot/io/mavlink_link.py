@@ -316,6 +316,42 @@ class MavlinkLink:
         if self._conn is not None:
             self._conn.close()
 
+    def reopen(self) -> None:
+        """Open the transport again after a :class:`LinkIOError` (the loop calls this with back-off): TCP
+        reconnects, a serial device is reopened, UDP gets a new socket bound as before. The counters, the
+        parser (and its signing state), the peer and its lock are kept. Raises :class:`LinkIOError`."""
+        from pymavlink import mavutil
+
+        try:
+            self.close()
+        except OSError:
+            pass
+        rest = self.url.partition(":")[2]
+        try:
+            if self.kind == "tcp":
+                host, port = _host_port(rest)
+                sock = socket.create_connection((host, port), timeout=2.0)
+                sock.setblocking(False)
+                sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+                self._sock = sock
+            elif self.kind == "serial":
+                dev, _, baud = self.url.partition(",")
+                self._conn = mavutil.mavlink_connection(dev, baud=int(baud or 115200),
+                                                        source_system=self.mav.srcSystem,
+                                                        source_component=self.mav.srcComponent)
+            else:
+                host, port = _host_port(rest)
+                sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+                sock.setblocking(False)
+                sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 21)
+                if self.kind == "udpin":
+                    sock.bind((host, port))
+                elif _is_loopback(host):
+                    sock.bind(("127.0.0.1", 0))
+                self._sock = sock
+        except (OSError, ValueError) as exc:
+            raise LinkIOError(f"{self.url}: cannot reopen: {exc}") from None
+
 
 def _host_port(rest: str) -> tuple[str, int]:
     host, sep, port = rest.rpartition(":")
