@@ -132,6 +132,10 @@ def parser() -> argparse.ArgumentParser:
     from autopilot.routes.options import add_output_argument, add_run_arguments
     add_run_arguments(run)
     run.set_defaults(output=None)  # on a real vehicle it must be given (autopilot.preflight.real_vehicle)
+    for action in run._actions:
+        if action.dest == "output":
+            action.help = ("output route: how thruster commands reach the vehicle (required on a real vehicle, "
+                           "where hil is refused; default hil on a simulation; docs/first-dive.md)")
     from autopilot.preflight.check import add_accept_argument
     add_accept_argument(run)
     run.add_argument("--skip-preflight", action="store_true",
