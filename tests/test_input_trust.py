@@ -343,7 +343,7 @@ def test_zero_gyros_are_detected_live_failsafe_then_recovery():
     last = codec.decode_actuator_controls(link.sent_of("HIL_ACTUATOR_CONTROLS")[-1])
     assert not last.armed and not last.controls.any()  # neutral
     assert any("HIGHRES_IMU (gyro dead" in e[1] for e in runner.events)
-    modes = _fly(runner, link, clock, 20, False)  # the gyro reads again
+    modes = _fly(runner, link, clock, 110, False)  # the gyro reads again (healthy for recover_s = 1 s)
     assert modes[-1] is Mode.ACTIVE and runner.counters["rejected_dead_sensor"] == 100 - first_fs
 
 

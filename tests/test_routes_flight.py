@@ -114,12 +114,15 @@ def test_killed_autopilot_ardusub_rc_outputs_neutral_within_fs_pilot_timeout(tmp
                               "realtime", "--duration", "4", "--run-dir", str(tmp_path), "--exit-with-parent", *args],
                              env=ENV, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     ap = subprocess.Popen([sys.executable, "-m", "autopilot", "run", "--connect", f"udpin:127.0.0.1:{port}",
-                           "--output", "ardusub-rc", "--controller", "pid", "--quiet", "--vehicle", "paper",
+                           "--output", "ardusub-rc", "--controller", "pid", "--vehicle", "paper",
                            "--vehicle-is-simulated", "--skip-preflight",  # the plant's ArduSub: no HIL flag
                            "--log-dir", str(tmp_path / "autopilot")], env=ENV, cwd=ROOT,
-                          stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                          stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     try:
-        time.sleep(2.5)
+        deadline = time.monotonic() + 30.0  # flying (ACTIVE), however long a loaded machine takes to start it
+        while time.monotonic() < deadline and "ACTIVE: all sensors fresh" not in ap.stderr.readline():
+            pass
+        time.sleep(1.0)
         kill_ns = time.monotonic_ns()
         ap.send_signal(signal.SIGKILL)  # no shutdown: nothing says goodbye
         ap.wait(timeout=5)
