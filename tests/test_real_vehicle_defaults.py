@@ -228,3 +228,19 @@ def test_run_against_an_ardusub_heartbeat_refuses_the_unsafe_defaults(tmp_path):
     assert r.returncode == 2, r.stderr
     for says in ("--vehicle is required", "--output is required", "--duration S is required", "nothing was commanded"):
         assert says in r.stderr, r.stderr
+
+
+def test_depth_prefers_the_external_sensor_scaled_pressure2():
+    """On a BlueROV2 SCALED_PRESSURE is the barometer inside the enclosure (about 1 atm: depth 0, which would
+    trip the depth envelope at once); the Bar30 is ArduSub's second barometer, SCALED_PRESSURE2."""
+    from autopilot.loop.settings import GROUPS
+    inside = mavlink2.MAVLink_scaled_pressure_message(1000, 1013.25, 0.0, 2500)
+    bar30 = mavlink2.MAVLink_scaled_pressure2_message(1000, 1013.25 + 1025 * 9.81 * 5.0 / 100.0, 0.0, 1200)
+    d_in, d_out = codec.decode_sensor(inside), codec.decode_sensor(bar30)
+    assert abs(d_in.depth_m) < 0.01 and abs(d_out.depth_m - 5.0) < 0.05
+    runner = Runner(FakeLink(clock=SimulatedClock()), ControlPipeline(VEH, SC, "pid", 0.01), VEH, RunnerConfig(),
+                    clock=SimulatedClock(), watchdog=SimulatedClock())
+    runner.hold.put("SCALED_PRESSURE", d_in, 0.0)
+    runner.hold.put("SCALED_PRESSURE2", d_out, 0.0)
+    assert GROUPS["depth"][0] == "SCALED_PRESSURE2"
+    assert abs(runner.hold.best("depth", 0.1).sample.depth_m - 5.0) < 0.05

@@ -18,9 +18,11 @@ GROUPS = {
     "attitude": ("ATTITUDE_QUATERNION", "ATTITUDE"),
     "position": ("LOCAL_POSITION_NED",),
     "rates": ("HIGHRES_IMU", "ATTITUDE_QUATERNION", "ATTITUDE", "SCALED_IMU", "SCALED_IMU2", "SCALED_IMU3", "RAW_IMU"),
-    "depth": ("SCALED_PRESSURE",),
+    "depth": ("SCALED_PRESSURE2", "SCALED_PRESSURE"),
 }
-"""Input groups and the messages that provide them, most preferred first."""
+"""Input groups and the messages that provide them, most preferred first. Depth: a BlueROV2's external depth
+sensor (Bar30) is ArduSub's second barometer, SCALED_PRESSURE2; SCALED_PRESSURE is then the one inside the
+enclosure (about 1 atm: 0 m). The HIL plant sends SCALED_PRESSURE."""
 REQUIRED = ("attitude", "position", "rates")
 STREAMS = ("ATTITUDE_QUATERNION", "LOCAL_POSITION_NED", "HIGHRES_IMU")
 """What the loop asks the vehicle for (at the loop rate)."""

@@ -391,7 +391,7 @@ def decode_sensor(msg: mavlink2.MAVLink_message) -> Sample | None:
         return RateSample(msg.time_usec * 1e-6, _gyro_mradps(msg), kind)
     if kind in ("SCALED_IMU", "SCALED_IMU2", "SCALED_IMU3"):
         return RateSample(msg.time_boot_ms * 1e-3, _gyro_mradps(msg), kind)
-    if kind == "SCALED_PRESSURE":
+    if kind in ("SCALED_PRESSURE", "SCALED_PRESSURE2", "SCALED_PRESSURE3"):  # barometer instances 0, 1, 2
         (p,) = _finite("press_abs", (msg.press_abs,))
         if not -MAX_PRESSURE_HPA <= p <= MAX_PRESSURE_HPA:
             raise SampleRejected("out_of_range", f"press_abs = {p:.6g} hPa")
