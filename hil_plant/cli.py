@@ -76,6 +76,19 @@ def _param(text: str) -> tuple[str, float | None]:
         raise argparse.ArgumentTypeError(str(exc)) from None
 
 
+def _mode_at(text: str) -> tuple[float, int]:
+    t, sep, mode = text.partition(":")
+    try:
+        if not sep:
+            raise ValueError
+        out = (float(t), int(mode))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected S:MODE (seconds, custom_mode), e.g. 15:2") from None
+    if not (out[0] >= 0.0 and out[1] >= 0):
+        raise argparse.ArgumentTypeError(f"{text!r}: S and MODE must be >= 0")
+    return out
+
+
 def parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="hil-plant", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -131,6 +144,9 @@ def parser() -> argparse.ArgumentParser:
                         "(default: to the end)")
     g.add_argument("--disarm-at", type=_time, default=None, metavar="S",
                    help="the pilot disarms the vehicle at S (it stays disarmed unless commanded to arm)")
+    g.add_argument("--mode-change-at", type=_mode_at, default=None, metavar="S:MODE",
+                   help="the pilot switches the flight mode (HEARTBEAT custom_mode) to MODE at S, e.g. 15:2 "
+                        "(ArduSub ALT_HOLD); the ardusub and px4 personalities report it")
     ap.add_argument("--no-wait-arm", action="store_true",
                     help="realtime: start the clock at once (default: hold at t = 0 until armed and commanded)")
     return ap
@@ -150,7 +166,8 @@ def main(argv: list[str] | None = None) -> int:
             wait_for_arm=not args.no_wait_arm, personality=args.personality, params=dict(args.param),
             signing_key=args.signing_key, signing_allow_unsigned=args.signing_allow_unsigned, can=args.can,
             events=VehicleEvents(battery_v=args.battery_v, battery_pct=args.battery_pct, leak_at_s=args.leak_at,
-                                 ekf_bad=args.ekf_bad_at, disarm_at_s=args.disarm_at))
+                                 ekf_bad=args.ekf_bad_at, disarm_at_s=args.disarm_at,
+                                 mode_at=args.mode_change_at))
         server = PlantServer(cfg)
         bad = [n for n, _ in args.sensor_rate if n not in server.link.intervals]
         if bad:

@@ -276,6 +276,11 @@ class PlantServer:
             self.link.armed = False
             self.log(f"t = {t:.3f} s: disarmed by the pilot (--disarm-at)")
             self.link.heartbeat()
+        mode = ev.mode_change(t)
+        if mode is not None:
+            self.link.custom_mode = mode
+            self.log(f"t = {t:.3f} s: the pilot switched the flight mode to {mode} (--mode-change-at)")
+            self.link.heartbeat()
 
     def _diverged(self, t: float, exc: BaseException) -> int:
         """The integration itself failed (the state has run away): say so and end with EXIT_DIVERGED."""

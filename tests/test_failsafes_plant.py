@@ -87,3 +87,51 @@ def test_plant_trigger_through_autopilot_run(tmp_path, name):
             assert "armed" not in after.replace("disarmed", ""), plant_log  # never re-armed over the pilot
     finally:
         _end(ap, *([plant] if plant else []))
+
+
+def test_mode_change_event_once_at_its_time():
+    ev = VehicleEvents(mode_at=(2.5, 2))
+    got = [(k / 100, m) for k in range(500) if (m := ev.mode_change(k / 100)) is not None]
+    assert got == [(2.5, 2)] and ev.any
+
+
+@pytest.mark.realtime
+def test_a_pilot_mode_switch_on_the_ardusub_personality_stops_the_run_commanding(tmp_path):
+    """The plant as ArduSub (a real vehicle to `run`: preflight, hold), the Lua route; the pilot switches
+    MANUAL → ALT_HOLD at 3 s of plant time. The takeover failsafe latches: the events name the switch and
+    the commands sent after it are all neutral (the route's neutral: 1500 µs on every slot)."""
+    from auv.config import load_vehicle
+    from autopilot.routes.ardusub_lua import LUA_COMMAND, decode_slots
+    from autopilot.routes.registry import demo_plan
+
+    port = _port()
+    setup = demo_plan("ardusub-lua", load_vehicle("bluerov")).route.vehicle_setup()
+    params = [a for k, v in setup.items() for a in ("--param", f"{k}={v:g}")]
+    plant = subprocess.Popen([sys.executable, "-m", "hil_plant", "--url", f"udpout:127.0.0.1:{port}", "--scenario",
+                              "bluerov-helix", "--mode", "realtime", "--personality", "ardusub", "--duration", "12",
+                              "--mode-change-at", "3:2", "--exit-with-parent", "--run-dir", str(tmp_path / "plant"),
+                              *params], env=ENV, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                             stderr=subprocess.PIPE, text=True)
+    ap = subprocess.Popen([sys.executable, "-m", "autopilot", "run", "--connect", f"udpin:127.0.0.1:{port}",
+                           "--scenario", "bluerov-helix", "--vehicle", "bluerov", "--output", "ardusub-lua",
+                           "--duration", "8", "--log-dir", str(tmp_path / "ap")], env=ENV,
+                          stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    try:
+        ap.wait(timeout=90)
+        s = json.loads((tmp_path / "ap" / "summary.json").read_text())
+        events = [e[1] for e in s["events"]]
+        assert any("pilot took over: mode MANUAL -> ALT_HOLD" in e for e in events), events
+        assert s["mode"] == "FAILSAFE"
+        from autopilot.replay.recording import _load_recording
+        rec = _load_recording(tmp_path / "ap")
+        t_fs = next(t for t, e in s["events"] if "pilot took over" in e)
+        lua = [c for c in rec.recorded if c.msgid == mavlink2.MAVLINK_MSG_ID_COMMAND_LONG]
+        after = [c for c in lua if c.stamp_ns / 1e9 > t_fs + 0.03]
+        assert after, "the route keeps sending (neutral)"
+        cmds = [c.msg for c in after if c.msg is not None and c.msg.command == LUA_COMMAND]
+        assert cmds
+        for m in cmds:
+            slots = decode_slots([m.param1, m.param2, m.param3, m.param4, m.param5, m.param6], m.param7)
+            assert slots and all(v == 1500 for v in slots.values()), slots
+    finally:
+        _end(ap, plant)

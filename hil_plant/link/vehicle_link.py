@@ -99,6 +99,8 @@ class VehicleEvents:
         (:data:`auv.wire.mavlink.EKF_FLAGS_GOOD`) outside [start, end), constant-position mode inside
         (end None: to the end of the run).
     disarm_at_s : the pilot disarms the vehicle (once).
+    mode_at : (S, MODE): the pilot switches the flight mode (HEARTBEAT custom_mode) to MODE at S (once; the
+        ArduSub and PX4 personalities report it).
     """
 
     battery_v: tuple[float, float] | None = None
@@ -106,14 +108,23 @@ class VehicleEvents:
     leak_at_s: float | None = None
     ekf_bad: tuple[float, float | None] | None = None
     disarm_at_s: float | None = None
+    mode_at: tuple[float, int] | None = None
     _next_1hz_s: float = 0.0
+    _mode_switched: bool = False
     _next_leak_s: float | None = None
     _disarmed: bool = False
 
     @property
     def any(self) -> bool:
         return any(v is not None for v in (self.battery_v, self.battery_pct, self.leak_at_s, self.ekf_bad,
-                                           self.disarm_at_s))
+                                           self.disarm_at_s, self.mode_at))
+
+    def mode_change(self, t: float) -> int | None:
+        """The flight mode the pilot switches to at ``t`` (once), else None."""
+        if self.mode_at is None or self._mode_switched or t < self.mode_at[0]:
+            return None
+        self._mode_switched = True
+        return int(self.mode_at[1])
 
     def voltage_v(self, t: float) -> float | None:
         return None if self.battery_v is None else max(0.0, self.battery_v[0] - self.battery_v[1] * t)
