@@ -37,7 +37,9 @@ from auv.config.validate import ConfigError
 from auv.config import builtin_scenarios
 
 CONTROLLER_CHOICES = ("mlnn", "slnn-s", "slnn-l", "pid")
-REFERENCES = ("hold", "station", "path-at-engage", "scenario")  # autopilot.pipeline.REFERENCES (not imported: --help stays fast)
+REFERENCES = ("hold", "station", "path-at-engage", "scenario")
+TRACKING_DEFAULT = -1.0  # --max-tracking-error not given: autopilot.preflight.real_vehicle.NOT_GIVEN (not a string:
+# argparse would pass a string default through the option's type)  # autopilot.pipeline.REFERENCES (not imported: --help stays fast)
 
 EXIT_STATUS_HELP = __doc__[__doc__.index("Exit status:"):].strip()
 """The exit statuses (the module docstring's last paragraph), also at the end of ``run --help`` and ``demo --help``."""
@@ -136,6 +138,11 @@ def parser() -> argparse.ArgumentParser:
         if action.dest == "output":
             action.help = ("output route: how thruster commands reach the vehicle (required on a real vehicle, "
                            "where hil is refused; default hil on a simulation; docs/first-dive.md)")
+    for action in run._actions:
+        if action.dest == "max_tracking_error":  # not given: decided by the vehicle (real: 2 m; simulation: off)
+            action.default = TRACKING_DEFAULT
+            action.help = ("latched FAILSAFE when |position - commanded reference| exceeds M (default 2 m on a real "
+                           "vehicle, where 'off' is refused; off on a simulation, whose law one is studying)")
     from autopilot.preflight.check import add_accept_argument
     add_accept_argument(run)
     run.add_argument("--skip-preflight", action="store_true",
@@ -303,8 +310,9 @@ def _run(ap, args) -> int:
     link = recorder.wrap(raw)
     from autopilot.routes.options import build_live
     from auv.wire.signing import SigningError
-    output_given = args.output
+    output_given, tracking_given = args.output, args.max_tracking_error
     args.output = output_given or "hil"
+    args.max_tracking_error = None if tracking_given == TRACKING_DEFAULT else tracking_given  # set below
     try:
         live = build_live(args, veh, link)
     except (ValueError, SigningError) as exc:
@@ -353,9 +361,10 @@ def _run(ap, args) -> int:
         _stderr(f"error: no HEARTBEAT from system {args.vehicle_system_id} on {args.connect} "
                 f"within {args.vehicle_timeout:g} s")
         return 3
-    args.output = output_given
+    args.output, args.max_tracking_error = output_given, tracking_given
     decision = decide(hello, args, sc.vehicle)
     args.output = output_given or "hil"
+    args.max_tracking_error = decision.max_tracking_error_m  # what config.json records (replay)
     if decision.errors:
         link.close()
         recorder.close_streams()

@@ -37,7 +37,7 @@ PLANT = VehicleHello(1, 1, mavlink2.MAV_TYPE_SUBMARINE, mavlink2.MAV_AUTOPILOT_G
 
 
 def opts(**kw):
-    base = dict(vehicle=None, output=None, duration=None, reference=None, ref_origin=None, max_tracking_error=2.0,
+    base = dict(vehicle=None, output=None, duration=None, reference=None, ref_origin=None, max_tracking_error=-1.0,  # not given
                 vehicle_is_simulated=False, lockstep=False)
     base.update(kw)
     return SimpleNamespace(**base)
@@ -77,9 +77,10 @@ def test_a_real_vehicle_holds_where_it_engaged_on_the_wall_clock_with_a_tracking
 
 
 def test_the_hil_plant_keeps_its_defaults_and_a_declared_simulation_gets_them():
-    d = decide(PLANT, opts(max_tracking_error=None))
+    d = decide(PLANT, opts())
     assert not d.errors and (d.reference, d.ref_origin, d.duration_clock) == ("scenario", "vehicle", "reference")
-    assert d.max_tracking_error_m is None  # off is allowed on a simulation
+    assert d.max_tracking_error_m is None  # off unless given, on a simulation
+    assert decide(PLANT, opts(max_tracking_error=1.5)).max_tracking_error_m == 1.5
     d = decide(ARDUSUB, opts(vehicle_is_simulated=True))
     assert not d.errors and d.simulated and d.notes
 

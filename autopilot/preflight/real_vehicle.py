@@ -15,7 +15,9 @@ personality). Everything else is a **real vehicle**, and on it ``run``:
   ``--reference scenario`` (the path about the local origin) is refused;
 * counts the reference time from the first ACTIVE cycle and ``--duration`` on the wall clock;
 * keeps the tracking-error bound on (``--max-tracking-error``, 2 m by default: ``autopilot.safety.config``;
-  ``off`` is refused).
+  ``off`` is refused). On a simulation it is off unless given: there one studies what the law does (the
+  paper vehicle, 481 N heavy, sinks once neutral: a latched bound turned paper-helix's real-time 1 m into
+  a 59 m "divergence" in tools/bench_realtime.py).
 
 On a simulation the HIL plant's behaviour is unchanged: the scenario's path on the plant's clock.
 """
@@ -23,7 +25,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-__all__ = ["Decision", "decide"]
+__all__ = ["Decision", "decide", "REAL_MAX_TRACKING_ERROR_M", "NOT_GIVEN"]
+
+REAL_MAX_TRACKING_ERROR_M = 2.0
+"""The tracking bound on a real vehicle when none is given (m): ``autopilot.safety.config``'s default."""
+NOT_GIVEN = -1.0
+"""``args.max_tracking_error`` when the option was not given (``autopilot.cli``'s sentinel)."""
 
 @dataclass
 class Decision:
@@ -46,9 +53,10 @@ def decide(hello, args, default_vehicle: str = "the scenario's") -> Decision:
     simulated = hello.simulated or bool(getattr(args, "vehicle_is_simulated", False))
     ref = getattr(args, "reference", None)
     origin = getattr(args, "ref_origin", None)
+    tracking = getattr(args, "max_tracking_error", NOT_GIVEN)
     if simulated:
         d = Decision(True, reference=ref or "scenario", ref_origin=origin or "vehicle",
-                     max_tracking_error_m=getattr(args, "max_tracking_error", None))
+                     max_tracking_error_m=None if tracking == NOT_GIVEN else tracking)
         if d.reference == "path-at-engage":
             d.ref_origin = "start"
         if not hello.simulated:
@@ -56,7 +64,7 @@ def decide(hello, args, default_vehicle: str = "the scenario's") -> Decision:
         return d
     who = hello.describe()
     d = Decision(False, reference=ref or "hold", ref_origin="start", duration_clock="wall",
-                 max_tracking_error_m=getattr(args, "max_tracking_error", None))
+                 max_tracking_error_m=REAL_MAX_TRACKING_ERROR_M if tracking == NOT_GIVEN else tracking)
     e = d.errors
     if d.max_tracking_error_m is None:
         e.append("--max-tracking-error off on a real vehicle: refused (a law that has lost the vehicle must "
