@@ -77,16 +77,11 @@ def _param(text: str) -> tuple[str, float | None]:
 
 
 def _mode_at(text: str) -> tuple[float, int]:
-    t, sep, mode = text.partition(":")
-    try:
-        if not sep:
-            raise ValueError
-        out = (float(t), int(mode))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r}: expected S:MODE (seconds, custom_mode), e.g. 15:2") from None
-    if not (out[0] >= 0.0 and out[1] >= 0):
-        raise argparse.ArgumentTypeError(f"{text!r}: S and MODE must be >= 0")
-    return out
+    what = "S:MODE (seconds of plant time, custom_mode), e.g. 15:2"
+    t, mode = _pair(text, what, second_optional=True)
+    if mode is None or mode != int(mode):
+        raise argparse.ArgumentTypeError(f"{text!r}: expected {what}")
+    return t, int(mode)
 
 
 def parser() -> argparse.ArgumentParser:

@@ -17,17 +17,10 @@ from auv.wire import mavlink as codec
 from auv.wire.mavlink import Parser, new_codec, pack
 from tests.test_autopilot_bad_input import frame_msgs
 from tests.test_routes_encoding import actuator_messages
+from tests.procs import free_udp_port as _free_port
 
 ROOT = Path(__file__).resolve().parents[1]
 ENV = dict(os.environ, PYTHONPATH=str(ROOT))
-
-
-def _free_port() -> int:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
 
 
 def fly_fake_vehicle(*args, seconds=6.0):

@@ -6,7 +6,6 @@ when). End to end (lockstep, loopback UDP): ``hil-plant --leak-at`` / ``--batter
 failsafe, and after the pilot's disarm the plant is never armed again.
 """
 import json
-import socket
 import subprocess
 import sys
 
@@ -16,6 +15,7 @@ from auv.wire import mavlink as codec
 from auv.wire.mavlink import mavlink2
 from hil_plant.link.vehicle_link import VehicleEvents
 from tests.test_hil_faults import ENV, _end, _plant
+from tests.procs import free_udp_port as _port
 
 
 def test_vehicle_events_on_plant_time():
@@ -41,14 +41,6 @@ def test_vehicle_events_on_plant_time():
     assert seen["disarm"] == [(5.0, None)]  # once
     assert ev.sys_status(2.0).voltage_battery == 15000
     assert VehicleEvents().sys_status(1.0) is None and not VehicleEvents().any
-
-
-def _port() -> int:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
 
 
 CASES = {

@@ -22,21 +22,10 @@ from autopilot.loop.state import Mode
 from autopilot.pipeline import ControlPipeline
 from hil_plant.link.vehicle_link import EscInput
 from tests.test_autopilot_bad_input import PERIOD_NS, RATE, SC, VEH, feed, frame_msgs, make_runner, sent_controls, step
+from tests.procs import end_processes as _end
 
 ROOT = Path(__file__).resolve().parents[1]
 ENV = dict(os.environ, PYTHONPATH=str(ROOT))
-
-
-def _end(*procs):
-    for p in procs:
-        if p.poll() is None:
-            p.terminate()
-    for p in procs:
-        try:
-            p.wait(timeout=5)
-        except subprocess.TimeoutExpired:
-            p.kill()
-            p.wait()
 
 
 def _plant(port, *args):

@@ -3,7 +3,6 @@ place, `run` refuses the paper vehicle, `--output hil` and an endless run on a v
 simulation, and the HIL plant's behaviour is unchanged."""
 import math
 import os
-import socket
 import subprocess
 import sys
 from pathlib import Path
@@ -27,6 +26,7 @@ from hil_plant.physics.build import build_plant
 from hil_plant.physics.dynamics import rk4_step
 from hil_plant.physics.sensors import measure
 from tests.test_autopilot_bad_input import PERIOD_NS, SC, VEH, feed
+from tests.procs import end_processes, free_udp_port as _free_port
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -197,14 +197,6 @@ def test_station_keeps_the_point_but_spins():
     assert abs(yaw[-1] - yaw[0]) / (2 * math.pi) > 5
 
 
-def _free_port():
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
-
-
 @pytest.mark.realtime
 def test_run_against_an_ardusub_heartbeat_refuses_the_unsafe_defaults(tmp_path):
     """The plant with its ArduSub personality (a HEARTBEAT as ArduSub's): `run` with no --vehicle,
@@ -220,12 +212,7 @@ def test_run_against_an_ardusub_heartbeat_refuses_the_unsafe_defaults(tmp_path):
                             "--log-dir", str(tmp_path / "ap"), "--vehicle-timeout", "15"], env=env, cwd=ROOT,
                            capture_output=True, text=True, timeout=60)
     finally:
-        plant.terminate()
-        try:
-            plant.wait(timeout=5)
-        except subprocess.TimeoutExpired:
-            plant.kill()
-            plant.wait()
+        end_processes(plant)
     assert r.returncode == 2, r.stderr
     for says in ("--vehicle is required", "--output is required", "--duration S is required", "nothing was commanded"):
         assert says in r.stderr, r.stderr

@@ -16,7 +16,6 @@ measured numbers are printed (``pytest -s``) and reported in docs/first-dive.md.
 import json
 import os
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -24,6 +23,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from tests.procs import free_udp_port as _free_port
 
 ROOT = Path(__file__).resolve().parents[1]
 ENV = dict(os.environ, PYTHONPATH=str(ROOT))
@@ -89,14 +89,6 @@ def test_route_flies_the_helix_against_its_personality(tmp_path, output):
     assert s["diverged_at_s"] is None, err[-2000:]
     assert s["rmse"][0] <= 3.0 * ref["rmse"][0]
     assert s["max_pos_err_last_half_m"] <= 1.0
-
-
-def _free_port():
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
 
 
 @pytest.mark.realtime

@@ -9,7 +9,6 @@ gives half its thrust, or Table 2's disturbances ×100 (the plant's state diverg
 """
 import json
 import os
-import socket
 import subprocess
 import sys
 from pathlib import Path
@@ -22,6 +21,7 @@ from autopilot.metrics import designed_floor_m, mode_entries, time_in_mode_s
 from autopilot.report import (EXIT_DIVERGED, EXIT_LEFT_PATH, LEFT_PATH_MIN_M, exit_status, law_floor_m, path_line,
                               path_verdict, run_tracking)
 from tests.test_autopilot_bad_input import PERIOD_NS, feed, frame_msgs, make_runner
+from tests.procs import free_udp_port as _free_port
 
 ROOT = Path(__file__).resolve().parents[1]
 ENV = dict(os.environ, PYTHONPATH=str(ROOT))
@@ -219,14 +219,6 @@ def test_demo_whose_plant_diverges_exits_1_and_says_so(tmp_path):
     assert s["plant_returncode"] == 3 and s["converged"] is False and s["diverged_at_s"] is not None
     assert s["path"]["verdict"] == "diverged" and "plant state diverged at t =" in s["plant_diverged"]
     assert "LEFT THE PATH: the plant's state diverged" in r.stderr  # --json: said on stderr
-
-
-def _free_port() -> int:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
 
 
 def test_run_that_leaves_the_path_exits_4_and_its_summary_matches_its_log(tmp_path):
