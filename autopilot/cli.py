@@ -312,7 +312,7 @@ def _run(ap, args) -> int:
     from auv.wire.signing import SigningError
     output_given, tracking_given = args.output, args.max_tracking_error
     args.output = output_given or "hil"
-    args.max_tracking_error = None if tracking_given == TRACKING_DEFAULT else tracking_given  # set below
+    args.max_tracking_error = None if tracking_given == TRACKING_DEFAULT else tracking_given  # decided below
     try:
         live = build_live(args, veh, link)
     except (ValueError, SigningError) as exc:
@@ -361,9 +361,8 @@ def _run(ap, args) -> int:
         _stderr(f"error: no HEARTBEAT from system {args.vehicle_system_id} on {args.connect} "
                 f"within {args.vehicle_timeout:g} s")
         return 3
-    args.output, args.max_tracking_error = output_given, tracking_given
-    decision = decide(hello, args, sc.vehicle)
-    args.output = output_given or "hil"
+    asked = argparse.Namespace(**{**vars(args), "output": output_given, "max_tracking_error": tracking_given})
+    decision = decide(hello, asked, sc.vehicle)  # on the options as given
     args.max_tracking_error = decision.max_tracking_error_m  # what config.json records (replay)
     if decision.errors:
         link.close()
