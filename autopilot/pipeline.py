@@ -58,12 +58,16 @@ from auv.path import reference_of
 from mixers.allocation import Allocator
 from mixers.geometry import PASSIVE_ROW
 
-REFERENCES = ("scenario", "hold", "station", "path-at-engage")
+REFERENCES = ("scenario", "hold", "station", "path-at-engage", "guidance")
 """What the law tracks: ``scenario``: the scenario's path as written (HIL plant, paper); ``hold``: a slow
 loiter circle through the pose at the first engage (the default on a real vehicle:
 :func:`autopilot.guidance.station.loiter_through`); ``station``: the position at the first engage (the
 vehicle keeps it but spins in place, see :mod:`autopilot.guidance.station`); ``path-at-engage``: the
-scenario's path moved so that it starts where the loop engaged (with the runner's ``ref_origin = "start"``)."""
+scenario's path moved so that it starts where the loop engaged (with the runner's ``ref_origin = "start"``);
+``guidance``: a guidance object's (the modes HOLD / GUIDED / AUTO of :mod:`autopilot.guidance`): it is engaged
+with the vehicle's state (``engage(t, η1, v_ned, yaw)``, also after a FAILSAFE), evaluated as the reference
+(``guidance(t)``), and told the measured position once per period (``update(t, η1)``, whose events, e.g. a
+waypoint reached, collect in :attr:`ControlPipeline.guidance_events` for the caller to drain)."""
 REENGAGE_MIN_M = 1e-3
 """A re-engage blends from any distance above this (m; below it the blend is the path itself)."""
 REENGAGE_SPEED_MPS = 0.35
@@ -120,7 +124,7 @@ class ControlPipeline:
                  actuators: str = "thrusters", thrust_scale: float = 1.0, lag_compensation: bool = True,
                  anti_windup: str = "compensate", loop_delay_s: float = 0.0, loop_delay_spread_s: float = 0.0,
                  horizon_s: float | None = None, check_gains: bool = False, reference: str = "scenario",
-                 loiter: tuple[float, float] = (LOITER_RADIUS_M, LOITER_SPEED_MPS)):
+                 loiter: tuple[float, float] = (LOITER_RADIUS_M, LOITER_SPEED_MPS), guidance=None):
         if anti_windup not in ("compensate", "freeze", "none"):
             raise ValueError(f"anti_windup must be compensate, freeze or none (got {anti_windup!r})")
         self.anti_windup = anti_windup
@@ -132,7 +136,13 @@ class ControlPipeline:
             raise ValueError(f"reference must be one of {', '.join(REFERENCES)} (got {reference!r})")
         self.reference = reference
         self.loiter = (float(loiter[0]), float(loiter[1]))
-        if reference == "station":
+        if (reference == "guidance") != (guidance is not None):
+            raise ValueError("reference 'guidance' needs a guidance object, and a guidance object needs it")
+        self.guidance = guidance
+        self.guidance_events: list = []
+        if guidance is not None:
+            self.path = guidance
+        elif reference == "station":
             self.path = Station((math.nan,) * 3)
         elif reference == "hold":  # a placeholder of the loiter's speed (the schedule's linearisation)
             self.path = loiter_through((0.0, 0.0, 0.0), 0.0, 0.0, *self.loiter)
@@ -141,7 +151,7 @@ class ControlPipeline:
         self.ref = self.path
         self._approach = (scenario.approach_speed_mps, scenario.approach_min_m) if scenario.approach else None
         self._engaged = False
-        self._anchored = reference == "scenario"  # hold / path-at-engage: anchored at the first engage
+        self._anchored = reference in ("scenario", "guidance")  # hold / path-at-engage: anchored at the first engage
         self.reengagements = 0
         self.filter = StateFilter(FilterConfig(**scenario.filter), dt)
         self.law = make_controller(controller, model_of(vehicle), dt, scenario.controller,
@@ -269,9 +279,12 @@ class ControlPipeline:
         The first finite measurement engages the guidance: off the path, the
         reference blends from the vehicle's position onto it (``ApproachBlend``).
         """
+        g = self.guidance
         if not self._engaged and np.isfinite(eta1).all():
             moving = self.reengagements or self.reference != "scenario"
             self._engage(t, eta1, np.asarray(R, float) @ np.asarray(v1, float) if moving else None, R)
+        if g is not None and self._engaged and np.isfinite(eta1).all():
+            self.guidance_events.extend(g.update(t, eta1))
         eta_d, deta_d, ddeta_d = self.ref(t) if self.predictor is None else self.ref(t + self._lead)
         ref = RefSample(eta_d, deta_d, ddeta_d)
         if not _all_finite(eta1, R, v1, v2):
@@ -332,6 +345,10 @@ class ControlPipeline:
         point; ``path-at-engage``: the path moved there), then the approach blend onto it. A re-engage (after
         :meth:`reengage`) always blends, from any distance (a step in η_d is a step in the command)."""
         self._engaged = True
+        if self.guidance is not None:  # the guidance anchors and blends itself (first engage and re-engage)
+            yaw = 0.0 if R is None else math.atan2(float(R[1, 0]), float(R[0, 0]))
+            self.guidance.engage(t, np.asarray(eta1, float), np.zeros(3) if v_ned is None else v_ned, yaw)
+            return
         if not self._anchored:
             self._anchored = True
             p = tuple(float(v) for v in eta1)

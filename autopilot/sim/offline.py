@@ -67,6 +67,8 @@ def simulate(
     lag_compensation: bool = True,
     anti_windup: str = "compensate",
     thrust_scale: float = 1.0,
+    guidance=None,
+    hook: Callable[[float, np.ndarray, ControlPipeline], None] | None = None,
 ) -> SimResult:
     """Run one closed-loop simulation.
 
@@ -81,6 +83,10 @@ def simulate(
         (mixer → per-thruster thrust → the plant's thrusters: curve, limits, lag).
     lag_compensation, anti_windup, thrust_scale : see :class:`autopilot.pipeline.ControlPipeline`
         (``thrust_scale`` < 1 limits what the controller commands, as for a first dive).
+    guidance : a guidance object (:mod:`autopilot.guidance`) to fly instead of the scenario's path
+        (the pipeline's ``reference = "guidance"``); the true error is then measured to its reference.
+    hook : called as ``hook(t, x, pipeline)`` before each period (true state ``x``), e.g. to change
+        the guidance's target mid-run as a ground station would.
     """
     sc = load_scenario(scenario) if isinstance(scenario, str) else scenario
     veh = vehicle if isinstance(vehicle, Vehicle) else load_vehicle(vehicle or sc.vehicle)
@@ -92,7 +98,8 @@ def simulate(
     # simulator knows it exactly: it is the loop delay a measured one would be (delay_compensation_s = auto).
     lag = int(round(sc.plant_command_delay_s / dt))
     pipe = ControlPipeline(veh, sc, controller, dt, actuators=actuators, lag_compensation=lag_compensation,
-                           anti_windup=anti_windup, thrust_scale=thrust_scale, loop_delay_s=lag * dt)
+                           anti_windup=anti_windup, thrust_scale=thrust_scale, loop_delay_s=lag * dt,
+                           reference="scenario" if guidance is None else "guidance", guidance=guidance)
     plant = build_plant(sc, veh, rate, thrusters=actuators == "thrusters")
     pp, bank, dist, noise, rng, x = plant.params, plant.bank, plant.dist, plant.noise, plant.rng, plant.x
     if bank is not None and sc.initial.thrusters == "trim":
@@ -127,6 +134,8 @@ def simulate(
         except _RUNAWAY:  # a state that broke the sensor model (e.g. a zero quaternion): diverged
             diverged = t
             break
+        if hook is not None:
+            hook(t, x, pipe)
         out = pipe.step(t, m.eta1, m.R, m.v1, m.v2)
         if out.fault is not None:  # non-finite state or law output: the run has diverged
             diverged = t
