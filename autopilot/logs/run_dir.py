@@ -39,7 +39,7 @@ def record_cli_run(args, clock) -> RunRecorder:
 
 def write_cli_config(rec: RunRecorder, args, scenario, vehicle, runner_config, initial_thrust_N=None) -> dict:
     """``config.json`` of an ``autopilot run``: every command-line option, the runner and pipeline settings
-    as ``autopilot.cli._run`` makes them (keep the two in step), the TOML copies."""
+    as ``autopilot.cli.run`` makes them (keep the two in step), the TOML copies."""
     pipeline = {"controller": args.controller, "dt": 1.0 / runner_config.rate_hz, "actuators": "thrusters",
                 "thrust_scale": getattr(args, "thrust_scale", 1.0), "lag_compensation": True,
                 "anti_windup": "compensate",
