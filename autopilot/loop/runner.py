@@ -50,12 +50,14 @@ from typing import Callable
 import numpy as np
 
 from auv.wire import mavlink as codec
-from auv.wire.mavlink import FRAME_MARKER, MSG_ID, SampleRejected, mavlink2
-from autopilot.core.estimator import attitude_at
+from auv.wire.mavlink import FRAME_MARKER, SampleRejected, mavlink2
 from autopilot.loop.clock import NS_PER_S, Clock, MonotonicClock, SimulatedClock
+from autopilot.loop.housekeeping import Housekeeping
 from autopilot.loop.liveness import LivenessCheck
+from autopilot.loop.measurement import measurement
+from autopilot.loop.reconnect import LinkKeeper
 from autopilot.loop.scheduler import LoopStats, Scheduler, phase_shift_ns
-from autopilot.loop.settings import DATA_STREAMS, GROUPS, REQUIRED, STREAMS, RunnerConfig
+from autopilot.loop.settings import GROUPS, REQUIRED, STREAMS, RunnerConfig
 from autopilot.loop.state import Mode, StateMachine, Transition
 from autopilot.loop.thrust import hover_trim_N, initial_thrust_of
 from autopilot.loop.timing import LoopTimingTracker
@@ -69,9 +71,6 @@ __all__ = ["RunnerConfig", "Runner", "GROUPS", "REQUIRED", "STREAMS", "hover_tri
 
 FAULT_REPEAT_NS = 10 * NS_PER_S
 """An internal error of the same kind in the same stage is announced at most once per 10 s (counted always)."""
-RECONNECT_FIRST_S = 0.5
-RECONNECT_MAX_S = 5.0
-"""Reconnect back-off after a link error: 0.5 s, doubling, at most 5 s between attempts."""
 
 
 class Runner:
@@ -128,10 +127,6 @@ class Runner:
         self._frame_t: float | None = None  # lockstep: time of the frame being answered
         self._last_cmd = None
         self._pending: deque = deque()
-        self._next_hb_ns: int | None = None
-        self._next_req_ns: int | None = None
-        self._req_attempts = 0
-        self._interval_ack: list[int] = []
         self._last_arm_ns: int | None = None
         self._stop_when: Callable[[], bool] | None = None
         n = len(thr)
@@ -142,18 +137,26 @@ class Runner:
         self._unaligned_cycles = 0
         self.timing = LoopTimingTracker(pipeline, config.lockstep, config.command_delay_prior_s,
                                         config.allow_unstable_gains, config.schedule_apply_cycles)
-        self._next_ts_ns: int | None = None
         self._timing_fault_said = False
         self._fault_said: dict = {}
-        self._link_error: str | None = None
-        self._reopen_at_ns = 0
-        self._reopen_backoff_s = RECONNECT_FIRST_S
-        self._last_reopen_error: str | None = None
+        self.keeper = LinkKeeper(link, self.counters, self._on_link_down,
+                                 lambda: self._announce("link re-established", mavlink2.MAV_SEVERITY_NOTICE))
+        self.housekeeping = Housekeeping(link, config, self.timing, self.counters)
         self._operator_hold: str | None = None  # an operator hold latches also without a safety monitor
         self._engaged_before = False
         self._started_ns: int | None = None
 
     # ---------------------------------------------------------------- public
+
+    @property
+    def link(self):
+        return self._link
+
+    @link.setter
+    def link(self, link) -> None:  # the link keeper and the housekeeping use the same one
+        self._link = link
+        if hasattr(self, "keeper"):
+            self.keeper.link = self.housekeeping.link = link
 
     @property
     def mode(self) -> Mode:
@@ -231,41 +234,16 @@ class Runner:
                 self._console("".join(traceback.format_exception(exc)).rstrip())
 
     def _read(self, max_datagrams: int, now_ns: int) -> list:
-        """The link's messages; [] while it is down (reconnect attempts with back-off)."""
-        if self._link_error is not None:
-            if now_ns < self._reopen_at_ns:
-                return []
-            reopen = getattr(self.link, "reopen", None)
-            try:
-                if reopen is None:
-                    raise LinkIOError("this link cannot reconnect")
-                reopen()
-            except Exception as exc:  # noqa: BLE001 - still down: try again later
-                self._reopen_backoff_s = min(2.0 * self._reopen_backoff_s, RECONNECT_MAX_S)
-                self._reopen_at_ns = now_ns + round(self._reopen_backoff_s * NS_PER_S)
-                self.counters["reconnect_failures"] += 1
-                self._last_reopen_error = str(exc)
-                return []
-            self._link_error = None
-            self._reopen_backoff_s = RECONNECT_FIRST_S
-            self.counters["reconnects"] += 1
-            self._announce("link re-established", mavlink2.MAV_SEVERITY_NOTICE)
-        try:
-            return self.link.read(max_datagrams)
-        except LinkIOError as exc:
-            self._link_down(exc, now_ns)
-            return []
+        """The link's messages; [] while it is down (reconnect attempts with back-off: :mod:`autopilot.loop.reconnect`)."""
+        return self.keeper.read(max_datagrams, now_ns)
 
     def _link_down(self, exc: BaseException, now_ns: int | None = None) -> None:
+        self.keeper.failed(exc, self.clock.now_ns() if now_ns is None else now_ns)
+
+    def _on_link_down(self, text: str) -> None:
         """The transport failed: FAILSAFE (the link's inputs are missing), reconnect with back-off."""
-        if self._link_error is None:
-            now_ns = self.clock.now_ns() if now_ns is None else now_ns
-            self._link_error = str(exc)
-            self._reopen_backoff_s = RECONNECT_FIRST_S
-            self._reopen_at_ns = now_ns + round(RECONNECT_FIRST_S * NS_PER_S)
-            self.counters["link_errors"] += 1
-            self._transition(self.sm.fail(f"link error: {exc}"))
-            self._announce(f"link error: {exc}: reconnecting", mavlink2.MAV_SEVERITY_CRITICAL)
+        self._transition(self.sm.fail(f"link error: {text}"))
+        self._announce(f"link error: {text}: reconnecting", mavlink2.MAV_SEVERITY_CRITICAL)
 
     def _ingest_all(self, msgs: list, now_s: float, now_ns: int | None) -> None:
         """:meth:`_ingest` each message; one that raises is a fault (:meth:`_internal_fault`), the rest go on."""
@@ -345,15 +323,10 @@ class Runner:
             remaining = deadline_ns - guard - now
             if remaining <= 0:
                 return
-            if self._link_error is not None:  # down: wait out the period, _read retries at its back-off
+            if self.keeper.down:  # down: wait out the period, _read retries at its back-off
                 time.sleep(remaining / NS_PER_S)
                 return
-            try:
-                ready = self.link.poll(remaining / NS_PER_S)
-            except LinkIOError as exc:
-                self._link_down(exc, now)
-                continue
-            if ready:
+            if self.keeper.poll(remaining / NS_PER_S, now):
                 now = self.clock.now_ns()  # read just before link.read, as in cycle(): the tlog records this stamp
                 self._ingest_all(self._read(self.cfg.max_datagrams_per_cycle, now), now / NS_PER_S, now)
 
@@ -445,14 +418,10 @@ class Runner:
             with self._guard("housekeeping"):
                 self._housekeeping(self.watchdog.now_ns())
             now = self.watchdog.now_ns()
-            try:
-                ready = self._link_error is not None or self.link.poll(min(0.05, (limit - waited) / NS_PER_S))
-            except LinkIOError as exc:
-                self._link_down(exc)
-                ready = False
+            ready = self.keeper.down or self.keeper.poll(min(0.05, (limit - waited) / NS_PER_S), self.clock.now_ns())
             if ready:
                 self._pending.extend(self._read(self.cfg.max_datagrams_per_cycle, now))
-                if self._link_error is not None:
+                if self.keeper.down:
                     time.sleep(0.05)
         return None
 
@@ -512,9 +481,7 @@ class Runner:
         if m.command == mavlink2.MAV_CMD_COMPONENT_ARM_DISARM and m.result == mavlink2.MAV_RESULT_ACCEPTED:
             self.vehicle_armed = self.sm.mode is Mode.ACTIVE
         elif m.command == mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL:
-            self._interval_ack.append(m.result)
-            if m.result != mavlink2.MAV_RESULT_ACCEPTED:
-                self.counters["interval_refused"] += 1
+            self.housekeeping.on_interval_ack(m.result)
 
     def _on_operator(self, m) -> None:
         """A command addressed to us (see :class:`autopilot.safety.operator.OperatorGate`): ack it, act, announce."""
@@ -548,31 +515,8 @@ class Runner:
         return None if h is None else h.time_s + (now_s - h.stamp_s)
 
     def _measurement(self, now_s: float):
-        """``(η1, R, v1, v2)`` for the law, aligned to the newest rate sample's vehicle time ``t_w``.
-
-        A slower attitude (ATTITUDE at 50 Hz, rates at 100 Hz) is brought forward from its own
-        time to ``t_w`` with the mean of its rates and the newest ones (``attitude_at``); the NED
-        velocity is rotated into the body frame with that same attitude, so that ``R v1`` is the
-        measured NED velocity. The law needs that pairing: rotating the velocity with the attitude
-        of the position sample's own time instead (a body-frame hold) diverged at 25 Hz position on
-        paper-helix (sample-and-hold of the offline simulator's sensors), its yaw-rate demand
-        moving ~200 rad/s per m/s of mismatch. Bringing the attitude forward, measured in lockstep
-        on paper-helix with ATTITUDE at 50 Hz: true error 0.0828 → 0.0807 m with position at 25 Hz,
-        0.0835 → 0.0855 m at 10 Hz (full rate 0.0808 m). The filter is told the position sample's
-        time and propagates it between samples (:mod:`autopilot.core.estimator`). Timestamps that
-        differ by less than half a millisecond (ATTITUDE's resolution) count as the same instant."""
-        att = self.hold.best("attitude", now_s)
-        pos = self.hold.best("position", now_s).sample
-        rate = self.hold.best("rates", now_s).sample
-        R = att.sample.R
-        lead_s = rate.time_s - att.time_s
-        if lead_s >= 5e-4:
-            w = 0.5 * (att.sample.rate_body_radps + rate.rate_body_radps)
-            R = attitude_at(R, w, min(lead_s, self.hold.limit_s("attitude", att.kind)))
-        f = getattr(self.pipeline, "filter", None)
-        if f is not None:
-            f.eta1_time_s = pos.time_s
-        return pos.pos_ned_m, R, codec.body_velocity(R, pos.vel_ned_mps), rate.rate_body_radps
+        """``(η1, R, v1, v2)`` for the law at the newest rate sample's time (:mod:`autopilot.loop.measurement`)."""
+        return measurement(self.hold, self.pipeline, now_s)
 
     # ---------------------------------------------------------------- control and output
 
@@ -589,7 +533,7 @@ class Runner:
         self.route.service(now_s)  # a route with its own transport (can): read it, reopen it if down
         missing = missing + self.route.missing()
         fault = self._operator_hold
-        if self._link_error is not None:
+        if self.keeper.down:
             missing = missing + ["link"]
         if self.safety is not None:  # heartbeat on the wall clock (lockstep time runs faster); latched faults
             missing = missing + self.safety.missing(wall0 / NS_PER_S)
@@ -696,31 +640,8 @@ class Runner:
         self._last_cmd = msgs[-1] if msgs else None
 
     def _housekeeping(self, now_ns: int) -> None:
-        """HEARTBEAT at 1 Hz; TIMESYNC (live); stream requests while an input is missing (on the given clock)."""
-        if not self.cfg.lockstep and self.vehicle_seen and (self._next_ts_ns is None or now_ns >= self._next_ts_ns):
-            self._next_ts_ns = now_ns + round(self.cfg.timesync_interval_s * NS_PER_S)
-            self.link.send(codec.timesync_request(self.timing.sync.request(now_ns)))
-        if self._next_hb_ns is None or now_ns >= self._next_hb_ns:
-            self._next_hb_ns = now_ns + NS_PER_S
-            status = {Mode.WAIT_SENSORS: mavlink2.MAV_STATE_STANDBY, Mode.ACTIVE: mavlink2.MAV_STATE_ACTIVE,
-                      Mode.FAILSAFE: mavlink2.MAV_STATE_CRITICAL}[self.sm.mode]
-            self.link.send(codec.heartbeat(mavlink2.MAV_TYPE_ONBOARD_CONTROLLER, status))
-        if not self.vehicle_seen or self.sm.mode is Mode.ACTIVE:
-            return
-        if self._next_req_ns is not None and now_ns < self._next_req_ns:
-            return
-        self._next_req_ns = now_ns + round(self.cfg.request_retry_s * NS_PER_S)
-        vs, vc = self.cfg.vehicle_system, self.cfg.vehicle_component
-        interval_us = 1e6 / self.cfg.rate_hz
-        for name in STREAMS:
-            self.link.send(codec.set_message_interval(vs, vc, MSG_ID[name], interval_us))
-        self.counters["interval_requests"] += 1
-        refused = any(r != mavlink2.MAV_RESULT_ACCEPTED for r in self._interval_ack)
-        if self._req_attempts >= 1 and (refused or len(self._interval_ack) < len(STREAMS)):
-            for sid in DATA_STREAMS:
-                self.link.send(codec.request_data_stream(vs, vc, sid, round(self.cfg.rate_hz), True))
-            self.counters["data_stream_requests"] += 1
-        self._req_attempts += 1
+        """HEARTBEAT at 1 Hz; TIMESYNC (live); stream requests while an input is missing (:mod:`autopilot.loop.housekeeping`)."""
+        self.housekeeping(now_ns, self.sm.mode, self.vehicle_seen)
 
     # ---------------------------------------------------------------- announcements
 
