@@ -44,6 +44,12 @@ _FIELDS = ("seq", "current", "frame", "command", "param1", "param2", "param3", "
 _INT_FIELDS = {"seq", "current", "frame", "command", "autocontinue"}
 
 
+_FIELD_OF_RESULT = {mavlink2.MAV_MISSION_INVALID_PARAM1: "param1", mavlink2.MAV_MISSION_INVALID_PARAM2: "param2",
+                    mavlink2.MAV_MISSION_INVALID_PARAM3: "param3", mavlink2.MAV_MISSION_INVALID_PARAM4: "param4",
+                    mavlink2.MAV_MISSION_INVALID_PARAM5_X: "x", mavlink2.MAV_MISSION_INVALID_PARAM6_Y: "y",
+                    mavlink2.MAV_MISSION_INVALID_PARAM7: "z"}
+
+
 class WplError(ValueError):
     """A mission file that cannot be read: ``source:line: field ...: problem; fix``."""
 
@@ -84,10 +90,9 @@ def parse_wpl(text: str, source: str = "<mission>") -> list[MissionItem]:
                 values["param1"], values["param2"], values["param3"], values["param4"],
                 values["x"], values["y"], values["z"]))
         except BadItem as e:
-            field = {mavlink2.MAV_MISSION_INVALID_PARAM5_X: "x", mavlink2.MAV_MISSION_INVALID_PARAM6_Y: "y",
-                     mavlink2.MAV_MISSION_INVALID_PARAM7: "z"}.get(e.result, "param")
-            unit = _unit(values["frame"], values["command"])
-            raise WplError(f"{where}: field {field}: {e.reason}; give a finite {unit}") from None
+            field = _FIELD_OF_RESULT.get(e.result, "param")
+            unit = _unit(values["frame"], values["command"]) if field in ("x", "y") else "number"
+            raise WplError(f"{where}: field {field}: {e.reason}; write a finite {unit} within range") from None
     return items
 
 
@@ -104,7 +109,7 @@ def _int(col: str) -> int:
 
 def _unit(frame: int, command: int) -> str:
     s = xy_scale(frame, command)
-    return "value in metres" if s == LOCAL_XY_SCALE else ("value in degrees" if s > 1 else "value")
+    return "value in metres" if s == LOCAL_XY_SCALE else ("value in degrees" if s > 1 else "number")
 
 
 def _f32_text(v: float) -> str:
