@@ -29,6 +29,10 @@ Frames of the position commands:
 * MAV_FRAME_GLOBAL(_INT): latitude, longitude (deg), altitude AMSL (m, up): down = home_d − (alt − home_alt).
 * MAV_FRAME_GLOBAL_RELATIVE_ALT(_INT): altitude relative to home (m, up), so **a waypoint 5 m below home has
   z = −5** (how ArduSub's missions and QGroundControl show depth): down = home_d − alt.
+* Local x/y beyond ``max_range_m`` are refused (MAV_MISSION_INVALID_PARAM5_X): MAVProxy 1.8.75 sends a local
+  frame's x/y scaled by 1e7 (its ``wp_to_mission_item_int`` scales every command with a location as lat/lon)
+  instead of common.xml's 1e4, so 10 m arrives as 10 km; with ``set wp_use_mission_int 0`` it sends float
+  MISSION_ITEMs, which are exact. Global frames do not have the problem.
 * Refused with MAV_MISSION_UNSUPPORTED_FRAME: terrain frames (no altimeter map), body frames, LOCAL_ENU,
   MAV_FRAME_MISSION for a position command; a global frame with no home, with the reason "no home position".
 
@@ -60,7 +64,7 @@ __all__ = ["Home", "Refusal", "MissionRefused", "home_from_message", "ne_offset_
 RADIUS_OF_EARTH_M = 6378100.0  #: ArduPilot's sphere (AP_Math/definitions.h)
 LOCATION_SCALING_FACTOR = RADIUS_OF_EARTH_M * math.pi / 180.0 * 1e-7
 """Metres per 1e-7 degree of latitude: 0.011131884502145034 (ArduPilot's LOCATION_SCALING_FACTOR)."""
-MAX_RANGE_M = 5_000.0  #: farthest horizontal distance from home accepted for a global item, m
+MAX_RANGE_M = 5_000.0  #: farthest horizontal distance accepted: from home (global), from the origin (local), m
 
 M = mavlink2
 NAV_COMMANDS = frozenset({M.MAV_CMD_NAV_WAYPOINT, M.MAV_CMD_NAV_LOITER_TIME})
@@ -209,6 +213,11 @@ def check_item(item: MissionItem, home: Home | None, *, item0_is_home: bool = Tr
             return bad(M.MAV_MISSION_INVALID_PARAM3, f"loiter radius {p3!r} m: finite")
     if not _finite(item.z):
         return bad(M.MAV_MISSION_INVALID_PARAM7, f"z {item.z!r}: finite")
+    if f in LOCAL_POSITION_FRAMES and math.hypot(item.x, item.y) / 1e4 > max_range_m:
+        # MAVProxy 1.8 sends local x/y ×1e7 (its wp_to_mission_item_int scales every located command as
+        # lat/lon): 10 m arrives as 10 km. Refusing beyond the range catches it.
+        return bad(M.MAV_MISSION_INVALID_PARAM5_X, f"{math.hypot(item.x, item.y) / 1e4:.0f} m: more than "
+                                                    f"{max_range_m:.0f} m (MAVProxy: set wp_use_mission_int 0)")
     if f in GLOBAL_POSITION_FRAMES:
         if home is None:
             return bad(M.MAV_MISSION_UNSUPPORTED_FRAME, "no home position: a global frame needs the vehicle's "
