@@ -158,3 +158,12 @@ def test_the_range_limit_is_five_km_from_home():
     outside = LAT0 + 5010.0 / (0.011131884502145034 * 1e7)
     assert check_item(glob(1, inside, LON0, -5.0), HOME) is None
     assert check_item(glob(1, outside, LON0, -5.0), HOME).result == M.MAV_MISSION_INVALID_PARAM5_X
+
+
+def test_local_items_beyond_five_km_are_refused_as_mavproxys_int_scaling_would_send_them():
+    # MAVProxy 1.8's wp_to_mission_item_int sends local x = int(12.25 m × 1e7): read at 1e4 a unit, 12 250 m
+    ok = MissionItem(1, M.MAV_FRAME_LOCAL_NED, M.MAV_CMD_NAV_WAYPOINT, x=122_500, y=-75_000, z=3.0)
+    quirk = MissionItem(1, M.MAV_FRAME_LOCAL_NED, M.MAV_CMD_NAV_WAYPOINT, x=122_500_000, y=-75_000_000, z=3.0)
+    assert check_item(ok, None) is None
+    r = check_item(quirk, None)
+    assert r.result == M.MAV_MISSION_INVALID_PARAM5_X and "wp_use_mission_int" in r.reason

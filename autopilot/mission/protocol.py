@@ -275,7 +275,7 @@ class MissionServer:
         """End the upload (the old mission stays): MISSION_ACK(result) to the partner and the reason."""
         up, self._upload = self._upload, None
         self._events.append(("upload_failed", seq, result, reason))
-        text = f"Mission refused: {reason}" if seq < 0 else f"Mission item {seq} refused: {reason}"
+        text = f"Mission refused: {reason}" if seq < 0 else f"Mission item {seq}: {reason}"  # 50 bytes are sent
         return [self._ack(to if to is not None else up.partner, result), statustext(M.MAV_SEVERITY_WARNING, text)]
 
     def _ack_received(self, sender, mission_type: int, result: int) -> list:
