@@ -366,6 +366,21 @@ class ControlPipeline:
         elif self._approach is not None:
             self.ref = ApproachBlend.engage(self.path, t, eta1, *self._approach)
 
+    def use_guidance(self, guidance, t: float) -> None:
+        """From period ``t`` on, track ``guidance`` (a ground station asked for HOLD, GUIDED or AUTO on a run that
+        flew another reference): it is engaged from the CURRENT REFERENCE's position and velocity (not the
+        vehicle's), so η_d and η̇_d do not jump; η̈_d restarts from the blend's (zero at its start). Before the
+        first engage it only replaces the reference (the engage then starts it from the vehicle's state)."""
+        if guidance is self.guidance:
+            return
+        self.guidance, self.reference = guidance, "guidance"
+        if self._engaged:
+            p, v, _ = self.ref(t)
+            yaw = math.atan2(float(v[1]), float(v[0])) if float(np.hypot(v[0], v[1])) > 1e-6 else 0.0
+            guidance.engage(t, np.asarray(p, float), np.asarray(v, float), yaw)
+        self.path = self.ref = guidance
+        self._anchored = True
+
     def reengage(self) -> None:
         """Start clean after a FAILSAFE (the runner calls this when the loop goes ACTIVE again).
 

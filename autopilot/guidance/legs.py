@@ -38,8 +38,8 @@ class LoiterTime:
 
 @dataclass(frozen=True)
 class ChangeSpeed:
-    """MAV_CMD_DO_CHANGE_SPEED: the speed along the path from here on (param2, m/s; −1 = back to the
-    vehicle's default, given as None)."""
+    """MAV_CMD_DO_CHANGE_SPEED: the speed along the path from here on (param2, m/s). As the MAVLink spec
+    says: −2 = back to the vehicle's default, given as None; −1 = no change, which makes no leg."""
 
     seq: int
     speed_mps: float | None
