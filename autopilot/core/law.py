@@ -81,6 +81,7 @@ The same class gives the single-layer baselines (SLNN-S, SLNN-L) with
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 
@@ -242,6 +243,17 @@ def _solve_sym3(G, b) -> list:
     ]
 
 
+def _retune_nn(nn: MultilayerNN, cfg: NNConfig) -> None:
+    """Fly ``nn`` with the gains and bounds of ``cfg`` (same sizes; :meth:`NNBacksteppingLaw.set_gains`): the
+    adaptation gains, the leakage gain and the projection bounds, as :class:`MultilayerNN` derives them at
+    construction. The weights are kept (a bound below them is the caller's to refuse: the next update would
+    project them, a step in the estimate)."""
+    nn.cfg = cfg
+    nn._gamma_w = np.array(cfg.gamma_w)
+    nn._gamma_v = np.array(cfg.gamma_v)
+    nn._leak = cfg.leakage if cfg.leakage != "none" and cfg.leakage_gain > 0.0 else None
+
+
 class NNBacksteppingLaw:
     """The control law with explicit state (NN weights, ν differentiator).
 
@@ -328,6 +340,60 @@ class NNBacksteppingLaw:
         self.gain_scale = (float(k2), float(k3))
         c = self.cfg
         self._set_lambdas(c.lambda2 if k2 == 1.0 else c.lambda2 * k2, c.lambda3 if k3 == 1.0 else c.lambda3 * k3)
+
+    LIVE_FIELDS = ("lambda1", "lambda2", "lambda3", "rho", "nu_k", "v2d_max", "v2d_rate_max", "attitude_gain")
+    """:class:`LawConfig` fields :meth:`set_gains` may change (and of ``nn1``/``nn2``: :data:`LIVE_NN_FIELDS`)."""
+    LIVE_NN_FIELDS = ("gamma_w", "gamma_v", "leakage_gain", "w_max", "v_max")
+
+    def set_gains(self, cfg: LawConfig) -> None:
+        """Fly with ``cfg`` from the next step on: a live parameter change (:mod:`autopilot.params`).
+
+        ``cfg`` may differ from the configuration in use only in :data:`LIVE_FIELDS` and, of the networks,
+        :data:`LIVE_NN_FIELDS` (anything else, the sizes, the command-filter form, the seed, changes what the
+        law is: a ``ValueError``). The states carry over: the NN weights, ξ2, ξ3, and the ν differentiator's
+        state (its bandwidth changes, its output and derivative do not jump). The gain schedule's factors stay
+        (λ2, λ3 in use are ``cfg.lambda2·k2``, ``cfg.lambda3·k3``). A step in λ1, λ2, λ3, ρ or the limits is a
+        step in the command: the caller ramps them (autopilot/params/store.py). Not called: nothing changes.
+        """
+        old = self.cfg
+        live = set(self.LIVE_FIELDS) | {"nn1", "nn2"}
+        for f in dataclasses.fields(LawConfig):
+            if f.name not in live and getattr(cfg, f.name) != getattr(old, f.name):
+                raise ValueError(f"{f.name} cannot change while the law runs")
+        for key in ("nn1", "nn2"):
+            a, b = getattr(old, key), getattr(cfg, key)
+            for f in dataclasses.fields(NNConfig):
+                if f.name not in self.LIVE_NN_FIELDS and getattr(a, f.name) != getattr(b, f.name):
+                    raise ValueError(f"{key}.{f.name} cannot change while the law runs")
+        k_att = tuple(float(k) for k in cfg.attitude_gain)
+        if len(k_att) != 2 or not all(k >= 0.0 and math.isfinite(k) for k in k_att):
+            raise ValueError(f"attitude_gain needs two finite gains ≥ 0 (got {cfg.attitude_gain!r})")
+        if not cfg.rho[0] > 0.0:
+            raise ValueError(f"rho[0] must be > 0 (ΘΘᵀ invertible; got {cfg.rho[0]!r})")
+        self.cfg = cfg
+        if cfg.rho != old.rho:
+            self._rho = np.asarray(cfg.rho, dtype=float)
+            self._Mrho = self._M * self._rho
+            self._rhof = tuple(self._rho.tolist())
+            self._Mrhof = tuple(self._Mrho.tolist())
+        if cfg.v2d_max != old.v2d_max or cfg.v2d_rate_max != old.v2d_rate_max:
+            self._vmax = np.asarray(cfg.v2d_max, float)
+            self._amax = np.asarray(cfg.v2d_rate_max, float)
+            self._vmax_f, self._amax_f = tuple(self._vmax.tolist()), tuple(self._amax.tolist())
+        if cfg.attitude_gain != old.attitude_gain:
+            k_att = tuple(0.0 if i in self.passive_rates else k for i, k in enumerate(k_att))
+            self._k_att = k_att if any(k_att) else None
+        if cfg.nu_k != old.nu_k:  # same state (xf, xm), new bandwidth
+            self.td_nu.k = np.broadcast_to(np.asarray(cfg.nu_k, dtype=float), self.td_nu.k.shape).copy()
+            self.td_nu._build()
+        if (cfg.lambda2, cfg.lambda3) != (old.lambda2, old.lambda3):
+            k2, k3 = self.gain_scale
+            self._set_lambdas(cfg.lambda2 if k2 == 1.0 else cfg.lambda2 * k2,
+                              cfg.lambda3 if k3 == 1.0 else cfg.lambda3 * k3)
+        for key in ("nn1", "nn2"):
+            b = getattr(cfg, key)
+            if b != getattr(old, key):
+                _retune_nn(getattr(self, key), b)
 
     def _A(self, c) -> np.ndarray:
         """``A = S(Mρ) + S(Mc) − M S(c)`` (3×3), written out with ``a = M(ρ + c)``."""

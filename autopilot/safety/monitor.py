@@ -55,6 +55,26 @@ class SafetyMonitor:
         self.tracking_fault: str | None = None
         self._trips: list[str] = []  # slots in the order they tripped
 
+    def reconfigure(self, cfg: SafetyConfig) -> None:
+        """Every failsafe's settings from ``cfg`` from now on (a live parameter change, :mod:`autopilot.params`).
+
+        What each failsafe has seen stays (the newest battery readings and how long they have been low, the
+        EKF's state, the takeover watch, the fence's origin, every latched fault): a threshold that the state
+        already crosses trips at the next message or pose that checks it, as if it had been set at the start.
+        ``command_sysids`` is not a failsafe setting and is not changed here (who may command us is fixed for
+        the run). ``cfg`` has been validated by :class:`SafetyConfig` (its ``__post_init__``).
+        """
+        self.cfg = c = cfg
+        b = self.battery
+        b.min_v, b.min_pct, b.debounce_s = c.battery_min_v, c.battery_min_pct, c.battery_debounce_s
+        self.leak.enabled = c.leak
+        e = self.estimator
+        e.enabled, e.max_variance, e.debounce_s = c.ekf, c.ekf_max_variance, c.ekf_debounce_s
+        self.takeover.enabled = c.takeover
+        v = self.envelope
+        v.half_m, v.min_ned_m, v.max_ned_m = c.fence_half_m, c.fence_min_ned_m, c.fence_max_ned_m
+        v.min_depth_m, v.max_depth_m = c.min_depth_m, c.max_depth_m
+
     # ------------------------------------------------------------ latched faults
 
     def _slots(self) -> dict[str, str | None]:
