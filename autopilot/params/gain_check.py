@@ -21,10 +21,11 @@ The attitude feedback is part of the rate loops here (``LoopGains.attitude_gain`
 ``NNB_ATT_KR`` / ``NNB_ATT_KP`` or ν_k is checked where it acts. The PID has no model here (its gains get the
 range check only).
 
-Cost, measured on this machine (2 shared cores; tests/test_params_store.py prints it): a candidate inside the
-margin about 20–60 ms (3 delays × up to 4 loops × 2 radii), the current margins once per :class:`GainCheck`
-(about 0.1–0.3 s, cached), a refusal with its suggestion 0.3–1 s. A PARAM_SET is rare; the caller runs it
-between cycles (a cycle overrun, counted) or on a worker, as it runs the schedule.
+Cost, measured on this machine (2 shared cores; paper-helix, :func:`autopilot.params.store.context_of` then
+``ParamStore.validate``): 1–25 ms per request, the current margins (computed once per :class:`GainCheck`) and a
+refusal's suggestion (10 bisection steps) included, at 0 ms of delay (one delay) and at 20 ± 10 ms (three). A
+PARAM_SET is rare; the caller may run it between cycles (at 100 Hz it can overrun one cycle) or beside the
+schedule's worker.
 
 Pure: no clock, no I/O.
 """
