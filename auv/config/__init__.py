@@ -22,7 +22,7 @@ SCENARIO_DIR = HERE / "scenarios"
 
 __all__ = [
     "ConfigError", "Vehicle", "DepthEnvelope", "Scenario", "load_vehicle", "load_scenario",
-    "builtin_vehicles", "builtin_scenarios", "resolve", "PASSIVE_DOFS", "MAX_DEPTH_LIMIT_M",
+    "builtin_vehicles", "builtin_scenarios", "resolve", "PASSIVE_DOFS", "MAX_DEPTH_LIMIT_M", "GuidanceLimits",
 ]
 
 
@@ -91,6 +91,36 @@ class DepthEnvelope:
 
 
 @dataclass(frozen=True)
+class GuidanceLimits:
+    """What the guidance may ask of the vehicle (``[guidance]`` of the vehicle file; NED, m, s).
+
+    The guidance (:mod:`autopilot.guidance`) plans its references within these: the horizontal motion gets
+    √3/2 and the vertical ½ of each of the speed, acceleration and jerk limits, so that the 3-D vector stays
+    within them. A vehicle file without ``[guidance]`` gets these defaults (a slow vehicle of the BlueROV's
+    kind: the values measured for ``bluerov``, see ``tools/guidance_measure.py``).
+
+    Attributes
+    ----------
+    speed_mps : cruise speed along a go-to or a mission leg (the gain schedule's linearisation speed).
+    max_speed_mps : the largest speed the guidance plans (a ground station's speed is clamped to it).
+    max_accel_mps2, max_jerk_mps3 : bounds of ‖η̈_d‖ and ‖d³η_d/dt³‖ of the planned reference.
+    loiter_radius_m, loiter_speed_mps : the hold: a circle of this radius at this speed (its centripetal
+        acceleration ``v²/r`` must be within ``max_accel_mps2``).
+    acceptance_m : a waypoint's default acceptance radius (its ``param2 = 0``).
+    turn_radius_m : the smallest radius of a planned turn (the vehicle has no sway: it turns to go sideways).
+    """
+
+    speed_mps: float = 0.3
+    max_speed_mps: float = 0.5
+    max_accel_mps2: float = 0.1
+    max_jerk_mps3: float = 0.1
+    loiter_radius_m: float = 1.0
+    loiter_speed_mps: float = 0.2
+    acceptance_m: float = 1.0
+    turn_radius_m: float = 1.5
+
+
+@dataclass(frozen=True)
 class Vehicle:
     """A vehicle: rigid body, hydrodynamics and thrusters (SI, body FRD).
 
@@ -117,6 +147,8 @@ class Vehicle:
     passive_dofs: tuple[str, ...] = ()
     # [envelope]: the allowed depth band (DepthEnvelope), or None when the file has no [envelope] table.
     envelope: DepthEnvelope | None = None
+    # [guidance]: what the guidance may ask of the vehicle (GuidanceLimits; its defaults without the table).
+    guidance: GuidanceLimits = GuidanceLimits()
 
     @property
     def M(self) -> tuple[float, float, float]:
@@ -144,6 +176,7 @@ def load_vehicle(name_or_path: str) -> Vehicle:
     v = root.sub("vehicle", required=True)
     thr_tables = root.raw("thrusters", [])
     env = _envelope(root.sub("envelope")) if root.has("envelope") else None
+    guid = _guidance(root.sub("guidance"))
     root.check_unknown()
     thrusters: tuple = ()
     if thr_tables:
@@ -169,6 +202,7 @@ def load_vehicle(name_or_path: str) -> Vehicle:
         thrusters=thrusters,
         passive_dofs=_passive_dofs(v),
         envelope=env,
+        guidance=guid,
     )
     v.check_unknown()
     _check_passive(veh, v)
@@ -183,6 +217,24 @@ def _envelope(t: Table) -> DepthEnvelope:
                                      "below the surface: e.g. min_depth_m = 0.5, max_depth_m = 50)")
     t.check_unknown()
     return DepthEnvelope(min_depth_m=lo, max_depth_m=hi)
+
+
+def _guidance(t: Table) -> GuidanceLimits:
+    """``[guidance]`` (every field optional: GuidanceLimits' defaults), each > 0, consistent with each other."""
+    d = GuidanceLimits()
+    names = [f.name for f in dataclasses.fields(GuidanceLimits)]
+    vals = {n: t.float(n, getattr(d, n), lo=0.0, lo_open=True, hi=100.0) for n in names}
+    t.check_unknown()
+    g = GuidanceLimits(**vals)
+    for n in ("speed_mps", "loiter_speed_mps"):
+        if getattr(g, n) > g.max_speed_mps:
+            raise t.error(n, f"{getattr(g, n)!r} is above max_speed_mps = {g.max_speed_mps!r} (lower it, or raise "
+                             "max_speed_mps)")
+    if g.loiter_speed_mps ** 2 / g.loiter_radius_m > g.max_accel_mps2:
+        raise t.error("loiter_radius_m", f"the loiter's centripetal acceleration loiter_speed_mps²/loiter_radius_m = "
+                                         f"{g.loiter_speed_mps ** 2 / g.loiter_radius_m:.3g} m/s² is above "
+                                         f"max_accel_mps2 = {g.max_accel_mps2!r} (a larger radius or a slower loiter)")
+    return g
 
 
 def _passive_dofs(v: Table) -> tuple[str, ...]:

@@ -1,0 +1,352 @@
+"""The go-to planner: a C² reference from the current reference state to a point, for a vehicle with no sway.
+
+NED world frame, m, s, rad (heading ψ: NED yaw, 0 = north, positive turning to starboard).
+
+How the path is shaped. The law cannot push sideways: it turns the vehicle towards where the reference goes
+(docs/design.md §4). So the reference itself is flown like a vehicle with no sway: a *virtual vehicle* whose
+velocity is always along its heading, ``η̇ = v (cos ψ, sin ψ)`` horizontally, with its speed ``v``, its
+curvature ``κ`` (``ψ̇ = v κ``) and its depth ``z`` each driven through a jerk-limited chain (jerk → acceleration →
+speed; curvature rate → curvature), so that ``η_d`` is C² with bounded speed, acceleration and jerk. It
+starts from the reference's state at the re-plan (position, velocity, acceleration: heading from the
+velocity, curvature from the normal acceleration), so a new target mid-way is C² with no step, and the
+reference leaves *tangent to where it was going* and turns towards the target:
+
+* steering: pure pursuit, ``κ = 2 sin α / L`` (the arc through the target tangent to the heading; ``α`` the
+  bearing of the target off the heading, ``L`` the distance, floored), within ``|κ| <= min(1/turn_radius,
+  a_lat/v²)``; a target inside the tightest circle the reference can fly (behind it, or close to the side) is
+  opened up by flying straight until it can be turned onto;
+* speed: the cruise speed, lowered in a turn (to the loiter speed when the target is 90° or more off the
+  heading: the turn is then flown at low speed, tighter and with a smaller centripetal acceleration for the
+  vehicle to follow by turning), when the curvature asks (``v <= sqrt(a_lat/|κ|)``), to arrive at the loiter
+  speed (``v <= sqrt(v_l² + 2 a_b d)``), and so that the depth is reached before the point;
+* depth: independent (heave is actuated): a square-root braking law on ``z``, jerk-limited.
+
+The horizontal motion gets √3/2 and the depth ½ of each limit of :class:`auv.config.GuidanceLimits`, and the
+tangential and normal parts 0.6 each of the horizontal ones, so the 3-D vectors stay within the limits
+(checked by sampling in tests/test_guidance_trajectory.py).
+
+Arrival. When the reference reaches the point (within 2 cm, or at its closest approach when that is within
+0.5 m with the depth reached) it *passes through it* and settles onto the hold: the loiter circle of
+:func:`autopilot.guidance.station.loiter_through` (``loiter_radius_m`` at ``loiter_speed_mps``, turning to
+starboard; curvature and speed ramped to the circle's, then a 2 s blend onto the exact circle). Why a loiter
+and not a stop: held at a point the vehicle keeps it but spins (8.6 turns/min, Brockett; measured in
+:mod:`autopilot.guidance.station`); on the loiter it stays within a diameter of the point and passes over it
+every lap. What the vehicle then does is measured by tools/guidance_measure.py (numbers in
+:mod:`autopilot.guidance.modes`).
+
+The plan is integrated once (sub-steps of 40 ms, third-order Taylor) and stored as knots every 0.2 s joined by
+quintics (:class:`autopilot.guidance.trajectory.KnotPath`); evaluation is pure.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from auv.config import GuidanceLimits
+from autopilot.guidance.station import loiter_through
+from autopilot.guidance.trajectory import Blend, KnotPath
+
+__all__ = ["Plan", "plan_goto", "plan_settle", "min_loiter_radius", "KNOT_S", "HIT_M", "PASS_M"]
+
+KNOT_S = 0.2
+"""Knot spacing (s)."""
+_SUB = 5
+"""Integration sub-steps per knot."""
+HIT_M = 0.02
+"""The reference has reached the point when within this (m)..."""
+PASS_M = 0.5
+"""... or at its closest horizontal approach when that is within this (m) and the depth within ``_Z_TOL``."""
+_Z_TOL = 0.05
+_SETTLE_TOL = 1e-3
+"""Speed (m/s), accelerations (m/s²), curvature (1/m) and depth rate within which the settle is done."""
+_TAIL_BLEND_S = 2.0
+"""The blend from the settled virtual vehicle onto the exact loiter circle (s)."""
+_K_V, _K_A = 0.5, 2.0
+"""Speed loop (1/s) and acceleration loop (1/s): critically damped (``k_a = 4 k_v``)."""
+_K_KAPPA = 2.0
+"""Curvature loop (1/s)."""
+_K_Z = 0.5
+"""Depth loop near the point (1/s; the square-root law farther away)."""
+_LOOKAHEAD_M = 3.0
+"""The pursuit's distance is at most this (m): a target far off the heading is turned to early, then flown
+straight to (pure pursuit over the whole distance would fly a wide arc, a half circle for a target abeam)."""
+_SHARE_TN = 0.6
+"""Share of the horizontal acceleration and jerk limits for the tangential and for the normal part each."""
+
+
+@dataclass(frozen=True)
+class _Lim:
+    v_h: float
+    a_t: float
+    a_n: float
+    j_t: float
+    j_n: float
+    v_z: float
+    a_z: float
+    j_z: float
+    kappa_turn: float
+    kappa_loiter: float
+    v_l: float
+    r_l: float
+
+    @classmethod
+    def of(cls, g: GuidanceLimits, loiter_radius_m: float | None = None) -> "_Lim":
+        h = math.sqrt(3.0) / 2.0
+        r_l = g.loiter_radius_m if not loiter_radius_m else max(float(loiter_radius_m), min_loiter_radius(g))
+        return cls(v_h=h * g.max_speed_mps, a_t=_SHARE_TN * h * g.max_accel_mps2, a_n=_SHARE_TN * h * g.max_accel_mps2,
+                   j_t=_SHARE_TN * h * g.max_jerk_mps3, j_n=_SHARE_TN * h * g.max_jerk_mps3,
+                   v_z=0.5 * g.max_speed_mps, a_z=0.5 * g.max_accel_mps2, j_z=0.5 * g.max_jerk_mps3,
+                   kappa_turn=1.0 / g.turn_radius_m, kappa_loiter=1.0 / r_l,
+                   v_l=min(g.loiter_speed_mps, h * g.max_speed_mps), r_l=r_l)
+
+
+@dataclass(frozen=True)
+class Plan:
+    """A planned reference and when it does what.
+
+    Attributes
+    ----------
+    ref : the reference ``t -> (η_d, η̇_d, η̈_d)``, defined for every ``t`` (before its start: ``before``).
+    t0_s : the re-plan time.
+    target_ned_m : the point (None for a settle).
+    t_arrive_s : when the reference reaches the point (None if it did not within the plan's horizon).
+    t_loiter_s : from when ``ref`` is exactly the loiter circle ``loiter``.
+    loiter : the hold it ends on (an :class:`auv.path.Helix`).
+    """
+
+    ref: object
+    t0_s: float
+    target_ned_m: tuple[float, float, float] | None
+    t_arrive_s: float | None
+    t_loiter_s: float
+    loiter: object
+
+    def __call__(self, t: float):
+        return self.ref(t)
+
+
+def min_loiter_radius(g: GuidanceLimits) -> float:
+    """The smallest loiter radius (m) flown at ``loiter_speed_mps`` within the normal acceleration share (a
+    smaller one asked by a mission item is flown at this radius)."""
+    return g.loiter_speed_mps ** 2 / (_SHARE_TN * math.sqrt(3.0) / 2.0 * g.max_accel_mps2)
+
+
+def _wrap(a: float) -> float:
+    return (a + math.pi) % (2.0 * math.pi) - math.pi
+
+
+def _clip(x: float, lo: float, hi: float) -> float:
+    return lo if x < lo else hi if x > hi else x
+
+
+class _Virtual:
+    """The virtual vehicle's state and its exact-enough integration (third-order Taylor per sub-step)."""
+
+    def __init__(self, p, v, a, heading_rad: float):
+        p, v, a = (np.asarray(x, float) for x in (p, v, a))
+        self.x, self.y, self.z = (float(c) for c in p)
+        self.w, self.az = float(v[2]), float(a[2])
+        sp = math.hypot(v[0], v[1])
+        ah = (float(a[0]), float(a[1]))
+        if sp > 1e-6:
+            self.psi = math.atan2(v[1], v[0])
+        elif math.hypot(*ah) > 1e-9:
+            self.psi = math.atan2(ah[1], ah[0])  # at rest, starting to move: along the acceleration
+        else:
+            self.psi = float(heading_rad)
+        c, s = math.cos(self.psi), math.sin(self.psi)
+        self.v = sp
+        self.at = ah[0] * c + ah[1] * s
+        an = -ah[0] * s + ah[1] * c
+        self.kappa = an / (sp * sp) if sp > 1e-3 else 0.0
+        if sp <= 1e-3 and abs(an) > 1e-9:  # at rest the normal acceleration cannot be a curvature: keep it exact
+            self.at = math.hypot(*ah)
+            self.psi = math.atan2(ah[1], ah[0])
+
+    def pva(self):
+        c, s = math.cos(self.psi), math.sin(self.psi)
+        v, an = self.v, self.v * self.v * self.kappa
+        return ((self.x, self.y, self.z), (v * c, v * s, self.w),
+                (self.at * c - an * s, self.at * s + an * c, self.az))
+
+    def step(self, dt: float, jt: float, sigma: float, jz: float) -> None:
+        v, at, k, psi = self.v, self.at, self.kappa, self.psi
+        c, s = math.cos(psi), math.sin(psi)
+        r = v * k  # ψ̇
+        an = v * v * k
+        # jerk vector: d/dt (a_t t̂ + v²κ n̂) = (j_t − v²κ ψ̇) t̂ + (a_t ψ̇ + 2 v a_t κ + v² σ) n̂
+        jtt = jt - an * r
+        jnn = at * r + 2.0 * v * at * k + v * v * sigma
+        d2, d3 = dt * dt / 2.0, dt * dt * dt / 6.0
+        self.x += v * c * dt + (at * c - an * s) * d2 + (jtt * c - jnn * s) * d3
+        self.y += v * s * dt + (at * s + an * c) * d2 + (jtt * s + jnn * c) * d3
+        self.z += self.w * dt + self.az * d2 + jz * d3
+        self.w += self.az * dt + jz * dt * dt / 2.0
+        self.az += jz * dt
+        # ψ(t) = ψ + ∫ v κ: v and κ are linear-quadratic over the step
+        dv = at * dt + jt * d2
+        dk = sigma * dt
+        self.psi = psi + dt * (v * k + 0.5 * (dv * k + v * dk)) + (dv * dk) * dt / 3.0
+        self.v = max(0.0, v + dv)
+        self.at = at + jt * dt
+        self.kappa = k + dk
+
+    def controls(self, lim: _Lim, v_des: float, kappa_des: float, kappa_cap: float, w_des: float,
+                 a_n: float | None = None):
+        v = self.v
+        # speed: the curvature's limit on it, then acceleration and jerk limited
+        if abs(self.kappa) > 1e-9:
+            v_des = min(v_des, math.sqrt((lim.a_n if a_n is None else a_n) / abs(self.kappa)))
+        a_des = _clip(_K_V * (v_des - v), -lim.a_t, lim.a_t)
+        jt = _clip(_K_A * (a_des - self.at), -lim.j_t, lim.j_t)
+        # curvature: within κ_cap, its rate within what the normal jerk allows at this speed
+        kd = _clip(kappa_des, -kappa_cap, kappa_cap)
+        v2 = max(v * v, 1e-4)
+        cross = 2.0 * v * self.at * self.kappa + self.at * v * self.kappa
+        sig_hi = (lim.j_n - cross) / v2
+        sig_lo = (-lim.j_n - cross) / v2
+        sig_cap = 2.0 * kappa_cap
+        sigma = _clip(_K_KAPPA * (kd - self.kappa), max(sig_lo, -sig_cap), min(sig_hi, sig_cap))
+        a_z_des = _clip(_K_V * 2.0 * (w_des - self.w), -lim.a_z, lim.a_z)
+        jz = _clip(_K_A * 2.0 * (a_z_des - self.az), -lim.j_z, lim.j_z)
+        return jt, sigma, jz
+
+
+def _kappa_max(lim: _Lim, v: float) -> float:
+    return min(lim.kappa_turn, lim.a_n / max(v * v, 1e-9))
+
+
+def _w_toward(lim: _Lim, ez: float) -> float:
+    """The square-root law: the depth rate that stops on the point with half the depth acceleration."""
+    a = 0.5 * lim.a_z
+    lin = 2.0 * a / (_K_Z * _K_Z)  # where k e = sqrt(2 a e)
+    mag = _K_Z * abs(ez) if abs(ez) < lin else math.sqrt(2.0 * a * abs(ez))
+    return math.copysign(min(mag, lim.v_z), ez)
+
+
+class _Knots:
+    def __init__(self):
+        self.P: list = []
+        self.V: list = []
+        self.A: list = []
+
+    def add(self, vv: _Virtual):
+        p, v, a = vv.pva()
+        self.P.append(p)
+        self.V.append(v)
+        self.A.append(a)
+
+
+def _settle(vv: _Virtual, knots: _Knots, lim: _Lim, t: float, z_hold: float | None, max_s: float = 120.0):
+    """Fly ``vv`` onto the loiter (speed and curvature), the depth to ``z_hold`` (or to a stop); knots each
+    ``KNOT_S``. Returns the end time, once settled and ``_TAIL_BLEND_S`` more."""
+    dt = KNOT_S / _SUB
+    settled_at = None
+    t_end = t + max_s
+    a_n = max(lim.a_n, lim.v_l * lim.v_l * lim.kappa_loiter)  # the loiter's own curvature is allowed
+    k_top = max(lim.kappa_turn, lim.kappa_loiter)
+    while True:
+        for _ in range(_SUB):
+            w_des = 0.0 if z_hold is None else _w_toward(lim, z_hold - vv.z)
+            cap = min(k_top, a_n / max(vv.v * vv.v, 1e-9))
+            jt, sg, jz = vv.controls(lim, lim.v_l, lim.kappa_loiter, cap, w_des, a_n)
+            vv.step(dt, jt, sg, jz)
+        t += KNOT_S
+        knots.add(vv)
+        done = (abs(vv.v - lim.v_l) < _SETTLE_TOL and abs(vv.at) < _SETTLE_TOL
+                and abs(vv.kappa - lim.kappa_loiter) < _SETTLE_TOL and abs(vv.w) < _SETTLE_TOL
+                and abs(vv.az) < _SETTLE_TOL and (z_hold is None or abs(z_hold - vv.z) < _SETTLE_TOL))
+        if done and settled_at is None:
+            settled_at = t
+        if (settled_at is not None and t >= settled_at + _TAIL_BLEND_S - 1e-9) or t >= t_end:
+            return t
+
+
+def _finish(t0: float, knots: _Knots, vv: _Virtual, lim: _Lim, t_end: float, before, target, t_arrive) -> Plan:
+    loiter = loiter_through((vv.x, vv.y, vv.z), vv.psi, t_end, lim.r_l, lim.v_l)
+    path = KnotPath(t0, KNOT_S, np.array(knots.P), np.array(knots.V), np.array(knots.A), before=before)
+    ref = Blend(path, loiter, t_end - _TAIL_BLEND_S, _TAIL_BLEND_S)
+    return Plan(ref=ref, t0_s=t0, target_ned_m=target, t_arrive_s=t_arrive, t_loiter_s=t_end, loiter=loiter)
+
+
+def plan_settle(t0_s: float, state, heading_rad: float, limits: GuidanceLimits, before=None,
+                loiter_radius_m: float | None = None) -> Plan:
+    """HOLD from a moving reference: slow to the loiter speed and curve onto the loiter circle from ``state``
+    (``(η, η̇, η̈)`` of the reference at ``t0_s``), stopping the depth rate; the hold is where that ends."""
+    lim = _Lim.of(limits, loiter_radius_m)
+    vv = _Virtual(*state, heading_rad)
+    knots = _Knots()
+    knots.add(vv)
+    t_end = _settle(vv, knots, lim, t0_s, None)
+    return _finish(t0_s, knots, vv, lim, t_end, before, None, None)
+
+
+def plan_goto(t0_s: float, state, heading_rad: float, target_ned_m, limits: GuidanceLimits,
+              speed_mps: float | None = None, arrive: str = "loiter", before=None, max_s: float | None = None,
+              loiter_radius_m: float | None = None) -> Plan:
+    """Go to ``target_ned_m`` from the reference state ``state = (η, η̇, η̈)`` at ``t0_s``.
+
+    ``arrive``: ``"loiter"`` (slow to the loiter speed, pass through the point, settle onto the loiter there) or
+    ``"pass"`` (through the point at the cruise speed: a mission's waypoint the next leg starts from; the
+    plan still ends on a loiter if nobody re-plans). ``speed_mps``: the cruise speed (default
+    ``limits.speed_mps``; clamped to the horizontal share of ``max_speed_mps``). ``heading_rad``: the heading
+    to assume if the reference is at rest. ``before``: the reference for ``t < t0_s``. ``loiter_radius_m``:
+    the loiter it ends on (default the vehicle's; at least :func:`min_loiter_radius`).
+    """
+    if arrive not in ("loiter", "pass"):
+        raise ValueError(f"arrive must be 'loiter' or 'pass' (got {arrive!r})")
+    lim = _Lim.of(limits, loiter_radius_m)
+    tx, ty, tz = (float(c) for c in target_ned_m)
+    if not all(map(math.isfinite, (tx, ty, tz))):
+        raise ValueError(f"target must be finite (got {target_ned_m!r})")
+    cruise = min(float(limits.speed_mps if speed_mps is None else speed_mps), lim.v_h)
+    if not cruise > 0.0:
+        raise ValueError(f"speed must be > 0 (got {speed_mps!r})")
+    v_floor = min(lim.v_l, cruise)
+    a_brake = 0.5 * lim.a_t
+    vv = _Virtual(*state, heading_rad)
+    knots = _Knots()
+    knots.add(vv)
+    d0 = math.dist((vv.x, vv.y, vv.z), (tx, ty, tz))
+    horizon = max_s if max_s is not None else 60.0 + 4.0 * d0 / v_floor
+    dt = KNOT_S / _SUB
+    t = t0_s
+    t_arrive = None
+    dh_prev = math.inf
+    while t < t0_s + horizon:
+        for _ in range(_SUB):
+            ex, ey, ez = tx - vv.x, ty - vv.y, tz - vv.z
+            dh = math.hypot(ex, ey)
+            alpha = _wrap(math.atan2(ey, ex) - vv.psi) if dh > 1e-9 else 0.0
+            kmax = _kappa_max(lim, vv.v)
+            L = min(max(dh, 2.0 * vv.v / _K_KAPPA + 0.2), _LOOKAHEAD_M)
+            k_pp = 2.0 * math.sin(alpha) / L
+            side = 1.0 if alpha >= 0 else -1.0
+            if abs(alpha) > 0.5 * math.pi:  # behind: the tightest turn towards it
+                k_pp = side * kmax
+            if abs(k_pp) >= kmax:
+                r = 1.0 / kmax
+                cx = vv.x - side * r * math.sin(vv.psi)
+                cy = vv.y + side * r * math.cos(vv.psi)
+                inside = math.hypot(tx - cx, ty - cy) < 1.05 * r
+                k_pp = 0.0 if inside else side * kmax
+            v_des = v_floor + (cruise - v_floor) * max(0.0, math.cos(alpha))
+            if arrive == "loiter":
+                v_des = min(v_des, math.sqrt(v_floor * v_floor + 2.0 * a_brake * max(dh - HIT_M, 0.0)))
+            if abs(ez) > _Z_TOL:  # reach the depth before the point
+                t_z = abs(ez) / lim.v_z + lim.v_z / lim.a_z
+                v_des = min(v_des, max(v_floor, dh / t_z))
+            jt, sg, jz = vv.controls(lim, v_des, k_pp, kmax, _w_toward(lim, ez))
+            vv.step(dt, jt, sg, jz)
+        t += KNOT_S
+        knots.add(vv)
+        ex, ey, ez = tx - vv.x, ty - vv.y, tz - vv.z
+        dh = math.hypot(ex, ey)
+        if math.hypot(dh, ez) < HIT_M or (dh > dh_prev and dh_prev < PASS_M and abs(ez) < _Z_TOL):
+            t_arrive = t
+            break
+        dh_prev = dh
+    t_end = _settle(vv, knots, lim, t, tz)
+    return _finish(t0_s, knots, vv, lim, t_end, before, (tx, ty, tz), t_arrive)
