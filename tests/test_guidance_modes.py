@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from auv.config import load_vehicle
+from auv.config import GuidanceLimits, load_vehicle
 from auv.config.validate import ConfigError
 from autopilot.guidance.legs import ChangeSpeed, LoiterTime, Waypoint
 from autopilot.guidance.modes import Guidance, Mode
@@ -176,7 +176,7 @@ def test_bad_commands_are_refused_with_a_reason():
 
 def test_the_guidance_table_is_validated_naming_the_file_and_field(tmp_path):
     src = (load_vehicle("bluerov").source)
-    text = open(src).read()
+    text = open(src).read().split("[guidance]")[0]  # the vehicle without its table
     bad = tmp_path / "v.toml"
     bad.write_text(text + "\n[guidance]\nspeed_mps = 0.9\nmax_speed_mps = 0.5\n")
     with pytest.raises(ConfigError, match=r"v\.toml: guidance\.speed_mps: 0\.9 is above max_speed_mps"):
@@ -187,3 +187,5 @@ def test_the_guidance_table_is_validated_naming_the_file_and_field(tmp_path):
     bad.write_text(text + "\n[guidance]\nloiter_radius_m = 0.1\n")
     with pytest.raises(ConfigError, match="centripetal"):
         load_vehicle(str(bad))
+    bad.write_text(text)
+    assert load_vehicle(str(bad)).guidance == GuidanceLimits()  # no table: the documented defaults
