@@ -48,11 +48,11 @@ def test_every_command_is_c2_at_its_instant():
     ]
     for ts, cmd in commands:
         step, fd_v, fd_a = jump_at(g, ts, cmd)
-        # no step at all: the re-plan starts from the reference's own state at ts (measured ≤ 1e-15)
-        assert max(step) < 1e-9, (ts, step)
-        # the derivatives across the switch are those of the position: measured ≤ 1e-5 and ≤ 1.5e-3 (a quintic
-        # knot path's jerk steps at the switch: ≤ dt · 2 j_max / 4 = 5e-4, and the old plan's own curvature)
-        assert fd_v < 1e-4 and fd_a < 2e-3, (ts, fd_v, fd_a)
+        # no step: the re-plan starts from the reference's own state at ts (measured ≤ 6e-17)
+        assert max(step) < 1e-12, (ts, step)
+        # the derivatives across the switch are those of the position: measured ≤ 6.1e-7 and ≤ 1.8e-4; the jerk
+        # may step at the switch (C², not C³), which bounds the second by dt · 2 j_max / 4 = 5e-4
+        assert fd_v < 1e-5 and fd_a < DT * 2.0 * LIM.max_jerk_mps3 / 4.0, (ts, fd_v, fd_a)
     assert g.mode is Mode.GUIDED
 
 

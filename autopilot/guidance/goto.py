@@ -32,7 +32,11 @@ starboard; curvature and speed ramped to the circle's, then a 2 s blend onto the
 and not a stop: held at a point the vehicle keeps it but spins (8.6 turns/min, Brockett; measured in
 :mod:`autopilot.guidance.station`); on the loiter it stays within a diameter of the point and passes over it
 every lap. What the vehicle then does is measured by tools/guidance_measure.py (numbers in
-:mod:`autopilot.guidance.modes`).
+:mod:`autopilot.guidance.modes`): the true error stays at the law's floor through the turns (bluerov 0.070 m
+while turning round for a target 10 m behind, 0.110 m over the whole run; paper 0.082 m), and the vehicle
+passes 0.004–0.025 m from a GUIDED target. The heading is not where one would expect: the law does not
+regulate it, and in these runs the vehicles fly crabbing or backwards (bluerov in GUIDED at −0.3 m/s of
+surge; the paper vehicle, undamped, with 0.25 m/s of sway), so "behind" means behind the motion.
 
 The plan is integrated once (sub-steps of 40 ms, third-order Taylor) and stored as knots every 0.2 s joined by
 quintics (:class:`autopilot.guidance.trajectory.KnotPath`); evaluation is pure.

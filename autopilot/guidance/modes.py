@@ -34,8 +34,26 @@ The law's heading: not regulated. ``goto``'s ``yaw`` and a waypoint's ``yaw_rad`
 (:attr:`Guidance.target_yaw_rad`, for a POSITION_TARGET report) and not flown: the vehicle points where the
 reference goes.
 
-Measured (tools/guidance_measure.py, offline, thrusters, seeded; numbers in the README of the branch's
-report): see :data:`MEASURED`.
+Measured (``python tools/guidance_measure.py``: offline, thrusters with their limits, Table 2, noise, seeded;
+the vehicle starts on its scenario's helix, moving; true position error to the reference):
+
+=====================================  ==============================  ==============================
+run                                    bluerov-helix                   paper-helix
+=====================================  ==============================  ==============================
+GUIDED 20 m, new target at 75° midway  0.108 m max, 4.2 % saturated,   0.082 m, none saturated,
+                                       none in the 2 s after either    arrival 0.006 m, 37.7 s after
+                                       command; arrival 0.025 m, 38 s  the switch
+GUIDED 10 m behind (turn round)        0.110 m (0.070 m in the turn),  0.082 m, arrival 0.006 m, 58 s
+                                       arrival 0.004 m, 58 s
+mission, 4 waypoints (hold 10 s, one   all reached; legs 37, 36, 36,   all reached; legs 37, 36, 37,
+behind and 2 m deeper, back home)      55 s; closest 0.21, 0.03, 0.29, 54 s; closest 0.15, 0.007, 0.31,
+                                       0.03 m; 0.082 m max, 0.6 % sat  0.03 m; 0.082 m, none saturated
+HOLD, 0.3 m/s surge push at 20 s       0.109 m, 0.067 m 20 s later,    0.44 m, 70 % saturated after
+                                       within 1.99 m of the engage     (the scenario's helix after the
+                                       point                           same push: 3.4 m, 99.98 %)
+=====================================  ==============================  ==============================
+
+The pass-through waypoints' closest approaches (0.2–0.3 m) are the corner cut at the 1 m acceptance radius.
 """
 from __future__ import annotations
 
