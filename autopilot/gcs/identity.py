@@ -100,7 +100,9 @@ class ParamCheck:
 class Identity:
     """Our MAVLink ids and why: ``system_id``, ``component_id``; ``reasons`` (one line each, with the firmware
     function they rest on); ``checks`` (:class:`ParamCheck`); ``shares_gcs_sysid``: we speak as the ground station's
-    system (ardusub-rc), so a ground station at that system id with another component is expected."""
+    system; ``needs_gcs_sysid``: the route needs that (ardusub-rc), so a ground station at that system id with
+    another component is expected; ``explicit``: the
+    ids came from the command line; ``warnings``: what the ids risk that no parameter read can tell (one line each)."""
 
     system_id: int
     component_id: int
@@ -108,6 +110,8 @@ class Identity:
     checks: tuple[ParamCheck, ...] = ()
     shares_gcs_sysid: bool = False
     explicit: bool = False
+    warnings: tuple[str, ...] = ()
+    needs_gcs_sysid: bool = False
 
     @property
     def ids(self) -> tuple[int, int]:
@@ -153,6 +157,7 @@ def our_identity(route: str, vehicle_sysid: int, vehicle_autopilot: int | None =
     px4 = ap == mavlink2.MAV_AUTOPILOT_PX4 or (ap is None and fw == "px4")
     comp = ONBOARD_COMPONENT if req_c is None else _valid_id("component id", req_c, 1)
     reasons: list[str] = []
+    warnings: list[str] = []
     checks: list[ParamCheck] = []
     shares = False
     if route == "ardusub-rc":
@@ -199,16 +204,17 @@ def our_identity(route: str, vehicle_sysid: int, vehicle_autopilot: int | None =
                                      "thrusters.lua applies a command only from system NNT_SYSID",
                                      f"set NNT_SYSID to {sysid}", covered_by="NNT_SYSID"))
         if ardupilot and sysid != vs:
-            gcs = gcs_sysid_of(params)
-            if gcs is not None and gcs == sysid:
+            read = gcs_sysid_of(params)
+            gcs = DEFAULT_GCS_SYSID if read is None else read  # not read yet: ArduPilot's default
+            if gcs == sysid:
                 shares = True
                 reasons.append(f"system {sysid} is the vehicle's ground-station id: ArduSub counts our heartbeat as "
                                "the ground station's (FS_GCS_ENABLE then misses its loss)")
             if gcs != sysid:  # neither the vehicle's system nor its ground station: the enforce option drops us
-                checks.append(ParamCheck(("SYSID_ENFORCE",), "nonzero", None, ERROR,
-                                         f"ArduPilot then accepts packets only from its ground station and its own "
-                                         f"system, not from system {sysid} (MAV_OPTIONS bit 0 from 4.7: not read)",
-                                         f"run with the automatic id (system {vs}) or set SYSID_ENFORCE 0"))
+                warnings.append(f"system {sysid} is neither the vehicle's ({vs}) nor its ground station's"
+                                f" ({gcs}{'' if read is not None else ', the default'}): with SYSID_ENFORCE 1 (MAV_OPTIONS bit 0 from "
+                                "4.7) ArduPilot drops every packet of ours (GCS_MAVLINK::accept_packet); run with the "
+                                f"automatic id (system {vs})")
     if (sysid, comp) == (vs, int(vehicle_component)):
         raise ValueError(f"({sysid}, {comp}) is the vehicle's own id: ArduPilot and PX4 drop it as their own echo "
                          f"(choose another --component-id, e.g. {ONBOARD_COMPONENT})")
@@ -216,7 +222,8 @@ def our_identity(route: str, vehicle_sysid: int, vehicle_autopilot: int | None =
     if explicit:
         reasons.append("ids given on the command line" + ("" if (sysid, comp) != _auto_ids(route, vs, params)
                                                           else " (the same as the automatic choice)"))
-    return Identity(sysid, comp, tuple(reasons), tuple(checks), shares, explicit)
+    return Identity(sysid, comp, tuple(reasons), tuple(checks), shares, explicit, tuple(warnings),
+                    route == "ardusub-rc")
 
 
 def _auto_ids(route: str, vs: int, params: dict | None) -> tuple[int, int]:
@@ -247,12 +254,13 @@ def collisions(ident: Identity, heard: dict[tuple[int, int], int], params: dict 
         elif t == mavlink2.MAV_TYPE_GCS and s == me[0]:
             fs = (params or {}).get("FS_GCS_ENABLE")
             masked = "" if not _finite(fs) or int(fs) == 0 else " (FS_GCS_ENABLE is set: see its finding)"
-            if ident.shares_gcs_sysid:
+            if ident.needs_gcs_sysid:
                 out.append((INFO, f"ground station ({s}, {c}) shares our system id {s}, as the route needs; "
                                   f"components {c} and {me[1]} differ{masked}"))
             else:
-                out.append((WARN, f"ground station ({s}, {c}) shares our system id {s}: the vehicle takes our "
-                                  "heartbeat for the ground station's; run with the automatic id (the vehicle's system)"))
+                out.append((WARN, f"ground station ({s}, {c}) shares our system id {s}, which the route does not need: "
+                                  "ArduPilot takes our heartbeat for the ground station's (FS_GCS_ENABLE then misses "
+                                  "its loss); run with the automatic id (the vehicle's system)"))
         elif t == mavlink2.MAV_TYPE_GCS:
             out.append((OK, f"ground station ({s}, {c}) on the link; we are ({me[0]}, {me[1]}): no collision"))
     return out

@@ -13,7 +13,9 @@ it waits up to ``max(5, 2 × --listen)`` s for one):
    frame and motor count, each thruster output's function and PWM range, the
    flight mode, the HIL plant for ``--output hil``) and says what the outputs do
    on their own once our commands stop: a route whose outputs do not go neutral
-   then is NOT READY unless ``--accept-non-neutral-stop``;
+   then is NOT READY unless ``--accept-non-neutral-stop``; judges our MAVLink
+   identity against the components heard (:mod:`autopilot.preflight.identity_check`:
+   a ground station at our own (system, component) is an error naming both);
 4. reports: the vehicle, the streams, whether LOCAL_POSITION_NED is there, the
    parameters, and a plain list of findings, each ``error`` (the route cannot
    work), ``unsafe`` (it works, but a fault is not bounded), ``warn``, ``ok``,
@@ -37,13 +39,14 @@ from typing import Callable
 from auv.wire import mavlink as codec
 from auv.wire.mavlink import MSG_ID, mavlink2
 from autopilot.loop.settings import GROUPS, REQUIRED, STREAMS
+from autopilot.preflight.identity_check import identity_findings, identity_params
 from autopilot.preflight.listen import TYPES, Listener, ParamAsker, Pump
 from autopilot.preflight.vehicle_match import ACCEPT_FLAG, compare, match_params, mode_name
 from autopilot.routes.registry import make_route
 from autopilot.routes.base import ERROR, INFO, OK, UNSAFE, WARN, CheckContext, Finding
 
 __all__ = ["add_check_arguments", "main", "run_check", "CheckReport", "firmware_version", "RATE_MARGIN",
-           "vehicle_side", "params_of", "add_accept_argument"]
+           "vehicle_side", "params_of", "add_accept_argument", "identity_of"]
 
 RATE_MARGIN = 0.9
 """A stream counts as "at the loop rate" from this fraction of it up (measurement over a short window)."""
@@ -102,6 +105,7 @@ class CheckReport:
     can: dict | None = None  # --output can --can CHANNEL: the ESCs heard on the bus (autopilot.preflight.can_bus)
     stability: dict | None = None  # the loops at the assumed delay (stability_report)
     stop: dict | None = None  # what the outputs do once our commands stop (vehicle_match.StopBehaviour)
+    identity: dict | None = None  # our (system, component) and why (autopilot.preflight.identity_check)
     findings: list[Finding] = field(default_factory=list)
 
     @property
@@ -137,6 +141,10 @@ class CheckReport:
                 for e in self.can["escs"]))
         if self.stop is not None:
             lines.append(f"once our commands stop: {self.stop['text']}")
+        if self.identity is not None:
+            heard = ", ".join(f"({h['system']}, {h['component']}) {h['type']}" for h in self.identity["heard"])
+            lines.append(f"we speak as ({self.identity['system']}, {self.identity['component']}); heard: "
+                         f"{heard or 'nothing'}")
         for level in (ERROR, UNSAFE, WARN, OK, INFO):
             for f in self.findings:
                 if f.level == level:
@@ -154,9 +162,12 @@ def _fmt(v) -> str:
 def run_check(link, route, rate_hz: float, listen_s: float = 2.0, request: bool = True,
               clock: Callable[[], float] = time.monotonic, system_id: int = 255, *,
               accept_non_neutral_stop: bool = False, vehicle_file: str = "the vehicle file",
-              thruster_names=None) -> CheckReport:
+              thruster_names=None, component_id: int = 191,
+              requested: tuple[int | None, int | None] | None = None) -> CheckReport:
     """The preflight report (see the module docstring). ``link``: a :class:`~autopilot.io.mavlink_link.Link`;
-    ``vehicle_file``: how the findings name the vehicle file; ``thruster_names``: its thrusters' names."""
+    ``vehicle_file``: how the findings name the vehicle file; ``thruster_names``: its thrusters' names;
+    ``component_id``: ours (with ``system_id``, the ids the link speaks as); ``requested``: the command line's
+    (system, component), None entries for automatic (default: the ids in use, taken as explicit)."""
     vs, vc = route.target_system, route.target_component
     L = Listener(vs, vc)
     rep = CheckReport(route=route.name)
@@ -244,13 +255,27 @@ def run_check(link, route, rate_hz: float, listen_s: float = 2.0, request: bool 
                                                 vehicle_file, thruster_names)
         F.extend(found)
         rep.stop = {**stop.as_dict(), "text": stop.text()}
+        rep.identity, found = identity_of(route, L, params, (system_id, component_id), requested, found)
+        F.extend(found)
     F.extend(signing_findings(link, rep))
     return rep
 
 
 def params_of(route) -> list[str]:
-    """Every parameter the preflight reads for ``route``: the route's, then the vehicle comparison's."""
-    return list(dict.fromkeys([*route.params_to_read(), *match_params(route)]))
+    """Every parameter the preflight reads for ``route``: the route's, the vehicle comparison's, then the identity
+    checks' (:func:`autopilot.preflight.identity_check.identity_params`)."""
+    return list(dict.fromkeys([*route.params_to_read(), *match_params(route),
+                               *identity_params(route.name, route.system_id, route.target_system)]))
+
+
+def identity_of(route, L: Listener, params: dict, ids: tuple[int, int], requested, route_findings):
+    """``(report entry, findings)`` of our identity (:mod:`autopilot.preflight.identity_check`)."""
+    ident, found = identity_findings(route.name, L, params, ids, requested, route_findings)
+    entry = None if ident is None else {"system": ident.system_id, "component": ident.component_id,
+                                        "reasons": list(ident.reasons), "explicit": ident.explicit,
+                                        "heard": [{"system": s, "component": c, "type": TYPES.get(t, f"type {t}")}
+                                                  for (s, c), t in sorted(L.components.items())]}
+    return entry, found
 
 
 def vehicle_side(route, L: Listener, params: dict, system_id: int, accept_non_neutral_stop: bool,
@@ -405,7 +430,7 @@ def main(args, console: Callable[[str], None]) -> int:
             enable_on_link(link, load_key(args.signing_key), link_id=1, allow_unsigned=args.allow_unsigned)
         rep = run_check(link, route, rate, args.listen, not args.no_request, system_id=args.system_id,
                         accept_non_neutral_stop=args.accept_non_neutral_stop, vehicle_file=vehicle_label(args, sc),
-                        thruster_names=[t.name for t in veh.thrusters])
+                        thruster_names=[t.name for t in veh.thrusters], component_id=args.component_id)
         if route.name == "can" and getattr(args, "can", None):
             _check_can(args, veh, rep)
     except SigningError as exc:

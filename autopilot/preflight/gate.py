@@ -5,8 +5,10 @@ loop: it waits for the vehicle's HEARTBEAT, reads the parameters ``check`` reads
 (the route's and :mod:`autopilot.preflight.vehicle_match`'s) and judges them as
 ``check`` does (:func:`autopilot.preflight.check.vehicle_side`): firmware and
 route, the vehicle file against the vehicle, what the outputs do once our
-commands stop, signing. It does not measure stream rates (the loop requests them
-and goes to FAILSAFE on a stale input), and it sends only our HEARTBEAT,
+commands stop, our MAVLink identity (:mod:`autopilot.preflight.identity_check`:
+a ground station or another program at our ids is an error), signing. It does
+not measure stream rates (the loop requests them and goes to FAILSAFE on a
+stale input), and it sends only our HEARTBEAT,
 PARAM_REQUEST_READ and a request for AUTOPILOT_VERSION: nothing that moves the
 vehicle, nothing that changes it. It takes the first HEARTBEAT (the HIL plant:
 no more; it needs no parameter) and the parameters' answers; names the vehicle
@@ -19,7 +21,7 @@ import time
 from dataclasses import dataclass, field
 from typing import Callable
 
-from autopilot.preflight.check import CheckReport, params_of, signing_findings, vehicle_side
+from autopilot.preflight.check import CheckReport, identity_of, params_of, signing_findings, vehicle_side
 from autopilot.preflight.listen import Listener, ParamAsker, Pump
 from autopilot.preflight.vehicle_match import is_hil_plant
 from autopilot.routes.base import ERROR, Finding
@@ -54,6 +56,7 @@ class Readiness:
 
 def preflight_gate(link, route, vehicle_file: str = "the vehicle file", *, accept_non_neutral_stop: bool = False,
                    timeout_s: float | None = 5.0, system_id: int = 255, thruster_names=None, retries: int = 8,
+                   component_id: int = 191, requested: tuple[int | None, int | None] | None = None,
                    quiet_s: float = 0.5,
                    clock: Callable[[], float] = time.monotonic,
                    stop: Callable[[], bool] | None = None) -> Readiness:
@@ -63,7 +66,9 @@ def preflight_gate(link, route, vehicle_file: str = "the vehicle file", *, accep
     ``timeout_s``: how long to wait for the vehicle's first HEARTBEAT (none: NOT READY; None: as long as it takes,
     as the loop would: ``run`` started before the vehicle or the plant); ``retries``: requests
     per parameter before it counts as not answered; ``vehicle_file``, ``thruster_names``: how the findings name
-    the vehicle file and its thrusters; ``stop``: polled while waiting (True: give up, NOT READY). Names not
+    the vehicle file and its thrusters; ``component_id``, ``requested``: our ids in use and as asked (the identity
+    check: :mod:`autopilot.preflight.identity_check`); ``stop``: polled while waiting (True: give up, NOT READY).
+    Names not
     answered are asked again every 0.25 s, at most ``retries`` times; the gate stops asking once every name is
     answered, or after two rounds when no new answer came for ``quiet_s`` (ArduPilot does not answer a name it
     does not have).
@@ -102,6 +107,8 @@ def preflight_gate(link, route, vehicle_file: str = "the vehicle file", *, accep
     rep.vehicle, found, stop = vehicle_side(route, L, params, system_id, accept_non_neutral_stop, vehicle_file,
                                             thruster_names)
     rep.stop = {**stop.as_dict(), "text": stop.text()}
+    rep.findings.extend(found)
+    rep.identity, found = identity_of(route, L, params, (system_id, component_id), requested, found)
     rep.findings.extend(found)
     rep.findings.extend(signing_findings(link, rep))
     rep.statustext = L.statustext[-20:]

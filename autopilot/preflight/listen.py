@@ -35,7 +35,9 @@ def param_value(value: float, ptype: int, bytewise: bool) -> float:
 
 class Listener:
     """What the vehicle's system sends (its streams: :class:`~autopilot.logs.streams.StreamMonitor`, any
-    component), its heartbeats, version, parameters and status texts, and the other systems on the link."""
+    component), its heartbeats, version, parameters and status texts, and the other systems on the link;
+    ``components``: (sysid, compid) → HEARTBEAT ``type`` of every component heard, the vehicle's included (who shares
+    our id: :mod:`autopilot.preflight.identity_check`)."""
 
     def __init__(self, vehicle_system: int, vehicle_component: int):
         self.vs, self.vc = vehicle_system, vehicle_component
@@ -46,10 +48,13 @@ class Listener:
         self.version = None
         self.params: dict[str, tuple[float, int]] = {}
         self.statustext: list[str] = []
+        self.components: dict[tuple[int, int], int] = {}
 
     def take(self, m, t: float) -> None:
         src = m.get_srcSystem()
         kind = m.get_type()
+        if kind == "HEARTBEAT":
+            self.components[(src, m.get_srcComponent())] = int(m.type)
         if src != self.vs:
             if kind == "HEARTBEAT":
                 self.others[src] = TYPES.get(m.type, f"type {m.type}")
