@@ -255,7 +255,7 @@ def run_check(link, route, rate_hz: float, listen_s: float = 2.0, request: bool 
                                                 vehicle_file, thruster_names)
         F.extend(found)
         rep.stop = {**stop.as_dict(), "text": stop.text()}
-        rep.identity, found = identity_of(route, L, params, (system_id, component_id), requested, found)
+        rep.identity, found = identity_of(route, L, params, (system_id, component_id), requested, found, link)
         F.extend(found)
     F.extend(signing_findings(link, rep))
     return rep
@@ -268,9 +268,17 @@ def params_of(route) -> list[str]:
                                *identity_params(route.name, route.system_id, route.target_system)]))
 
 
-def identity_of(route, L: Listener, params: dict, ids: tuple[int, int], requested, route_findings):
-    """``(report entry, findings)`` of our identity (:mod:`autopilot.preflight.identity_check`)."""
+def identity_of(route, L: Listener, params: dict, ids: tuple[int, int], requested, route_findings, link=None):
+    """``(report entry, findings)`` of our identity (:mod:`autopilot.preflight.identity_check`); with ``link``, also
+    the messages its address lock dropped (another address claiming the vehicle's system id: a ground station or
+    program configured with the vehicle's id, which this check then cannot hear)."""
     ident, found = identity_findings(route.name, L, params, ids, requested, route_findings)
+    spoofed = getattr(getattr(link, "stats", None), "spoofed_dropped", 0)
+    if spoofed:
+        found.append(Finding(WARN, "identity", f"{spoofed} message(s) claimed the vehicle's system id {L.vs} from "
+                                               "another address and were dropped: a ground station or program set "
+                                               "to the vehicle's id (ours too by default) outside the vehicle's "
+                                               "router; give it its own id"))
     entry = None if ident is None else {"system": ident.system_id, "component": ident.component_id,
                                         "reasons": list(ident.reasons), "explicit": ident.explicit,
                                         "heard": [{"system": s, "component": c, "type": TYPES.get(t, f"type {t}")}

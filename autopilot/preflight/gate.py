@@ -108,7 +108,7 @@ def preflight_gate(link, route, vehicle_file: str = "the vehicle file", *, accep
                                             thruster_names)
     rep.stop = {**stop.as_dict(), "text": stop.text()}
     rep.findings.extend(found)
-    rep.identity, found = identity_of(route, L, params, (system_id, component_id), requested, found)
+    rep.identity, found = identity_of(route, L, params, (system_id, component_id), requested, found, link)
     rep.findings.extend(found)
     rep.findings.extend(signing_findings(link, rep))
     rep.statustext = L.statustext[-20:]
