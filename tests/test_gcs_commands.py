@@ -72,6 +72,11 @@ def test_mode_refusals_carry_the_result_and_the_reason():
     p = parse(long(T.MAV_CMD_DO_SET_MODE, T.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 19), US, ALLOWED)  # ArduSub MANUAL
     assert isinstance(p.action, Refused) and p.ack.result == T.MAV_RESULT_DENIED and "19 unknown" in p.text
     assert "HOLD 16" in p.text  # the reason names ours
+    # pymavlink's set_mode_px4 for PX4's AUTO.MISSION sends main 4, sub 4 (mavutil.px4_map): not our GUIDED
+    from pymavlink import mavutil
+    base, main, sub = mavutil.px4_map["MISSION"]
+    p = parse(long(T.MAV_CMD_DO_SET_MODE, base, main, sub), US, ALLOWED)
+    assert main == 4 and p.ack.result == T.MAV_RESULT_DENIED and "PX4's encoding" in p.text
     p = parse(long(T.MAV_CMD_DO_SET_MODE, T.MAV_MODE_FLAG_GUIDED_ENABLED, 4), US, ALLOWED)  # no custom flag
     assert p.ack.result == T.MAV_RESULT_UNSUPPORTED and "CUSTOM_MODE_ENABLED" in p.text
     p = parse(long(T.MAV_CMD_DO_SET_MODE, T.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 4, sys=42), US, ALLOWED)

@@ -9,7 +9,8 @@ Which messages (each refused with a MAV_RESULT and a reason; nothing half-applie
 * **Mode**: ``MAV_CMD_DO_SET_MODE`` (COMMAND_LONG / COMMAND_INT) and ``SET_MODE``, ``base_mode`` with
   MAV_MODE_FLAG_CUSTOM_MODE_ENABLED and ``custom_mode`` one of :class:`~autopilot.gcs.telemetry.CustomMode`
   (AUTO 3, GUIDED 4, HOLD 16, PATH 32) → :class:`SetMode`. No custom flag: MAV_RESULT_UNSUPPORTED; an unknown
-  number: MAV_RESULT_DENIED. SET_MODE has no component field and is acked as ArduPilot does, COMMAND_ACK with
+  number, or a custom sub mode (param3 ≠ 0: PX4's main/sub encoding, as pymavlink's ``set_mode_px4`` sends it,
+  whose main mode 4 would otherwise read as our GUIDED): MAV_RESULT_DENIED. SET_MODE has no component field and is acked as ArduPilot does, COMMAND_ACK with
   ``command`` = 11 (the message id).
 * **SET_POSITION_TARGET_LOCAL_NED** → :class:`GoTo`. Frames: MAV_FRAME_LOCAL_NED and MAV_FRAME_BODY_NED (position
   absolute, NED; BODY_NED's velocity is body FRD), MAV_FRAME_LOCAL_OFFSET_NED (offset from ``pose``, NED axes),
@@ -220,7 +221,7 @@ def parse(m, ours: tuple[int, int], allowed_sysids: Iterable[int], *, pose: Pose
                            f"{', '.join(str(i) for i in sorted(REQUESTABLE))})")
         return Parsed(RequestMessage(int(msg_id), src), _ack(m, cmd, mavlink2.MAV_RESULT_ACCEPTED), None)
     if cmd == mavlink2.MAV_CMD_DO_SET_MODE:
-        return _guard(m, cmd, src, allowed) or _mode(m, cmd, src, m.param1, m.param2)
+        return _guard(m, cmd, src, allowed) or _mode(m, cmd, src, m.param1, m.param2, m.param3)
     if cmd == mavlink2.MAV_CMD_DO_REPOSITION:
         return _guard(m, cmd, src, allowed) or _reposition(m, src, pose, home)
     return _refuse(m, cmd, src, mavlink2.MAV_RESULT_UNSUPPORTED, f"command {cmd} is not supported by the autopilot")
@@ -238,13 +239,17 @@ def _guard(m, command: int | None, src: int, allowed: frozenset) -> Parsed | Non
                    f"{what} from system {src} refused (allowed: {', '.join(map(str, sorted(allowed))) or 'none'})")
 
 
-def _mode(m, command: int, src: int, base_mode: float, custom_mode: float) -> Parsed:
+def _mode(m, command: int, src: int, base_mode: float, custom_mode: float, sub_mode: float = 0.0) -> Parsed:
     if not (math.isfinite(base_mode) and math.isfinite(custom_mode)):
         return _refuse(m, command, src, mavlink2.MAV_RESULT_DENIED, "mode request with a non-finite value")
     if not int(base_mode) & mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
         return _refuse(m, command, src, mavlink2.MAV_RESULT_UNSUPPORTED,
                        f"base mode {int(base_mode)} without MAV_MODE_FLAG_CUSTOM_MODE_ENABLED: ask for a custom mode "
                        f"({MODE_NUMBERS})")
+    if math.isfinite(sub_mode) and sub_mode != 0:
+        return _refuse(m, command, src, mavlink2.MAV_RESULT_DENIED,
+                       f"custom sub mode {sub_mode:g}: that is PX4's encoding (main {custom_mode:g}, sub "
+                       f"{sub_mode:g}); ours has none ({MODE_NUMBERS})")
     n = int(custom_mode)
     if n != custom_mode or n not in CustomMode._value2member_map_:
         return _refuse(m, command, src, mavlink2.MAV_RESULT_DENIED,
