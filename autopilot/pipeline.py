@@ -366,6 +366,11 @@ class ControlPipeline:
         elif self._approach is not None:
             self.ref = ApproachBlend.engage(self.path, t, eta1, *self._approach)
 
+    @property
+    def engaged(self) -> bool:
+        """The reference is engaged (a finite measurement was seen since the start or the last re-engage)."""
+        return self._engaged
+
     def use_guidance(self, guidance, t: float) -> None:
         """From period ``t`` on, track ``guidance`` (a ground station asked for HOLD, GUIDED or AUTO on a run that
         flew another reference): it is engaged from the CURRENT REFERENCE's position and velocity (not the

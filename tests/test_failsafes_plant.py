@@ -97,7 +97,8 @@ def test_a_pilot_mode_switch_on_the_ardusub_personality_stops_the_run_commanding
     from autopilot.routes.registry import demo_plan
 
     port = _port()
-    setup = demo_plan("ardusub-lua", load_vehicle("bluerov")).route.vehicle_setup()
+    # the script obeys `run`'s id: the vehicle's system (1) with component 191 (autopilot.gcs.identity)
+    setup = demo_plan("ardusub-lua", load_vehicle("bluerov"), system_id=1).route.vehicle_setup()
     params = [a for k, v in setup.items() for a in ("--param", f"{k}={v:g}")]
     plant = subprocess.Popen([sys.executable, "-m", "hil_plant", "--url", f"udpout:127.0.0.1:{port}", "--scenario",
                               "bluerov-helix", "--mode", "realtime", "--personality", "ardusub", "--duration", "12",

@@ -63,6 +63,27 @@ def _delay_compensation(p: argparse.ArgumentParser) -> None:
                         "off: the configured gains as they are (default: the scenario's, auto)")
 
 
+def _auto_id(text: str) -> int | None:
+    if text == "auto":
+        return None
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected 'auto' or an id 1-255, got {text!r}") from None
+    if not 1 <= v <= 255:
+        raise argparse.ArgumentTypeError(f"{v} is outside 1-255")
+    return v
+
+
+def _ground_station(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--mission", default=None, metavar="FILE",
+                   help="a mission (QGC WPL 110: MAVProxy's wp save, QGroundControl's .waypoints export) to load "
+                        "(demo: and fly, AUTO from the engage; then HOLD at its last point)")
+    p.add_argument("--home", default=None, metavar="LAT,LON[,ALT]",
+                   help="the home position for global-frame mission items and repositions (degrees, m above mean "
+                        "sea level; default: none, global frames are refused)")
+
+
 def parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="autopilot", description=_doc(),
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -74,8 +95,11 @@ def parser() -> argparse.ArgumentParser:
     run.add_argument("--connect", required=True, metavar="URL",
                      help="pymavlink connection string: udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT, /dev/tty…[,BAUD]")
     run.add_argument("--lockstep", action="store_true", help="one cycle per plant frame (HIL plant only)")
-    run.add_argument("--system-id", type=int, default=255, help="our MAVLink system id")
-    run.add_argument("--component-id", type=int, default=191, help="our component id (191 = onboard computer)")
+    run.add_argument("--system-id", type=_auto_id, default=None, metavar="auto|N",
+                     help="our MAVLink system id (default auto: the vehicle's, or for --output ardusub-rc the ground "
+                          "station's, 255; docs/ground-station.md)")
+    run.add_argument("--component-id", type=_auto_id, default=None, metavar="auto|N",
+                     help="our component id (default auto: 191, MAV_COMP_ID_ONBOARD_COMPUTER)")
     run.add_argument("--vehicle-system-id", type=int, default=1, help="only messages from this system are used")
     run.add_argument("--vehicle-component-id", type=int, default=1)
     run.add_argument("--stale-periods", type=float, default=None, metavar="N",
@@ -120,6 +144,17 @@ def parser() -> argparse.ArgumentParser:
             action.default = TRACKING_DEFAULT
             action.help = ("latched FAILSAFE when |position - commanded reference| exceeds M (default 2 m on a real "
                            "vehicle, where 'off' is refused; off on a simulation, whose law one is studying)")
+    _ground_station(run)
+    run.add_argument("--gcs", default=None, metavar="URL",
+                     help="a MAVLink endpoint of our own for ground stations, e.g. udpin:0.0.0.0:14560 (default: none; "
+                          "a ground station then reaches us through the vehicle's link or router)")
+    run.add_argument("--auto", action="store_true", help="with --mission: fly it (AUTO) as soon as the loop engages "
+                                                         "(default: HOLD until a ground station asks for AUTO)")
+    run.add_argument("--params", default=None, metavar="FILE",
+                     help="load these parameters before the first cycle (MAVProxy's NAME VALUE lines or "
+                          "QGroundControl's parameter file; docs/parameters.md); all or nothing")
+    run.add_argument("--save-params", default=None, metavar="FILE",
+                     help="at the end, write the parameters in use to FILE (MAVProxy's format)")
     from autopilot.preflight.check import add_accept_argument
     add_accept_argument(run)
     run.add_argument("--skip-preflight", action="store_true",
@@ -132,6 +167,7 @@ def parser() -> argparse.ArgumentParser:
     demo.add_argument("--run-dir", default=None, help="default runs/<UTC timestamp>-<scenario>-<controller>/")
     _log_rate(demo)
     add_output_argument(demo)  # the plant runs the route's personality (lockstep unless --realtime)
+    _ground_station(demo)
     demo.add_argument("--can", default=None, metavar="CHANNEL",
                       help="with --output can: the CAN bus to use (default: a loopback hub started for the demo)")
 

@@ -28,6 +28,7 @@ class _Session:
     recorder: object = None
     live: object = None  # route, safety, operator, watchdog (autopilot.routes.options.build_live)
     stop: dict | None = None
+    requested_ids: tuple = (None, None)  # --system-id, --component-id as given (None: auto)
     output_given: str | None = None  # --output and --max-tracking-error as given (the decision reads them)
     tracking_given: float | None = None
 
@@ -109,14 +110,35 @@ def _open(ap, s: _Session) -> int | None:
     from autopilot.routes.options import build_live
     from auv.wire.signing import SigningError
 
+    from autopilot.gcs.identity import our_identity
+
     args = s.args
+    try:  # our ids (docs/ground-station.md): the vehicle's system and 191 unless the route needs the GCS's
+        ident = our_identity(args.output or "hil", args.vehicle_system_id, None, None,
+                             (args.system_id, args.component_id), args.vehicle_component_id)
+    except ValueError as exc:
+        ap.error(str(exc))
+    s.requested_ids = (args.system_id, args.component_id)
+    args.system_id, args.component_id = ident.ids  # what config.json records (replay)
     try:
         s.raw = MavlinkLink(args.connect, args.system_id, args.component_id, peer_system=args.vehicle_system_id)
+        gcs = None
+        if args.gcs:
+            from autopilot.io.gcs_link import GcsLink
+
+            gcs = GcsLink(args.gcs, args.system_id, args.component_id)
     except LinkError as exc:
+        if s.raw is not None:
+            s.raw.close()
         stderr(f"error: {exc}")
         return 2
     s.recorder = record_cli_run(args, StampingClock())  # the run directory (tlog, cycle log, config.json): autopilot.logs
-    s.link = s.recorder.wrap(s.raw)
+    if gcs is not None:
+        from autopilot.io.dual_link import DualLink
+
+        s.link = s.recorder.wrap(DualLink(s.raw, gcs), gcs=True)  # its traffic into gcs.tlog
+    else:
+        s.link = s.recorder.wrap(s.raw)
     s.output_given, s.tracking_given = args.output, args.max_tracking_error
     args.output = s.output_given or "hil"
     args.max_tracking_error = None if s.tracking_given == TRACKING_DEFAULT else s.tracking_given  # decided later
@@ -181,6 +203,7 @@ def _preflight(s: _Session) -> int | None:
     args = s.args
     ready = preflight_gate(s.raw, s.live.route, f"vehicle file {args.vehicle or s.sc.vehicle}",
                            accept_non_neutral_stop=args.accept_non_neutral_stop, system_id=args.system_id,
+                           component_id=args.component_id, requested=s.requested_ids,
                            thruster_names=[t.name for t in s.veh.thrusters], timeout_s=None,
                            stop=lambda: s.stop["now"])
     if not ready.ready:
@@ -203,13 +226,20 @@ def _fly(s: _Session, cfg, pipe, early) -> int:
     from autopilot.loop.thrust import initial_thrust_of
 
     args, live, recorder = s.args, s.live, s.recorder
+    try:
+        gcs = _component(s, pipe)
+    except ValueError as exc:
+        stderr(f"error: {exc}")
+        s.close(route=True)
+        return 2
     if hasattr(live.route, "log_frames"):  # --output can: every CAN frame into the run's can.blf
         live.route.log_frames(recorder.can_log)
     cfg.arm = cfg.arm and live.route.arms and not args.dry_run
     init = initial_thrust_of(s.sc, s.veh) if args.lockstep else None
     write_cli_config(recorder, args, s.sc, s.veh, cfg, init)
     runner = Runner(live.link, pipe, s.veh, cfg, console=None if args.quiet else stderr, initial_thrust_N=init,
-                    route=live.route, safety=live.safety, operator=live.operator, **recorder.runner_clocks())
+                    route=live.route, safety=live.safety, operator=live.operator, gcs=gcs,
+                    **recorder.runner_clocks())
     recorder.attach(runner)
     if args.lockstep:
         runner.preload(early)
@@ -225,7 +255,42 @@ def _fly(s: _Session, cfg, pipe, early) -> int:
     finally:
         live.stop_watchdog()
         s.close()
+    if args.save_params and gcs.store is not None:
+        from autopilot.params.files import save
+
+        save(gcs.store, args.save_params, header=f"autopilot run {recorder.dir}")
+        if not args.quiet:
+            stderr(f"parameters saved to {args.save_params}")
     return _summarise(s, runner, pipe)
+
+
+def _component(s: _Session, pipe):
+    """Our ground-station component (:mod:`autopilot.gcs`); the mission and parameter files are copied into the
+    run directory first, and the options point at the copies, so that replay loads the same."""
+    import shutil
+    from pathlib import Path
+
+    from autopilot.gcs.build import build_component
+    from autopilot.io.gcs_link import installed_version
+
+    args = s.args
+    for key, name in (("mission", "mission.waypoints"), ("params", "params.parm")):
+        src = getattr(args, key)
+        if src:
+            if not Path(src).is_file():
+                raise ValueError(f"--{key} {src}: no such file")
+            dst = s.recorder.dir / name
+            shutil.copyfile(src, dst)
+            setattr(args, key, str(dst))
+    comp = build_component(args, s.veh, pipe, s.live.safety, s.live.operator, (args.system_id, args.component_id),
+                           via_gcs_link=bool(args.gcs), run_dir=s.recorder.dir, version=installed_version())
+    if not args.quiet:
+        n = len(comp.missions.items) if comp.missions is not None else 0
+        stderr(f"ground station: component {args.system_id}/{args.component_id}"
+               + (f" on {args.gcs} and the vehicle's link" if args.gcs else " on the vehicle's link")
+               + f", commands from system {', '.join(map(str, sorted(comp.allowed)))}"
+               + (f", mission of {n} items" + (" (AUTO at engage)" if args.auto else "") if n else ""))
+    return comp
 
 
 def _summarise(s: _Session, runner, pipe) -> int:

@@ -77,6 +77,8 @@ __all__ = ["RecordingLink", "RunRecorder", "run_config", "write_json_atomic", "T
            "SUMMARY_NAME", "CAN_NAME"]
 
 TLOG_NAME = "mavlink.tlog"
+GCS_TLOG_NAME = "gcs.tlog"
+"""The ground station's own endpoint's traffic (``autopilot run --gcs``), apart from the vehicle link's."""
 CONFIG_NAME = "config.json"
 SUMMARY_NAME = "summary.json"
 CAN_NAME = "can.blf"
@@ -108,11 +110,17 @@ class RecordingLink:
     tlog : where the packets go.
     stamp : the loop-clock time (ns) of a record.
     on_activity : called after each read and send (the recorder's flush policy).
+    gcs_tlog : where the ground station's own endpoint's traffic goes (``--gcs``: messages read marked
+        :func:`autopilot.io.dual_link.via_gcs`, and :meth:`send_gcs`); None: into ``tlog`` with the rest.
+        Kept apart so that replay knows which link a message came on (a broadcast means a different
+        component on each).
     """
 
-    def __init__(self, inner, tlog: TlogWriter, stamp: Callable[[], int], on_activity: Callable[[], None]):
+    def __init__(self, inner, tlog: TlogWriter, stamp: Callable[[], int], on_activity: Callable[[], None],
+                 gcs_tlog=None):
         self._inner = inner
         self._tlog = tlog
+        self._gcs_tlog = gcs_tlog
         self._stamp = stamp
         self._on_activity = on_activity
         self.recorded_in = 0
@@ -129,8 +137,9 @@ class RecordingLink:
         msgs = self._inner.read(max_datagrams)
         if msgs:
             s = self._stamp()
+            gt = self._gcs_tlog
             for m in msgs:
-                self._tlog.write(s, bytes(m.get_msgbuf()))
+                (gt if gt is not None and getattr(m, "_via_gcs", False) else self._tlog).write(s, bytes(m.get_msgbuf()))
             self.recorded_in += len(msgs)
             self._on_activity()
         return msgs
@@ -138,6 +147,17 @@ class RecordingLink:
     def send(self, msg) -> bool:
         ok = self._inner.send(msg)  # packs msg (sequence number, signature): get_msgbuf() is what went out
         self._tlog.write(self._stamp(), bytes(msg.get_msgbuf()))
+        self.recorded_out += 1
+        self._on_activity()
+        return ok
+
+    def send_gcs(self, msg) -> bool:
+        """To the ground station's own endpoint (``--gcs``), recorded in the ground-station tlog."""
+        inner = getattr(self._inner, "send_gcs", None)
+        if inner is None:  # no endpoint of its own: the ground station is on the vehicle's link
+            return self.send(msg)
+        ok = inner(msg)
+        (self._gcs_tlog or self._tlog).write(self._stamp(), bytes(msg.get_msgbuf()))
         self.recorded_out += 1
         self._on_activity()
         return ok
@@ -182,6 +202,7 @@ class RunRecorder:
         self.log_rate = log_rate if isinstance(log_rate, LogRate) else LogRate.parse(log_rate)
         self.epoch_offset_us = time.time_ns() // 1000 - self.clock.now_ns() // 1000
         self.tlog = TlogWriter(self.dir / TLOG_NAME, self.epoch_offset_us)
+        self.gcs_tlog: TlogWriter | None = None  # GCS_TLOG_NAME, made by wrap(link, gcs=True)
         self._flush_clock = _WallClock()  # never the stamping clock: reading it would move its last reading
         self._flush_ns = round(flush_interval_s * 1e9)
         self._flush_rows = flush_rows
@@ -210,9 +231,15 @@ class RunRecorder:
         """Keyword arguments for :class:`~autopilot.loop.runner.Runner`: ``clock`` (realtime) or ``watchdog``."""
         return {"watchdog": self.clock} if self.lockstep else {"clock": self.clock}
 
-    def wrap(self, link) -> RecordingLink:
+    def wrap(self, link, gcs: bool = False) -> RecordingLink:
+        """``link`` recorded into the run's tlog; ``gcs``: the link also carries the ground station's own endpoint
+        (:class:`autopilot.io.dual_link.DualLink`), whose traffic goes to ``gcs.tlog``."""
         stamp = self.clock.now_ns if self.lockstep else (lambda: self.clock.last_ns)
-        return RecordingLink(link, _LockedTlog(self.tlog, self._lock), stamp, self.maybe_flush)
+        gt = None
+        if gcs:
+            self.gcs_tlog = TlogWriter(self.dir / GCS_TLOG_NAME, self.epoch_offset_us)
+            gt = _LockedTlog(self.gcs_tlog, self._lock)
+        return RecordingLink(link, _LockedTlog(self.tlog, self._lock), stamp, self.maybe_flush, gt)
 
     def write_config(self, config: dict, scenario_source: str | None = None,
                      vehicle_source: str | None = None) -> dict:
@@ -267,6 +294,8 @@ class RunRecorder:
         file that has grown past the segment size."""
         with self._lock:
             self.tlog.flush()
+            if self.gcs_tlog is not None:
+                self.gcs_tlog.flush()
             if not self.finished and self.tlog.file_bytes >= self._segment_bytes:
                 self._compressor.submit(self.tlog.seal())
             if self._journal is not None and self._log is not None:
@@ -304,6 +333,8 @@ class RunRecorder:
         self.finished = True
         self.flush()
         self.tlog.close()
+        if self.gcs_tlog is not None:
+            self.gcs_tlog.close()
         if self._can is not None:
             self._can.close()
 

@@ -61,6 +61,7 @@ from autopilot.loop.settings import GROUPS, REQUIRED, STREAMS, RunnerConfig
 from autopilot.loop.state import Mode, StateMachine, Transition
 from autopilot.loop.thrust import hover_trim_N, initial_thrust_of
 from autopilot.loop.timing import LoopTimingTracker
+from autopilot.io.dual_link import via_gcs
 from autopilot.io.mavlink_link import LinkIOError
 from autopilot.logs.cycle_log import CycleLog
 from autopilot.logs.events import EventLog
@@ -92,11 +93,13 @@ class Runner:
     safety : :class:`autopilot.safety.monitor.SafetyMonitor` (the failsafes: every vehicle message goes
         through it, and its missing inputs and latched fault drive the mode), or None.
     operator : :class:`autopilot.safety.operator.OperatorGate` for commands addressed to us, or None (ignored).
+    gcs : :class:`autopilot.gcs.component.GroundStationComponent`: our MAVLink component (modes, targets,
+        missions, parameters, the operator's commands through its gate, telemetry), or None (then ``operator``).
     """
 
     def __init__(self, link, pipeline, vehicle, config: RunnerConfig, clock: Clock | None = None,
                  watchdog: Clock | None = None, console: Callable[[str], None] | None = None,
-                 initial_thrust_N: np.ndarray | None = None, route=None, safety=None, operator=None):
+                 initial_thrust_N: np.ndarray | None = None, route=None, safety=None, operator=None, gcs=None):
         self.link = link
         self.pipeline = pipeline
         self.cfg = config
@@ -109,7 +112,7 @@ class Runner:
         self.curves = curve_groups(thr)
         self.channels = [t.channel for t in thr]
         self.route = route if route is not None else HilRoute(thr)
-        self.safety, self.operator = safety, operator
+        self.safety, self.operator, self.gcs = safety, operator, gcs
         self.hold = config.sample_hold()  # staleness limits from the streams' measured intervals
         self.liveness = LivenessCheck()  # gyros stuck at exactly zero: rejected; dead after alive is missing
         self.sm = StateMachine(config.recover, config.recover_cycles_at_rate())
@@ -142,6 +145,8 @@ class Runner:
         self.keeper = LinkKeeper(link, self.counters, self._on_link_down,
                                  lambda: self._announce("link re-established", mavlink2.MAV_SEVERITY_NOTICE))
         self.housekeeping = Housekeeping(link, config, self.timing, self.counters)
+        if gcs is not None:  # our heartbeat announces the guidance mode
+            self.housekeeping.heartbeat = gcs.heartbeat
         self._operator_hold: str | None = None  # an operator hold latches also without a safety monitor
         self._engaged_before = False
         self._started_ns: int | None = None
@@ -294,7 +299,8 @@ class Runner:
                 "messages_out": st.messages_out, "counters": dict(self.counters), "link": st.as_dict(),
                 "loop": self.loop_stats.summary(self.cfg.rate_hz), "input_age_us": self.input_age_us(),
                 "events": self.events, "timing": self.timing.summary(),
-                "diverged_at_s": self.diverged_at_s, "config": asdict(self.cfg), **(self.route.summary() or {})}
+                "diverged_at_s": self.diverged_at_s, "config": asdict(self.cfg), **(self.route.summary() or {}),
+                **({"gcs": self.gcs.summary()} if self.gcs is not None else {})}
 
     # ---------------------------------------------------------------- loops
 
@@ -429,7 +435,12 @@ class Runner:
 
     def _ingest(self, m, now_s: float, now_ns: int | None = None) -> None:
         c = self.counters
-        if self.operator is not None and self.operator.addressed_to_us(m):
+        if self.gcs is not None:
+            h = self.gcs.handle(m, now_s, via_gcs(m))
+            if h is not None:
+                self._on_gcs(m, h)
+                return
+        elif self.operator is not None and self.operator.addressed_to_us(m):
             self._on_operator(m)
             return
         if m.get_srcSystem() != self.cfg.vehicle_system:
@@ -483,10 +494,31 @@ class Runner:
         elif m.command == mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL:
             self.housekeeping.on_interval_ack(m.result)
 
+    def _on_gcs(self, m, h) -> None:
+        """What our component made of a message addressed to it: replies on the link it came on, texts as
+        STATUSTEXT, events into the run's event list, an operator's command acted on."""
+        send = self._gcs_send if via_gcs(m) else self.link.send
+        for r in h.replies:
+            send(r)
+        t = self.clock.now_ns() / NS_PER_S
+        for text in h.events:
+            self.events.append((t, text))
+        for sev, text in h.texts:
+            self._announce(text, sev, event=False)
+        if h.operator is not None:
+            self._operator_action(h.operator)
+
+    def _gcs_send(self, msg) -> None:
+        """To the ground station: its own endpoint (``--gcs``) if there is one, else the vehicle's link."""
+        getattr(self.link, "send_gcs", self.link.send)(msg)
+
     def _on_operator(self, m) -> None:
         """A command addressed to us (see :class:`autopilot.safety.operator.OperatorGate`): ack it, act, announce."""
         ack, action = self.operator.handle(m)
         self.link.send(ack)
+        self._operator_action(action)
+
+    def _operator_action(self, action) -> None:
         self.counters["operator_" + action.kind] += 1
         if action.kind == "refused":
             self._announce(action.text, mavlink2.MAV_SEVERITY_WARNING)
@@ -497,6 +529,8 @@ class Runner:
             self._transition(self.sm.fail(action.text))
             self._send_controls(np.zeros(len(self.channels)), False)  # neutral now, not at the next cycle
             if action.kind == "terminate":
+                if self.gcs is not None:
+                    self.gcs.terminating()
                 self._announce(f"{action.text}: ending the run", mavlink2.MAV_SEVERITY_CRITICAL)
                 self._stop = True
         elif action.kind == "release" and (self._operator_hold is not None
@@ -551,6 +585,13 @@ class Runner:
         if active and self._t0_ref is None:
             self._t0_ref = t_vehicle
         t_ref = self._ref_time(t_vehicle)
+        gcs = self.gcs
+        if gcs is not None and math.isfinite(t_ref):  # parameter changes take effect between cycles
+            for rec in gcs.before_step(t_ref, self.safety):
+                self.events.append((now_s, f"parameter {rec.name}: {rec.event} {rec.old:g} -> {rec.new:g}"
+                                    + (f" over {rec.ramp_s:g} s" if rec.ramp_s else "")
+                                    + (f" ({rec.reason})" if rec.reason else "")))
+        out = None
         if active:
             eta1, R, v1, v2 = self._measurement(now_s)
             row["input_age_us"][0] = 1e6 * (now_s - min(self.hold.best(g, now_s).stamp_s for g in REQUIRED))
@@ -592,6 +633,9 @@ class Runner:
                 self._transition(self.sm.fail(tr))
                 active = False
                 u[:] = 0.0
+        if gcs is not None:
+            for text in gcs.after_step(t_ref):
+                self._announce(text, mavlink2.MAV_SEVERITY_INFO)
         if active and self.cfg.arm and not self.vehicle_armed and self.vehicle_seen:
             if self._last_arm_ns is None or now_ns - self._last_arm_ns >= NS_PER_S // 2:
                 self._last_arm_ns = now_ns
@@ -611,6 +655,9 @@ class Runner:
             row["overrun"][0] = float(wake.overrun)
             row["deadline_ns"][0] = wake.deadline_ns
         row["compute_us"][0] = (self.watchdog.now_ns() - wall0) / 1e3  # wall time, also in lockstep
+        if gcs is not None:  # after the command left: protocol retries, streamed parameters, telemetry
+            for msg in gcs.tick(now_s, t_ref, self.sm.mode, out if active else None):
+                self._gcs_send(msg)
         decision = self.timing.cycle(self.log.n)  # after the command left: never delays it
         if decision is not None:
             self._announce(decision.text, mavlink2.MAV_SEVERITY_CRITICAL if decision.fault

@@ -135,6 +135,17 @@ class MissionServer:
         :func:`autopilot.mission.convert.to_legs` with ``items`` and the new home where that is wanted."""
         self.home = home
 
+    def load(self, items) -> None:
+        """Make ``items`` (a mission file's, :func:`autopilot.mission.wpl.load_wpl`) the stored mission, as an
+        accepted upload would (no event). Raises :class:`~autopilot.mission.convert.MissionRefused` naming every
+        item that cannot be flown, and keeps the old mission then."""
+        items = tuple(items)
+        if len(items) > self.capacity:
+            raise ValueError(f"{len(items)} items: more than this autopilot stores ({self.capacity})")
+        legs = tuple(to_legs(items, self.home, item0_is_home=self.item0_is_home, max_range_m=self.max_range_m))
+        self.items, self.legs = items, legs
+        self.version += 1
+
     def pop_events(self) -> list[tuple]:
         """The events since the last call (oldest first)."""
         out, self._events = self._events, []

@@ -16,7 +16,7 @@ from pathlib import Path
 
 from auv.config import load_scenario, load_vehicle
 from autopilot.logs.cycle_log import load_cycles
-from autopilot.logs.recorder import CONFIG_NAME, SUMMARY_NAME, TLOG_NAME
+from autopilot.logs.recorder import CONFIG_NAME, GCS_TLOG_NAME, SUMMARY_NAME, TLOG_NAME
 from autopilot.logs.tlog import decode_record, packet_header, read_tlog_all, whole_xz_path
 from autopilot.loop.timing import initial_timing
 from autopilot.pipeline import ControlPipeline
@@ -41,8 +41,9 @@ def _known_fields(cls, d: dict) -> dict:
     return {k: v for k, v in d.items() if k in names}
 
 
-def _route_for(config: dict, vehicle, replay_link):
-    """The recorded run's output route (and for ``run``: safety monitor, operator gate) for the replayed Runner."""
+def _route_for(config: dict, vehicle, replay_link, pipeline=None, run_dir: Path | None = None):
+    """The recorded run's output route (and for ``run``: safety monitor, operator gate, and the ground-station
+    component of a run that had one, made from the same options and files) for the replayed Runner."""
     route = (config.get("route") or {}).get("output")
     if route is None:
         return {}
@@ -54,7 +55,15 @@ def _route_for(config: dict, vehicle, replay_link):
             ns.signing_key = None  # the recorded packets are replayed as they are; nothing is checked
             ns.watchdog_timeout = None  # no wall-clock thread in a replay
             live = build_live(ns, vehicle, replay_link, open_can=False)  # a CAN run replays without a bus
-            return {"route": live.route, "safety": live.safety, "operator": live.operator}
+            out = {"route": live.route, "safety": live.safety, "operator": live.operator}
+            if "gcs" in config.get("options", {}) and pipeline is not None:  # recorded since the component exists
+                from autopilot.gcs.build import build_component
+
+                version = config.get("gcs_version", "0")
+                out["gcs"] = build_component(ns, vehicle, pipeline, live.safety, live.operator,
+                                             (ns.system_id, ns.component_id), via_gcs_link=bool(ns.gcs),
+                                             run_dir=run_dir, version=version)
+            return out
         from autopilot.routes.registry import demo_plan
 
         return {"route": demo_plan(route, vehicle).route}
@@ -127,6 +136,24 @@ def _load_recording(rd: Path) -> _Recording:
             rec.undecodable += 1
         else:
             rec.inbound.append((stamp, m))
+    gcs_tlog = rd / GCS_TLOG_NAME
+    if gcs_tlog.is_file():  # the ground station's own endpoint (run --gcs): marked, merged in time order
+        from autopilot.io.dual_link import mark_gcs
+
+        extra = []
+        for r in read_tlog_all(gcs_tlog)[0]:
+            stamp = (r.t_us - offset_us) * 1000
+            h = packet_header(r.data)
+            if not 0 <= stamp < 1 << 62 or (h.src_system, h.src_component) == ours:
+                continue
+            m = decode_record(r)
+            if m is None:
+                rec.undecodable += 1
+                continue
+            mark_gcs(m)
+            extra.append((stamp, m))
+        if extra:  # stable: at the same stamp the vehicle link's messages first, as the live read returned them
+            rec.inbound = sorted(rec.inbound + extra, key=lambda sm: sm[0])
     try:
         rec.cycles, _ = load_cycles(rd)
     except (FileNotFoundError, ValueError, OSError):

@@ -135,7 +135,7 @@ def replay_run(run_dir: str | Path, tolerance: float = 0.0, speed: float | None 
         loop_clock = ReplayClock(t0, pace=pacer)
         watchdog = loop_clock
         link = ReplayLink(inbound, loop_clock, *ours, on_send=on_send)
-    extra = _route_for(config, veh, link)
+    extra = _route_for(config, veh, link, pipe, rd)
     init = config.get("initial_thrust_N")
     runner = Runner(link, pipe, veh, rcfg, clock=loop_clock, watchdog=watchdog, console=None,
                     initial_thrust_N=None if init is None else np.array(init, float), **extra)

@@ -69,6 +69,8 @@ class DemoPlan:
         self.plant_args = tuple(args)
 
 
-def demo_plan(name: str, vehicle) -> DemoPlan:
-    """The plan of the demo for route ``name`` (the plant's personality, configured for the route)."""
-    return DemoPlan(make_route(name, vehicle))
+def demo_plan(name: str, vehicle, system_id: int = 255) -> DemoPlan:
+    """The plan of the demo for route ``name`` (the plant's personality, configured for the route and for an
+    autopilot speaking as ``system_id``: the demo's own 255; ``autopilot run`` with auto ids is the vehicle's
+    system, 1, on every route but ardusub-rc, :mod:`autopilot.gcs.identity`)."""
+    return DemoPlan(make_route(name, vehicle, system_id=system_id))
