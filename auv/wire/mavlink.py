@@ -31,6 +31,7 @@ carries the same time and HIGHRES_IMU is sent last (see :mod:`hil_plant.server`)
 from __future__ import annotations
 
 import math
+import unicodedata
 from dataclasses import dataclass
 from typing import Iterable, Sequence
 
@@ -45,6 +46,7 @@ __all__ = [
     "sensor_messages", "decode_sensor", "body_velocity", "depth_to_pressure_hPa", "pressure_to_depth_m",
     "encode_actuator_controls", "decode_actuator_controls", "controls_by_channel", "normalised_by_channel",
     "set_message_interval", "request_data_stream", "arm_disarm", "command_ack", "statustext",
+    "statustext_chunks", "statustext_ascii", "STATUSTEXT_LEN", "STATUSTEXT_MAX_CHUNKS", "STATUSTEXT_MAX_BYTES",
     "heartbeat", "vehicle_heartbeat", "sys_status", "frame_time_s", "MSG_ID", "MSG_NAME", "FRAME_MARKER",
     "SENSOR_MESSAGES", "N_CONTROLS", "encode_lockstep_sync", "LOCKSTEP_SYNC_FLAG", "SYNC_COUNT_MODULUS",
 ]
@@ -536,10 +538,83 @@ def command_ack(command: int, result: int, target_system: int = 0, target_compon
     return mavlink2.MAVLink_command_ack_message(command, result, 0, 0, target_system, target_component)
 
 
+# ------------------------------------------------------------------ STATUSTEXT: one message, or chunks
+#
+# The text field is 50 bytes. MAVLink 2's extension fields ``id`` and ``chunk_seq`` carry a longer text
+# (common.xml: ``id`` ≠ 0 groups the chunks, 0 = the only chunk; ``chunk_seq`` counts from 0; "any null
+# character in the text field is taken to mean this was the last chunk"). What the receivers do, read from
+# their source:
+#
+# * MAVProxy 1.8.75 (``mavproxy_link.py``, ``PendingText``): groups by (source, ``id``); a chunk whose decoded
+#   text is not 50 characters long, or ``id`` 0, is the last; the chunks are joined in ``chunk_seq`` order.
+# * QGroundControl (``StatusTextHandler::_handleStatusText``): each chunk becomes a QString (UTF-8); one shorter
+#   than 50 *characters* ends the text; an empty chunk is shown as " ... ", the marker of a missing one.
+# * pymavlink 2.4.50 decodes ``text`` as ASCII (``errors="replace"``), one U+FFFD per non-ASCII byte; its
+#   ``mavutil`` does not reassemble (no ``chunk_seq`` in it).
+#
+# Hence the text is folded to ASCII before it is cut: a UTF-8 character of 2–4 bytes in a middle chunk makes it
+# fewer than 50 characters for QGroundControl, which would end the text there, and no character can be split
+# across chunks. The fold keeps the symbols our reasons use readable (≤ → "<=", λ → "lambda", ‖ → "||", V̂ → "V",
+# é → "e"); anything else becomes "?". A text of exactly 100, 150 or 200 bytes gets one trailing space, so that
+# its last chunk holds the NUL that ends it: the spec's alternative, an empty final chunk, is shown by
+# QGroundControl as a missing chunk.
+
+STATUSTEXT_LEN = 50  #: bytes in one STATUSTEXT's text field
+STATUSTEXT_MAX_CHUNKS = 5  #: chunks of one long text: 249 bytes, the last chunk NUL-terminated
+STATUSTEXT_MAX_BYTES = STATUSTEXT_MAX_CHUNKS * STATUSTEXT_LEN - 1
+_ELLIPSIS = "..."
+_FOLD = {
+    "\n": " ", "\t": " ", "≤": "<=", "≥": ">=", "≠": "!=", "≈": "~", "−": "-", "–": "-", "—": "-", "×": "x",
+    "·": ".", "÷": "/", "°": " deg", "±": "+/-", "→": "->", "←": "<-", "‖": "||", "‘": "'", "’": "'", "“": '"',
+    "”": '"', "µ": "u",
+    "α": "alpha", "β": "beta", "γ": "gamma", "Γ": "Gamma", "δ": "delta", "Δ": "Delta", "ε": "eps", "ζ": "zeta",
+    "η": "eta", "θ": "theta", "Θ": "Theta", "κ": "kappa", "λ": "lambda", "μ": "mu", "ν": "nu", "ξ": "xi",
+    "π": "pi", "ρ": "rho", "σ": "sigma", "Σ": "Sigma", "τ": "tau", "φ": "phi", "Φ": "Phi", "ψ": "psi",
+    "ω": "omega", "Ω": "Omega",
+}
+
+
+def statustext_ascii(text: str) -> str:
+    """``text`` folded to printable ASCII as STATUSTEXT carries it (see above): the table, then the Unicode
+    compatibility decomposition without its combining marks ("²" → "2", "ü" → "u", "…" → "..."), else "?"."""
+    out = []
+    for ch in text:
+        if " " <= ch <= "~":
+            out.append(ch)
+        elif ch in _FOLD:
+            out.append(_FOLD[ch])
+        else:
+            base = "".join(c for c in unicodedata.normalize("NFKD", ch) if not unicodedata.combining(c))
+            out.append(base if all(" " <= c <= "~" for c in base) else "?")  # "" for a lone combining mark
+    return "".join(out)
+
+
 def statustext(severity: int, text: str):
-    """STATUSTEXT; the text is ASCII-folded and cut to the field's 50 bytes."""
-    raw = text.encode("ascii", "replace")[:50]
+    """One STATUSTEXT (``id`` 0): the text folded to ASCII (:func:`statustext_ascii`) and cut to the field's 50
+    bytes. For a longer text use :func:`statustext_chunks`."""
+    raw = statustext_ascii(text).encode("ascii")[:STATUSTEXT_LEN]
     return mavlink2.MAVLink_statustext_message(severity, raw, 0, 0)
+
+
+def statustext_chunks(severity: int, text: str, text_id: int) -> list:
+    """STATUSTEXT messages carrying ``text`` whole: one message with ``id`` 0 when it fits in 50 bytes (the same
+    as :func:`statustext`), else up to :data:`STATUSTEXT_MAX_CHUNKS` chunks with ``id`` = ``text_id``
+    (1..65535; the caller numbers its texts so that two in flight do not mix) and ``chunk_seq`` 0, 1, …, every
+    chunk but the last exactly 50 bytes, the last shorter (NUL-terminated). Folded to ASCII first
+    (:func:`statustext_ascii`); a text longer than :data:`STATUSTEXT_MAX_BYTES` (249) is cut and ends in "...".
+    """
+    raw = statustext_ascii(text).encode("ascii")
+    if len(raw) <= STATUSTEXT_LEN:
+        return [mavlink2.MAVLink_statustext_message(severity, raw, 0, 0)]
+    if not 1 <= int(text_id) <= 0xFFFF:
+        raise ValueError(f"STATUSTEXT id {text_id}: 1..65535 for a chunked text (0 means a single message)")
+    if len(raw) > STATUSTEXT_MAX_BYTES:
+        raw = raw[:STATUSTEXT_MAX_BYTES - len(_ELLIPSIS)] + _ELLIPSIS.encode("ascii")
+    if len(raw) % STATUSTEXT_LEN == 0:
+        raw += b" "  # the last chunk must hold a NUL; an empty chunk reads as a missing one in QGroundControl
+    pieces = [raw[i:i + STATUSTEXT_LEN] for i in range(0, len(raw), STATUSTEXT_LEN)]
+    return [mavlink2.MAVLink_statustext_message(severity, piece, int(text_id), seq)
+            for seq, piece in enumerate(pieces)]
 
 
 # ------------------------------------------------------------------ timing: clock sync and output reports
