@@ -2,15 +2,18 @@
 
 Messages are built as another system would (``mavlink2.MAVLink(None, srcSystem=255, srcComponent=190)``) and
 parsed back from their bytes, so the fields are what crosses the wire (float32). Oracles: the MAVLink definitions
-(pymavlink's enums) for the numbers; textbook WGS84 arc lengths (not the code's ECEF path) for the conversion."""
+(pymavlink's enums) for the numbers; MAVProxy's rhumb line (``mp_util.gps_distance`` / ``gps_bearing``) and
+hand-computed metres per degree for the global → local conversion; the mission conversion for "the same point"."""
 import math
 
-import numpy as np
 import pytest
+from MAVProxy.modules.lib import mp_util
 
 from auv.wire.mavlink import mavlink2
-from autopilot.gcs.commands import GoTo, Home, Parsed, Pose, Refused, RequestMessage, SetMode, geodetic_to_ned, parse
+from autopilot.gcs.commands import GoTo, Pose, Refused, RequestMessage, SetMode, parse
 from autopilot.gcs.telemetry import CustomMode
+from autopilot.mission.convert import Home, to_legs
+from autopilot.mission.items import MissionItem, item_from_message
 
 US = (1, 191)
 ALLOWED = (255,)
@@ -44,6 +47,9 @@ POS_ONLY = (T.POSITION_TARGET_TYPEMASK_VX_IGNORE | T.POSITION_TARGET_TYPEMASK_VY
             | T.POSITION_TARGET_TYPEMASK_YAW_IGNORE | T.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE)
 XY_IGN = T.POSITION_TARGET_TYPEMASK_X_IGNORE | T.POSITION_TARGET_TYPEMASK_Y_IGNORE
 POSE = Pose((10.0, -5.0, 3.0), math.pi / 2)  # heading east
+# Flat earth vs MAVProxy's rhumb line: worst 7.2 mm out to 10 km with the 1e-7° rounding of both ends
+# (tests/test_mission_convert.py); measured here at most 0.12 mm (3.0 km N, 3.9 km W). Bound 15 mm, 2× the worst.
+RHUMB_BOUND_M = 0.015
 
 
 def test_mode_numbers_are_ardusubs_where_the_meaning_is():
@@ -161,33 +167,23 @@ def test_non_finite_and_foreign_targets_are_refused():
     assert p.action.result == T.MAV_RESULT_DENIED and p.ack is None
 
 
-def test_geodetic_to_ned_against_wgs84_arc_lengths():
-    """1e-3° steps (about 111 m north, 79 m east at 45°): the meridian arc per degree
-    111132.954 − 559.822 cos 2φ + 1.175 cos 4φ m and the parallel π a cos φ / (180 √(1 − e² sin² φ)) m
-    (textbook series, independent of the code's ECEF path). Measured differences at most 6.6e-5 m north and 3.5e-5 m
-    east (the series' truncation and the chord against the arc); bound 2e-4 m, three times the largest."""
-    for lat in (0.0, 45.0, 60.5, -33.9):
-        home = Home(lat, 10.0, -2.0)
-        phi = math.radians(lat + 0.0005)  # the arc between lat and lat + 1e-3: its middle latitude
-        m_per_deg = 111132.954 - 559.822 * math.cos(2 * phi) + 1.175 * math.cos(4 * phi)
-        n = geodetic_to_ned(lat + 1e-3, 10.0, -2.0, home)
-        assert n[0] == pytest.approx(1e-3 * m_per_deg, abs=2e-4) and abs(n[1]) < 1e-6
-        a, e2 = 6378137.0, 6.69437999014e-3
-        p = math.radians(lat)
-        e_per_deg = math.pi * a * math.cos(p) / (180 * math.sqrt(1 - e2 * math.sin(p) ** 2))
-        e = geodetic_to_ned(lat, 10.0 + 1e-3, -2.0, home)
-        assert e[1] == pytest.approx(1e-3 * e_per_deg, abs=2e-4)
+def _rhumb_ne(home, lat, lon):
+    """(north, east) m from home by MAVProxy's rhumb line: what the flat earth approximates (within 7 mm out to
+    10 km, tests/test_mission_convert.py)."""
+    d = mp_util.gps_distance(home.lat_deg, home.lon_deg, lat, lon)
+    b = math.radians(mp_util.gps_bearing(home.lat_deg, home.lon_deg, lat, lon))
+    return d * math.cos(b), d * math.sin(b)
 
 
 def test_do_reposition_global_relative_local_and_keep_current():
     home = Home(47.0, 8.0, 400.0)
     lat, lon = 47.0 + 1e-4, 8.0 + 2e-4
-    want = geodetic_to_ned(lat, lon, 390.0, home)
+    want = _rhumb_ne(home, lat, lon)  # 11.1 m north, 15.2 m east
     p = parse(cint(T.MAV_CMD_DO_REPOSITION, T.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, -1, 1, 0, math.nan,
                    round(lat * 1e7), round(lon * 1e7), -10.0), US, ALLOWED, pose=POSE, home=home)
     g = p.action
     assert p.ack.result == T.MAV_RESULT_ACCEPTED and g.change_mode and g.speed_mps is None and g.yaw_rad is None
-    assert g.target_ned[:2] == pytest.approx(tuple(want[:2]), abs=0.02)  # 1e-7° ≈ 1.1 cm of quantisation
+    assert g.target_ned[:2] == pytest.approx(want, abs=RHUMB_BOUND_M)
     assert g.target_ned[2] == pytest.approx(10.0)  # 10 m below home
     # AMSL altitude 395 m: 5 m deep; speed 0.3 m/s; yaw 1 rad
     g = parse(cint(T.MAV_CMD_DO_REPOSITION, T.MAV_FRAME_GLOBAL_INT, 0.3, 0, 0, 1.0, round(lat * 1e7),
@@ -203,7 +199,7 @@ def test_do_reposition_global_relative_local_and_keep_current():
     # COMMAND_LONG: degrees in float32 params, altitude above home, NaN altitude keeps the depth
     g = parse(long(T.MAV_CMD_DO_REPOSITION, -1, 1, 0, math.nan, lat, lon, math.nan), US, ALLOWED, pose=POSE,
               home=home).action
-    assert g.target_ned[:2] == pytest.approx(tuple(want[:2]), abs=1.0) and g.target_ned[2] == 3.0  # float32 deg
+    assert g.target_ned[:2] == pytest.approx(want, abs=1.0) and g.target_ned[2] == 3.0  # float32 deg
 
 
 def test_do_reposition_refusals():
@@ -219,3 +215,63 @@ def test_do_reposition_refusals():
     assert p.ack.result == T.MAV_RESULT_DENIED and "out of range" in p.text
     p = parse(long(T.MAV_CMD_DO_REPOSITION, -1, 1, 0, 0, 47.0, 8.0, 0.0, sys=7), US, ALLOWED, pose=POSE, home=home)
     assert p.ack.result == T.MAV_RESULT_DENIED and "system 7" in p.text
+
+
+# HOME_POSITION as ArduSub sends it: home 3 m north, 4 m east, 1 m down of the EKF origin, 488 m AMSL
+HOME_OFF = Home(47.3977419, 8.5455938, 488.0, (3.0, 4.0, 1.0))
+E7_PER_M = 1 / (0.011131884502145034 * 1e7)  # degrees of latitude per metre on ArduPilot's sphere, hand-computed
+
+
+def _waypoint_ned(frame, lat, lon, z, as_int=True):
+    """The NED point of a mission waypoint at (lat, lon, z), as uploaded: MISSION_ITEM_INT (degE7) or the legacy
+    float MISSION_ITEM (float32 degrees), through the wire and the mission's own conversion."""
+    if as_int:
+        msg = T.MAVLink_mission_item_int_message(1, 191, 1, frame, T.MAV_CMD_NAV_WAYPOINT, 0, 1, 0, 0, 0, math.nan,
+                                                 round(lat * 1e7), round(lon * 1e7), z)
+    else:
+        msg = T.MAVLink_mission_item_message(1, 191, 1, frame, T.MAV_CMD_NAV_WAYPOINT, 0, 1, 0, 0, 0, math.nan,
+                                             lat, lon, z)
+    home_item = MissionItem(0, T.MAV_FRAME_GLOBAL_INT, T.MAV_CMD_NAV_WAYPOINT)
+    (leg,) = to_legs([home_item, item_from_message(wire(msg))], HOME_OFF)
+    return leg.pos_ned_m
+
+
+@pytest.mark.parametrize("north_m, east_m", [(100.0, 0.0), (-1500.0, 2500.0), (3000.0, -3900.0)])
+def test_a_reposition_and_a_waypoint_at_the_same_global_position_are_the_same_ned_point(north_m, east_m):
+    lat = HOME_OFF.lat_deg + north_m * E7_PER_M
+    lon = HOME_OFF.lon_deg + east_m * E7_PER_M / math.cos(math.radians(HOME_OFF.lat_deg))
+    x, y = round(lat * 1e7), round(lon * 1e7)
+    cases = [  # (the reposition, the waypoint): relative altitude 5 m below home, AMSL 480 m (8 m below home)
+        (cint(T.MAV_CMD_DO_REPOSITION, T.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, -1, 0, 0, math.nan, x, y, -5.0),
+         _waypoint_ned(T.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, lat, lon, -5.0)),
+        (cint(T.MAV_CMD_DO_REPOSITION, T.MAV_FRAME_GLOBAL_INT, -1, 0, 0, math.nan, x, y, 480.0),
+         _waypoint_ned(T.MAV_FRAME_GLOBAL_INT, lat, lon, 480.0)),
+        # float32 degrees on both sides: COMMAND_LONG (altitude above home) and the legacy MISSION_ITEM
+        (long(T.MAV_CMD_DO_REPOSITION, -1, 0, 0, math.nan, lat, lon, -5.0),
+         _waypoint_ned(T.MAV_FRAME_GLOBAL_RELATIVE_ALT, lat, lon, -5.0, as_int=False)),
+    ]
+    for m, waypoint in cases:
+        g = parse(m, US, ALLOWED, pose=POSE, home=HOME_OFF).action
+        assert isinstance(g, GoTo)
+        assert g.target_ned == pytest.approx(waypoint, abs=1e-3)  # the millimetre (measured: identical, 0.0)
+    # and where that is, by MAVProxy's rhumb line from home, plus home's local position
+    rn, re = _rhumb_ne(HOME_OFF, x * 1e-7, y * 1e-7)
+    g = parse(cases[0][0], US, ALLOWED, pose=POSE, home=HOME_OFF).action
+    assert g.target_ned == pytest.approx((3.0 + rn, 4.0 + re, 1.0 + 5.0), abs=RHUMB_BOUND_M)
+
+
+def test_a_reposition_beyond_five_km_is_refused_as_a_mission_item_is():
+    from autopilot.mission.convert import check_item
+    for d, ok in ((4990.0, True), (5010.0, False)):
+        lat = HOME_OFF.lat_deg + d * E7_PER_M
+        m = cint(T.MAV_CMD_DO_REPOSITION, T.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, x=round(lat * 1e7),
+                 y=round(HOME_OFF.lon_deg * 1e7), z=-5.0)
+        p = parse(m, US, ALLOWED, pose=POSE, home=HOME_OFF)
+        item = MissionItem(1, T.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, T.MAV_CMD_NAV_WAYPOINT, x=round(lat * 1e7),
+                           y=round(HOME_OFF.lon_deg * 1e7), z=-5.0)
+        refusal = check_item(item, HOME_OFF)
+        if ok:
+            assert p.ack.result == T.MAV_RESULT_ACCEPTED and refusal is None
+        else:
+            assert p.ack.result == T.MAV_RESULT_DENIED and isinstance(p.action, Refused)
+            assert refusal.reason in p.text and "5010 m from home" in p.text and "flat-earth" in p.text

@@ -30,9 +30,12 @@ Which messages (each refused with a MAV_RESULT and a reason; nothing half-applie
   COMMAND_LONG: param5, 6 lat, lon (deg), param7 altitude above home (it cannot name a frame; float32 degrees are
   good to about 1 m, prefer COMMAND_INT). NaN (COMMAND_LONG) or INT32_MAX (COMMAND_INT) in x, y keeps the current
   horizontal position, NaN altitude the current depth. Global frames need ``home`` (else
-  MAV_RESULT_TEMPORARILY_REJECTED). North and east are exact on WGS84 (geodetic → ECEF → NED about home,
-  :func:`geodetic_to_ned`), not a flat-earth approximation; depth is −(altitude − home altitude), what a pressure
-  sensor measures, not the tangent plane's down (which drops below it by d²/2R: 8 cm at 1 km).
+  MAV_RESULT_TEMPORARILY_REJECTED), an :class:`autopilot.mission.convert.Home`, and are converted as a mission
+  waypoint is (:func:`~autopilot.mission.convert.global_ne_m`, :func:`~autopilot.mission.convert.global_down_m`:
+  ArduPilot's flat earth, in the frame of ArduSub's LOCAL_POSITION_NED, and the depth convention written in
+  :mod:`autopilot.mission.convert`), so a reposition and a waypoint at the same latitude, longitude and altitude
+  are the same NED point; farther than 5 km from home (``MAX_RANGE_M``) is refused (MAV_RESULT_DENIED) for the
+  same reason as a mission item: the flat earth's error grows as the square of the distance (2.1 m at 5 km).
 * **MAV_CMD_REQUEST_MESSAGE** (param1 = a message id in :data:`REQUESTABLE`) and
   **MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES** → :class:`RequestMessage`; answered to any system (it changes nothing).
 * The operator's commands (:data:`OPERATOR_COMMANDS`: arm/disarm = release/hold, flight termination) are not
@@ -58,9 +61,9 @@ import numpy as np
 from auv.wire import mavlink as codec
 from auv.wire.mavlink import mavlink2
 from autopilot.gcs.telemetry import CustomMode
+from autopilot.mission.convert import Home, global_down_m, global_ne_m, range_refusal
 
-__all__ = ["SetMode", "GoTo", "RequestMessage", "Refused", "Parsed", "Pose", "Home", "parse", "geodetic_to_ned",
-           "REQUESTABLE", "OPERATOR_COMMANDS", "MODE_NUMBERS", "INT32_MAX"]
+__all__ = ["SetMode", "GoTo", "RequestMessage", "Refused", "Parsed", "Pose", "parse", "REQUESTABLE", "OPERATOR_COMMANDS", "MODE_NUMBERS", "INT32_MAX"]
 
 INT32_MAX = 2 ** 31 - 1  #: COMMAND_INT x/y "not given"
 REQUESTABLE = frozenset({mavlink2.MAVLINK_MSG_ID_AUTOPILOT_VERSION, mavlink2.MAVLINK_MSG_ID_HEARTBEAT,
@@ -69,9 +72,6 @@ REQUESTABLE = frozenset({mavlink2.MAVLINK_MSG_ID_AUTOPILOT_VERSION, mavlink2.MAV
 OPERATOR_COMMANDS = frozenset({mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, mavlink2.MAV_CMD_DO_FLIGHTTERMINATION})
 """Commands the operator gate (autopilot/safety/operator.py) handles; :func:`parse` leaves them alone."""
 MODE_NUMBERS = ", ".join(f"{m.name} {m.value}" for m in CustomMode)
-
-_WGS84_A = 6378137.0  # m, semi-major axis
-_WGS84_E2 = 6.69437999014e-3  # first eccentricity squared
 
 _TM = mavlink2  # type-mask bits
 _POS_BITS = (_TM.POSITION_TARGET_TYPEMASK_X_IGNORE, _TM.POSITION_TARGET_TYPEMASK_Y_IGNORE,
@@ -142,32 +142,6 @@ class Pose:
 
     position_ned: tuple[float, float, float]
     yaw_rad: float = 0.0
-
-
-@dataclass(frozen=True)
-class Home:
-    """The home position: ``lat_deg``, ``lon_deg`` (WGS84), ``alt_m`` (above mean sea level), the origin of NED."""
-
-    lat_deg: float
-    lon_deg: float
-    alt_m: float
-
-
-def geodetic_to_ned(lat_deg: float, lon_deg: float, alt_m: float, home: Home) -> np.ndarray:
-    """WGS84 (deg, deg, m above the ellipsoid or MSL, the same as ``home``'s) → NED about ``home`` (m), exact:
-    both points to ECEF, their difference rotated into home's north-east-down axes."""
-
-    def ecef(la, lo, h):
-        la, lo = math.radians(la), math.radians(lo)
-        n = _WGS84_A / math.sqrt(1.0 - _WGS84_E2 * math.sin(la) ** 2)
-        return np.array([(n + h) * math.cos(la) * math.cos(lo), (n + h) * math.cos(la) * math.sin(lo),
-                         (n * (1.0 - _WGS84_E2) + h) * math.sin(la)])
-
-    d = ecef(lat_deg, lon_deg, alt_m) - ecef(home.lat_deg, home.lon_deg, home.alt_m)
-    la, lo = math.radians(home.lat_deg), math.radians(home.lon_deg)
-    sl, cl, so, co = math.sin(la), math.cos(la), math.sin(lo), math.cos(lo)
-    R = np.array([[-sl * co, -sl * so, cl], [-so, co, 0.0], [-cl * co, -cl * so, -sl]])  # ECEF → NED
-    return R @ d
 
 
 def _rot_yaw(yaw: float) -> np.ndarray:
@@ -316,6 +290,7 @@ def _reposition(m, src: int, pose: Pose | None, home: Home | None) -> Parsed:
             x, y, alt, local = m.x * 1e-4, m.y * 1e-4, m.z, True
         elif frame in _GLOBAL_MSL or frame in _GLOBAL_REL:
             x, y, alt, local = m.x * 1e-7, m.y * 1e-7, m.z, False
+            lat_e7, lon_e7 = m.x, m.y  # exact: the same integers a MISSION_ITEM_INT carries
         else:
             name = mavlink2.enums["MAV_FRAME"][frame].name if frame in mavlink2.enums["MAV_FRAME"] else str(frame)
             return _refuse(m, cmd, src, mavlink2.MAV_RESULT_UNSUPPORTED,
@@ -327,6 +302,7 @@ def _reposition(m, src: int, pose: Pose | None, home: Home | None) -> Parsed:
         xy_given = math.isfinite(x) and math.isfinite(y)
         if (math.isfinite(x) != math.isfinite(y)) or any(math.isinf(v) for v in (x, y, alt)):
             return _refuse(m, cmd, src, mavlink2.MAV_RESULT_DENIED, "DO_REPOSITION with a non-finite position")
+        lat_e7, lon_e7 = (round(x * 1e7), round(y * 1e7)) if xy_given else (None, None)  # as a float MISSION_ITEM
     alt_given = math.isfinite(alt)
     if not (xy_given or alt_given):
         return _refuse(m, cmd, src, mavlink2.MAV_RESULT_DENIED, "DO_REPOSITION without a position")
@@ -340,11 +316,16 @@ def _reposition(m, src: int, pose: Pose | None, home: Home | None) -> Parsed:
         if home is None:
             return _refuse(m, cmd, src, mavlink2.MAV_RESULT_TEMPORARILY_REJECTED,
                            "DO_REPOSITION in a global frame needs the home position, which is not known yet")
-        if xy_given and not (-90.0 <= x <= 90.0 and -180.0 <= y <= 180.0):
-            return _refuse(m, cmd, src, mavlink2.MAV_RESULT_DENIED, f"latitude/longitude {x:g}, {y:g} out of range")
-        alt_msl = (alt + home.alt_m if rel else alt) if alt_given else home.alt_m
-        north, east = geodetic_to_ned(x, y, alt_msl, home)[:2] if xy_given else (here[0], here[1])
-        down = home.alt_m - alt_msl  # depth below home from the altitude, not the tangent plane's down
+        if xy_given:
+            if not (-90.0 <= x <= 90.0 and -180.0 <= y <= 180.0):
+                return _refuse(m, cmd, src, mavlink2.MAV_RESULT_DENIED,
+                               f"latitude/longitude {x:g}, {y:g} out of range")
+            far = range_refusal(home, lat_e7, lon_e7)
+            if far is not None:
+                return _refuse(m, cmd, src, mavlink2.MAV_RESULT_DENIED, f"DO_REPOSITION {far}")
+            north, east = global_ne_m(home, lat_e7, lon_e7)
+        if alt_given:
+            down = global_down_m(home, float(alt), rel)
     target = (float(north) if xy_given else float(here[0]), float(east) if xy_given else float(here[1]),
               float(down) if alt_given else float(here[2]))
     if not all(math.isfinite(v) for v in target):

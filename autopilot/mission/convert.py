@@ -46,6 +46,13 @@ it differs by 0.09 m at 1 km, 0.33 m at 2 km and 2.1 m at 5 km at 47° N (3.4 m 
 the square of the distance. Items farther than ``max_range_m`` (5 km) from home are refused
 (MAV_MISSION_INVALID_PARAM5_X). The sphere's radius against WGS-84's is a further scale error of up to 0.3 %,
 the same in ArduSub's own frame, so it does not move a waypoint relative to the vehicle.
+
+**The depth convention** (:func:`global_down_m`; the one place it is written, shared by DO_REPOSITION in
+:mod:`autopilot.gcs.commands`): altitude is up, relative to home or AMSL as the frame says, and local down is
+``home_d − (altitude above home)``: depth below home measured along the vertical, what a pressure sensor measures
+(and so ArduSub's depth), not the down of home's tangent plane (which drops below the sea surface by d²/2R:
+8 cm at 1 km). North and east come from :func:`global_ne_m`, and both callers refuse a position more than
+:data:`MAX_RANGE_M` from home with the same reason (:func:`range_refusal`).
 """
 from __future__ import annotations
 
@@ -57,7 +64,8 @@ from auv.wire.mavlink import mavlink2
 from autopilot.guidance.legs import ChangeSpeed, Leg, LoiterTime, Waypoint
 from autopilot.mission.items import MissionItem
 
-__all__ = ["Home", "Refusal", "MissionRefused", "home_from_message", "ne_offset_m", "item_position_ned",
+__all__ = ["Home", "Refusal", "MissionRefused", "home_from_message", "ne_offset_m", "global_ne_m", "global_down_m",
+           "range_refusal", "item_position_ned",
            "check_item", "to_legs", "FLOWN_COMMANDS", "LOCAL_POSITION_FRAMES", "GLOBAL_POSITION_FRAMES",
            "MAX_RANGE_M", "LOCATION_SCALING_FACTOR"]
 
@@ -146,6 +154,28 @@ def _home_e7(home: Home) -> tuple[int, int]:
     return round(home.lat_deg * 1e7), round(home.lon_deg * 1e7)
 
 
+def global_ne_m(home: Home, lat_e7: int, lon_e7: int) -> tuple[float, float]:
+    """Local (north, east) in m of the global position (lat, lon in degE7): home's local position plus
+    :func:`ne_offset_m` from home."""
+    n, e = ne_offset_m(*_home_e7(home), lat_e7, lon_e7)
+    return home.ned_m[0] + n, home.ned_m[1] + e
+
+
+def global_down_m(home: Home, alt_m: float, relative_to_home: bool) -> float:
+    """Local down (m) of an altitude (m, up): above home when ``relative_to_home``, else AMSL (the depth
+    convention of the module docstring)."""
+    up = alt_m if relative_to_home else alt_m - home.alt_amsl_m
+    return home.ned_m[2] - up
+
+
+def range_refusal(home: Home, lat_e7: int, lon_e7: int, max_range_m: float = MAX_RANGE_M) -> str | None:
+    """Why a global position cannot be flown from ``home`` (farther than ``max_range_m``), or None."""
+    d = math.hypot(*ne_offset_m(*_home_e7(home), lat_e7, lon_e7))
+    if d > max_range_m:
+        return f"{d:.0f} m from home: more than {max_range_m:.0f} m, beyond the flat-earth conversion"
+    return None
+
+
 def item_position_ned(item: MissionItem, home: Home | None,
                       previous_ned_m: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> tuple[float, float, float]:
     """Local NED position (m) of a position item in one of the flown frames (checked by :func:`check_item`)."""
@@ -157,10 +187,7 @@ def item_position_ned(item: MissionItem, home: Home | None,
         return px + item.x / 1e4, py + item.y / 1e4, pz + float(item.z)
     if home is None:
         raise ValueError("no home position")
-    n, e = ne_offset_m(*_home_e7(home), item.x, item.y)
-    hn, he, hd = home.ned_m
-    up = item.z - home.alt_amsl_m if f in _AMSL_FRAMES else item.z
-    return hn + n, he + e, hd - up
+    return (*global_ne_m(home, item.x, item.y), global_down_m(home, float(item.z), f not in _AMSL_FRAMES))
 
 
 def _finite(v: float) -> bool:
@@ -226,10 +253,9 @@ def check_item(item: MissionItem, home: Home | None, *, item0_is_home: bool = Tr
             return bad(M.MAV_MISSION_INVALID_PARAM5_X, f"latitude {item.x * 1e-7:.7f} deg: |lat| <= 90")
         if abs(item.y) > 1_800_000_000:
             return bad(M.MAV_MISSION_INVALID_PARAM6_Y, f"longitude {item.y * 1e-7:.7f} deg: |lon| <= 180")
-        n, e = ne_offset_m(*_home_e7(home), item.x, item.y)
-        if math.hypot(n, e) > max_range_m:
-            return bad(M.MAV_MISSION_INVALID_PARAM5_X, f"{math.hypot(n, e):.0f} m from home: more than "
-                                                        f"{max_range_m:.0f} m, beyond the flat-earth conversion")
+        far = range_refusal(home, item.x, item.y, max_range_m)
+        if far is not None:
+            return bad(M.MAV_MISSION_INVALID_PARAM5_X, far)
     return None
 
 
