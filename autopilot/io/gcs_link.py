@@ -100,11 +100,11 @@ class GcsLink(MavlinkLink):
         """Send to every ground station (udpin: each live client); False if it reached none."""
         if self.kind != "udpin":
             return super().send(msg)
-        clients = self.clients
+        buf = pack(self.mav, msg)  # once: every client sees the same sequence numbers (no false packet loss)
+        clients = self.clients  # packed also without one: the run's gcs.tlog holds every message we made
         if not clients:
             self.stats.send_dropped += 1
             return False
-        buf = pack(self.mav, msg)  # once: every client sees the same sequence numbers (no false packet loss)
         st, sent = self.stats, 0
         for a in clients:
             try:

@@ -149,6 +149,7 @@ class Runner:
             self.housekeeping.heartbeat = gcs.heartbeat
         self._operator_hold: str | None = None  # an operator hold latches also without a safety monitor
         self._engaged_before = False
+        self._text_id = 0
         self._started_ns: int | None = None
 
     # ---------------------------------------------------------------- public
@@ -718,7 +719,9 @@ class Runner:
         t = self.clock.now_ns() / NS_PER_S
         if event:
             self.events.append((t, text))
-        self.link.send(codec.statustext(severity, text))
+        self._text_id = self._text_id % 65535 + 1  # a long text goes out in chunks of one id (MAVLink 2)
+        for msg in codec.statustext_chunks(severity, text, self._text_id):
+            self.link.send(msg)
         self._console(f"t={t:.3f} s {text}")
 
     def _console(self, text: str) -> None:

@@ -15,6 +15,7 @@ import json
 from pathlib import Path
 
 from auv.config import load_scenario, load_vehicle
+from auv.wire.mavlink import mavlink2
 from autopilot.logs.cycle_log import load_cycles
 from autopilot.logs.recorder import CONFIG_NAME, GCS_TLOG_NAME, SUMMARY_NAME, TLOG_NAME
 from autopilot.logs.tlog import decode_record, packet_header, read_tlog_all, whole_xz_path
@@ -88,6 +89,7 @@ class _Recording:
     tlog_stats: object
     undecodable: int = 0
     bad_timestamps: int = 0
+    recorded_gcs: list = dataclasses.field(default_factory=list)  # (msgid, payload) we sent on --gcs
 
     def pipeline(self) -> ControlPipeline:
         p = self.config["pipeline"]
@@ -104,6 +106,12 @@ class _Recording:
                                anti_windup=p.get("anti_windup", "compensate"),
                                check_gains="gain_schedule" in p, reference=p.get("reference", "scenario"),
                                **initial_timing(self.runner_config, sc))
+
+
+GCS_NOT_COMPARED = frozenset(getattr(mavlink2, f"MAVLINK_MSG_ID_{k}") for k in
+                              ("HEARTBEAT", "STATUSTEXT", "AUTOPILOT_VERSION"))
+"""Messages to the ground station that replay does not compare: the heartbeat and texts are paced by the
+wall clock in lockstep, the version is the installed package's."""
 
 
 def _load_recording(rd: Path) -> _Recording:
@@ -144,7 +152,11 @@ def _load_recording(rd: Path) -> _Recording:
         for r in read_tlog_all(gcs_tlog)[0]:
             stamp = (r.t_us - offset_us) * 1000
             h = packet_header(r.data)
-            if not 0 <= stamp < 1 << 62 or (h.src_system, h.src_component) == ours:
+            if not 0 <= stamp < 1 << 62:
+                continue
+            if (h.src_system, h.src_component) == ours:  # what we told the ground station: compared by replay
+                if h.msgid not in GCS_NOT_COMPARED:
+                    rec.recorded_gcs.append((h.msgid, bytes(h.payload(r.data))))
                 continue
             m = decode_record(r)
             if m is None:

@@ -136,6 +136,20 @@ def replay_run(run_dir: str | Path, tolerance: float = 0.0, speed: float | None 
         watchdog = loop_clock
         link = ReplayLink(inbound, loop_clock, *ours, on_send=on_send)
     extra = _route_for(config, veh, link, pipe, rd)
+    replayed_gcs: list = []
+    if (config.get("options") or {}).get("gcs"):  # the run had its own ground-station endpoint: compared apart
+        from autopilot.replay.recording import GCS_NOT_COMPARED
+
+        def send_gcs(msg) -> bool:
+            from auv.wire.mavlink import pack
+
+            buf = bytes(pack(link.mav, msg))
+            h = packet_header(buf)
+            if h.msgid not in GCS_NOT_COMPARED:
+                replayed_gcs.append((h.msgid, bytes(h.payload(buf))))
+            return True
+
+        link.send_gcs = send_gcs
     init = config.get("initial_thrust_N")
     runner = Runner(link, pipe, veh, rcfg, clock=loop_clock, watchdog=watchdog, console=None,
                     initial_thrust_N=None if init is None else np.array(init, float), **extra)
@@ -198,6 +212,15 @@ def replay_run(run_dir: str | Path, tolerance: float = 0.0, speed: float | None 
     rows = compare_rows(rec_cycles, runner.log.arrays(), tolerance) if rec_cycles else \
         {"rows_compared": 0, "rows_identical": 0, "first_row_divergence": None}
     sim_s = _sim_span(runner)
+    gcs_cmp = {}
+    if rec.recorded_gcs or replayed_gcs:
+        n = min(len(rec.recorded_gcs), len(replayed_gcs))
+        first = next((i for i in range(n) if rec.recorded_gcs[i] != replayed_gcs[i]), None)
+        gcs_cmp = {"gcs_out_recorded": len(rec.recorded_gcs), "gcs_out_replayed": len(replayed_gcs),
+                   "gcs_out_identical": n if first is None else first,
+                   "gcs_out_first_divergence": None if first is None else {
+                       "index": first, "recorded_msgid": rec.recorded_gcs[first][0],
+                       "replayed_msgid": replayed_gcs[first][0]}}
     result = {
         "source": "run", "path": str(rd), "mode": "lockstep" if rcfg.lockstep else "realtime",
         "cycles": runner.log.n, "recorded_cycles": len(rec_cycles.get("all_t_clock_ns", ())),
@@ -208,6 +231,7 @@ def replay_run(run_dir: str | Path, tolerance: float = 0.0, speed: float | None 
         "inbound": len(inbound), "inbound_left": link.remaining, "wall_s": wall, "sim_s": sim_s,
         "speed_x": sim_s / wall if wall > 0 else None, "loop_wall_s": loop_wall,
         "loop_speed_x": sim_s / loop_wall if loop_wall > 0 else None, "out_dir": str(out) if out else None,
+        **gcs_cmp,
     }
     _finish_out(out, writer, runner, result, config)
     return ReplayResult(result, runner, out)
@@ -251,6 +275,9 @@ def _summary_text(r: dict) -> str:
         lines.append(f"commands compared {r['compared']}, identical {r['identical']}, max |diff| {r['max_abs_diff']}"
                      + (" (recording truncated)" if r["truncated"] else ""))
         lines.append(f"rows compared {r['rows_compared']}, identical {r['rows_identical']}")
+        if r.get("gcs_out_recorded") is not None:
+            lines.append(f"to the ground station (--gcs): recorded {r['gcs_out_recorded']}, replayed "
+                         f"{r['gcs_out_replayed']}, identical {r['gcs_out_identical']}")
         if r["compared"] == 0 and r["rows_compared"]:
             lines.append("(no MAVLink command was recorded: a dry run, or a realtime --output can run, whose commands "
                          "went on the CAN bus; the rows' controls above are what was commanded)")
@@ -287,6 +314,8 @@ def main(args) -> int:
         return 2
     r = res.result
     print(json.dumps(r) if args.json else _summary_text(r))
-    if r["source"] == "run" and (r["first_divergence"] is not None or r["first_row_divergence"] is not None):
+    if r["source"] == "run" and (r["first_divergence"] is not None or r["first_row_divergence"] is not None
+                                 or r.get("gcs_out_first_divergence") is not None
+                                 or r.get("gcs_out_recorded", 0) != r.get("gcs_out_replayed", 0)):
         return 1
     return 0
