@@ -67,7 +67,14 @@ def _route_for(config: dict, vehicle, replay_link, pipeline=None, run_dir: Path 
             return out
         from autopilot.routes.registry import demo_plan
 
-        return {"route": demo_plan(route, vehicle).route}
+        out = {"route": demo_plan(route, vehicle).route}
+        demo = config.get("options", {})
+        if demo.get("mission") and pipeline is not None:  # demo --mission: the same component, the same file
+            from autopilot.gcs.build import build_component
+
+            out["gcs"] = build_component({"mission": demo["mission"], "home": demo.get("home"), "auto": True},
+                                         vehicle, pipeline, None, None, (255, 191), run_dir=run_dir)
+        return out
     except ImportError:
         return {}
 

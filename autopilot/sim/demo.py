@@ -89,6 +89,8 @@ class DemoOptions:
     frame_timeout_s: float = 2.0
     terminate_timeout_s: float = 3.0
     log_rate: object = None  # cycle and truth log rows after the head: None/"default", "full", rows a second, a LogRate
+    mission: str | None = None  # a WPL mission file flown (AUTO from the engage) instead of the scenario's path
+    home: str | None = None  # LAT,LON[,ALT] for a mission's global-frame items
 
 
 def default_run_dir(scenario: str, controller: str, root: str | Path = "runs") -> Path:
@@ -127,6 +129,8 @@ class Demo:
         o.realtime = o.realtime or plan.realtime
         rate = float(o.rate_hz or sc.rate_hz)
         run_dir = Path(o.run_dir) if o.run_dir else default_run_dir(o.scenario, o.controller)
+        if o.mission and o.log_rate is None:  # the true error to the mission's reference: every cycle and frame
+            o.log_rate = "full"
         recorder = RunRecorder(run_dir, lockstep=not o.realtime, clock=StampingClock(), log_rate=o.log_rate)
         self.recorder = recorder
         pipe_args = {"controller": o.controller, "dt": 1.0 / rate, "actuators": "thrusters", "thrust_scale": 1.0,
@@ -160,8 +164,9 @@ class Demo:
                                                                      "component_id": 191},
             extra={"demo": asdict(o), "plant_command": cmd, "scenario_source": sc.source,
                    "vehicle_source": veh.source}), sc.source, veh.source)
+        gcs = self._mission_component(o, veh, pipe, run_dir) if o.mission else None
         self.runner = Runner(recorder.wrap(link), pipe, veh, cfg, console=self.console, initial_thrust_N=init,
-                             route=plan.route, **recorder.runner_clocks())
+                             route=plan.route, gcs=gcs, **recorder.runner_clocks())
         recorder.attach(self.runner)
         if self._stop:
             self.runner.request_stop()
@@ -188,6 +193,29 @@ class Demo:
                 self.hub.stop()
             recorder.close_streams()
         return self._finish(run_dir, sc, rate, wall, plant_rc)
+
+    def _mission_component(self, o: DemoOptions, veh, pipe, run_dir: Path):
+        """``--mission``: our ground-station component with the mission loaded, AUTO from the engage (the file is
+        copied into the run directory first, and the options name the copy, so that replay flies the same)."""
+        import shutil
+
+        from autopilot.gcs.build import GcsSetupError, build_component
+
+        src = Path(o.mission)
+        if not src.is_file():
+            raise DemoError(f"--mission {src}: no such file")
+        dst = run_dir / "mission.waypoints"
+        if src.resolve() != dst.resolve():
+            shutil.copyfile(src, dst)
+        o.mission = str(dst)
+        try:
+            comp = build_component({"mission": o.mission, "home": o.home, "auto": True}, veh, pipe, None, None,
+                                   (255, 191), run_dir=run_dir)
+        except GcsSetupError as exc:
+            raise DemoError(str(exc)) from None
+        self.console(f"mission {src}: {len(comp.missions.items)} items, {len(comp.missions.legs)} legs; "
+                     "AUTO from the engage, then HOLD at its last point")
+        return comp
 
     def _open_can(self, route, veh, run_dir: Path, recorder) -> str:
         """``--output can``: the bus (a loopback hub unless ``--can`` names one), our adapter on it, its log."""
@@ -238,6 +266,10 @@ class Demo:
             self.recorder.finish(meta, None)
             raise DemoError(f"the plant wrote no truth log (exit status {plant_rc}; see {run_dir / 'plant.log'})")
         truth, truth_meta = load_truth(run_dir)  # truth.npz, or the journals of a plant that was killed
+        if self.opts.mission:
+            from autopilot.logs.cycle_log import load_cycles
+
+            truth = _mission_truth(truth, r.log.arrays() if r.log.complete else load_cycles(run_dir)[0])
         rs = r.summary()
         kw = dict(scenario=sc.name, controller=self.opts.controller, rate_hz=rate, duration_s=self.opts.duration_s,
                   wall_s=wall, weights_within_bounds=r.pipeline.law.weights_within_bounds(), loop=rs["loop"],
@@ -258,6 +290,24 @@ class Demo:
                                               if k.startswith(("can_", "esc_"))}}
         self.recorder.finish(meta, s)
         return s
+
+
+def _mission_truth(truth: dict, cycles: dict) -> dict:
+    """The true error of a mission demo: the plant's true position against the reference the autopilot flew
+    (the plant's own ``eta_d`` is the scenario's path), at the frames the plant logged, the reference
+    interpolated at their times from the cycles that stepped (lockstep: the same instants)."""
+    x, t = truth.get("x"), truth.get("t")
+    if x is None or t is None or len(t) == 0:
+        return truth
+    st = cycles["stepped"].ravel() == 1
+    tr, ed = cycles["t_ref"].ravel()[st], cycles["eta_d"][st]
+    if tr.size < 2:
+        return truth
+    keep = (t >= tr[0]) & (t <= tr[-1])
+    ref = np.stack([np.interp(t[keep], tr, ed[:, i]) for i in range(3)], axis=1)
+    out = dict(truth)
+    out["all_t"], out["all_pos_err_m"] = t[keep], np.linalg.norm(x[keep, 0:3] - ref, axis=1)
+    return out
 
 
 def _long_run_summary(fig: dict, times: dict, truth: dict, truth_meta: dict, *, scenario: str, controller: str,
