@@ -151,6 +151,11 @@ class RecordingLink:
         self._on_activity()
         return ok
 
+    @property
+    def has_gcs_endpoint(self) -> bool:
+        """The wrapped link has the ground station's own endpoint (``--gcs``)."""
+        return hasattr(self._inner, "send_gcs")
+
     def send_gcs(self, msg) -> bool:
         """To the ground station's own endpoint (``--gcs``), recorded in the ground-station tlog."""
         inner = getattr(self._inner, "send_gcs", None)

@@ -720,8 +720,11 @@ class Runner:
         if event:
             self.events.append((t, text))
         self._text_id = self._text_id % 65535 + 1  # a long text goes out in chunks of one id (MAVLink 2)
+        gcs = getattr(self.link, "has_gcs_endpoint", False)  # --gcs: the ground station hears it there too
         for msg in codec.statustext_chunks(severity, text, self._text_id):
             self.link.send(msg)
+            if gcs:
+                self.link.send_gcs(msg)
         self._console(f"t={t:.3f} s {text}")
 
     def _console(self, text: str) -> None:
