@@ -64,15 +64,9 @@ def _delay_compensation(p: argparse.ArgumentParser) -> None:
 
 
 def _auto_id(text: str) -> int | None:
-    if text == "auto":
-        return None
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected 'auto' or an id 1-255, got {text!r}") from None
-    if not 1 <= v <= 255:
-        raise argparse.ArgumentTypeError(f"{v} is outside 1-255")
-    return v
+    from autopilot.gcs.identity import id_arg
+
+    return id_arg(text)
 
 
 def _ground_station(p: argparse.ArgumentParser) -> None:

@@ -42,7 +42,7 @@ from dataclasses import dataclass
 
 from auv.wire.mavlink import mavlink2
 
-__all__ = ["Identity", "ParamCheck", "our_identity", "collisions", "gcs_sysid_of", "ONBOARD_COMPONENT",
+__all__ = ["id_arg", "Identity", "ParamCheck", "our_identity", "collisions", "gcs_sysid_of", "ONBOARD_COMPONENT",
            "DEFAULT_GCS_SYSID", "ROUTE_FIRMWARE", "ERROR", "WARN", "INFO", "OK"]
 
 ONBOARD_COMPONENT = mavlink2.MAV_COMP_ID_ONBOARD_COMPUTER  #: 191, our component id by default
@@ -167,7 +167,7 @@ def our_identity(route: str, vehicle_sysid: int, vehicle_autopilot: int | None =
         shares = True
         reasons.append(f"ardusub-rc: ArduSub takes RC_CHANNELS_OVERRIDE only from its ground-station id "
                        f"(GCS_MAVLINK::handle_rc_channels_override, GCS::sysid_is_gcs): system {sysid}"
-                       + ("" if gcs is None else f" (read from the vehicle)"))
+                       + ("" if gcs is None else " (read from the vehicle)"))
         reasons.append(f"component {comp}: the ground station keeps its own component (QGroundControl 190, "
                        "MAVProxy 230), so both are the ground station's system and neither is mistaken for the other")
         checks.append(ParamCheck(("MAV_GCS_SYSID", "SYSID_MYGCS"), "gcs_id", sysid, ERROR,
@@ -269,3 +269,19 @@ def collisions(ident: Identity, heard: dict[tuple[int, int], int], params: dict 
 def _free_component(heard: dict, sysid: int) -> int:
     used = {c for (s, c) in heard if s == sysid}
     return next(c for c in (ONBOARD_COMPONENT, 192, 193, *range(194, 256)) if c not in used)
+
+
+def id_arg(text: str) -> int | None:
+    """A command line's ``--system-id`` / ``--component-id``: ``auto`` → None (decided by :func:`our_identity`),
+    else an id in 1..255 (argparse shows the ValueError's text)."""
+    import argparse
+
+    if text == "auto":
+        return None
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected 'auto' or an id 1-255, got {text!r}") from None
+    if not 1 <= v <= 255:
+        raise argparse.ArgumentTypeError(f"{v} is outside 1-255")
+    return v

@@ -68,8 +68,12 @@ def add_check_arguments(p) -> None:
 
     p.add_argument("--connect", required=True, metavar="URL", help="as for run (e.g. udpin:0.0.0.0:14550)")
     add_output_argument(p)
-    p.add_argument("--system-id", type=int, default=255, help="our MAVLink system id (as run will use)")
-    p.add_argument("--component-id", type=int, default=191)
+    from autopilot.gcs.identity import id_arg
+
+    p.add_argument("--system-id", type=id_arg, default=None, metavar="auto|N",
+                   help="our MAVLink system id, as run will use it (default auto: the vehicle's, or for ardusub-rc "
+                        "the ground station's; docs/ground-station.md)")
+    p.add_argument("--component-id", type=id_arg, default=None, metavar="auto|N", help="default auto: 191")
     p.add_argument("--vehicle-system-id", type=int, default=1)
     p.add_argument("--vehicle-component-id", type=int, default=1)
     p.add_argument("--listen", type=float, default=2.0, metavar="S", help="length of each listening window")
@@ -423,7 +427,12 @@ def main(args, console: Callable[[str], None]) -> int:
     if not args.listen > 0:
         console("error: --listen must be > 0")
         return 2
-    try:
+    from autopilot.gcs.identity import our_identity
+
+    requested = (args.system_id, args.component_id)
+    try:  # the ids run would use (auto unless given), judged below against the vehicle's parameters and heartbeats
+        ident = our_identity(args.output, args.vehicle_system_id, None, None, requested, args.vehicle_component_id)
+        args.system_id, args.component_id = ident.ids
         route = make_route(args.output, veh, args.vehicle_system_id, args.vehicle_component_id, args.system_id)
     except ValueError as exc:
         console(f"error: {exc}")
@@ -438,7 +447,8 @@ def main(args, console: Callable[[str], None]) -> int:
             enable_on_link(link, load_key(args.signing_key), link_id=1, allow_unsigned=args.allow_unsigned)
         rep = run_check(link, route, rate, args.listen, not args.no_request, system_id=args.system_id,
                         accept_non_neutral_stop=args.accept_non_neutral_stop, vehicle_file=vehicle_label(args, sc),
-                        thruster_names=[t.name for t in veh.thrusters], component_id=args.component_id)
+                        thruster_names=[t.name for t in veh.thrusters], component_id=args.component_id,
+                        requested=requested)
         if route.name == "can" and getattr(args, "can", None):
             _check_can(args, veh, rep)
     except SigningError as exc:
