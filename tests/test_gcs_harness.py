@@ -21,6 +21,7 @@ import json
 import math
 import os
 import select
+import signal
 import socket
 import subprocess
 import sys
@@ -256,8 +257,11 @@ class Flight:
         self.stations.append(s)
         return s
 
-    def finish(self, timeout_s: float = 60.0) -> int:
-        """Keep the ground station listening until the autopilot exits; its exit status."""
+    def finish(self, timeout_s: float = 60.0, stop: bool = False) -> int:
+        """Keep the ground station listening until the autopilot exits; its exit status. ``stop``: ask it to stop
+        now (SIGINT, as Ctrl-C: it ends the run as at its duration)."""
+        if stop and self.ap.poll() is None:
+            self.ap.send_signal(signal.SIGINT)
         end = time.monotonic() + timeout_s
         while self.ap.poll() is None and time.monotonic() < end:
             for s in self.stations:

@@ -241,3 +241,14 @@ def test_the_run_replays_bit_for_bit(session):
     assert rep["rows_compared"] == rep["rows_identical"] > 0
     assert rep["gcs_out_recorded"] == rep["gcs_out_replayed"] == rep["gcs_out_identical"] > 0
     assert rep["inbound_left"] == 0
+
+
+@pytest.mark.xfail(strict=True, reason="Runner._announce (autopilot/loop/runner.py) sends every STATUSTEXT on the "
+                   "vehicle's link only: on the --gcs endpoint the ground station hears the protocol servers' texts "
+                   "(parameters, mission items) but not the component's (refusals, mode changes, waypoints)")
+def test_refusals_and_mode_changes_are_told_on_the_gcs_endpoint(session):
+    """docs/ground-station.md: a refused request gets 'a STATUSTEXT naming the system', mode changes are
+    announced in STATUSTEXT. The ground station on our own endpoint must hear them."""
+    _, out = session
+    assert any("from system 42 refused" in t for t in out["texts_42"]), out["texts_42"]
+    assert any("AUTO" in t for t in out["texts"]), out["texts"]
