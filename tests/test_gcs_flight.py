@@ -18,14 +18,14 @@ CLOCK_MONOTONIC): :func:`tests.test_gcs_harness.frame_at`.
 from __future__ import annotations
 
 import math
-import time
 import tomllib
 
 import numpy as np
 import pytest
 
 from auv.wire.mavlink import mavlink2 as M
-from tests.test_gcs_harness import (AUTO, HOLD, ROOT, Flight, closest, distance, frame_at, saturated, wpl_text)
+from tests.test_gcs_harness import (AUTO, HOLD, ROOT, Flight, closest, distance, frame_at, guided_switch, saturated,
+                                    switch_figures, wpl_text)
 
 L = M.MAV_FRAME_LOCAL_NED
 NAN = float("nan")
@@ -74,16 +74,23 @@ def test_a_mission_is_flown_through_its_waypoints(tmp_path, scenario, duration_s
     try:
         st = f.station
         st.connect()
+        t_auto_ns = None
         if by_protocol:
             ack, _ = st.upload(items)
             assert ack.type == M.MAV_MISSION_ACCEPTED
             assert st.set_mode(AUTO).result == M.MAV_RESULT_ACCEPTED
+            t_auto_ns = st.log[-1][0]  # the ACK's arrival
         rc = f.finish()
     finally:
         f.close()
     assert rc == 0, f.stderr()[-2000:]
     truth, _ = f.truth()
 
+    # AUTO tells which item it flies at once (MISSION_CURRENT of the first waypoint): measured 0.01 s of plant
+    # time after the engage (--auto) and after the ACK; allowed 0.1 s
+    (t_cur, cur), = st.of("MISSION_CURRENT")[:1]
+    t0 = 0.0 if t_auto_ns is None else truth["t"][frame_at(truth, t_auto_ns)]
+    assert cur.seq == 2 and truth["t"][frame_at(truth, t_cur)] - t0 <= 0.1
     reached = st.of("MISSION_ITEM_REACHED")
     assert [m.seq for _, m in reached] == [2, 3], f.stderr()[-2000:]
     allow = REACH_NOISE_SIGMAS * _noise_sigma(scenario) + LAG_M
@@ -119,39 +126,24 @@ def test_guided_to_a_target_and_a_new_one_half_way_without_a_saturation_spike(tm
     try:
         st = f.station
         st.connect()
-        assert st.param_set("GUID_SPEED", 0.5).param_value == 0.5
-        pt = st.wait_type("POSITION_TARGET_LOCAL_NED")
-        p0 = np.array([pt.x, pt.y, pt.z])
-        psi = math.atan2(pt.vy, pt.vx)
-        a = p0 + 20.0 * np.array([math.cos(psi), math.sin(psi), 0.0])
-        st.goto(*a)
-        while True:
-            pt = st.wait_type("POSITION_TARGET_LOCAL_NED", 10.0)
-            p = np.array([pt.x, pt.y, pt.z])
-            if np.linalg.norm(p - p0) >= 10.0:
-                break
-        psi2 = psi + math.radians(75.0)
-        b = p + 10.0 * np.array([math.cos(psi2), math.sin(psi2), 0.0])
-        st.goto(*b)
-        t_switch = time.monotonic_ns()
+        g = guided_switch(st)
         rc = f.finish()
     finally:
         f.close()
     assert rc == 0, f.stderr()[-2000:]
     truth, _ = f.truth()
-    k = frame_at(truth, t_switch)
-    assert k + 200 <= len(truth["t"]), "the run ended before 2 s after the switch"
-    sat = saturated(truth)
-    u = np.abs(truth["command"]).max(axis=1)
-    after, before = slice(k, k + 200), slice(k - 200, k)
-    assert sat[after].mean() <= SWITCH_SAT_MAX
-    assert u[after].max() - u[before].max() <= SWITCH_PEAK_RISE_MAX, (u[after].max(), u[before].max())
+    fig = switch_figures(truth, g["t_ns"][1])
+    assert fig["complete"], "the run ended before 2 s after the switch"
+    assert fig["sat_after"] <= SWITCH_SAT_MAX, fig
+    assert fig["peak_after"] - fig["peak_before"] <= SWITCH_PEAK_RISE_MAX, fig
     # the new target is flown: the reference heads more towards it at the end than at the switch (measured: the
     # cosine of the angle between its velocity and the bearing to the target 0.26 → 0.43 in the ~3 s left, the
     # turn limited by the 0.1 m/s² acceleration at 0.5 m/s; allowed: a rise of 0.05)
+    b = g["b"]
+
     def towards(m):
         to = b[:2] - np.array([m.x, m.y])
         return float(np.dot([m.vx, m.vy], to) / (np.linalg.norm(to) * math.hypot(m.vx, m.vy)))
-    refs = [(t, m) for t, m in st.of("POSITION_TARGET_LOCAL_NED")]
-    at_switch = [m for t, m in refs if t <= t_switch][-1]
+    refs = st.of("POSITION_TARGET_LOCAL_NED")
+    at_switch = [m for t, m in refs if t <= g["t_ns"][1]][-1]
     assert towards(refs[-1][1]) > towards(at_switch) + 0.05, (towards(at_switch), towards(refs[-1][1]))

@@ -184,18 +184,22 @@ class GroundStationComponent:
             return self._refusal(m, parsed, mavlink2.MAV_RESULT_TEMPORARILY_REJECTED,
                                  "not engaged yet: the loop has no position (wait for ACTIVE)")
         g = self.guidance
+        event_texts: list[str] = []
         try:
             if isinstance(a, commands.SetMode):
                 mode = MODE_OF.get(CustomMode(a.mode))
                 if mode is None:
                     return self._refusal(m, parsed, mavlink2.MAV_RESULT_DENIED,
                                          f"mode {CustomMode(a.mode).name} is the scenario's path: not a mode to switch to")
-                if mode is Mode.AUTO and g.mission is None and self.missions is not None and self.missions.legs:
-                    self._take_over(t)
-                    g.start_mission(t, self.missions.legs)
+                self._take_over(t)
+                if (mode is Mode.AUTO and g.mode is not Mode.AUTO and self.missions is not None
+                        and (g.mission is not None or self.missions.legs)):
+                    # start or resume here, not through set_mode: their ``current`` events are the ground
+                    # station's MISSION_CURRENT (set_mode drops them)
+                    started = g.start_mission(t, self.missions.legs) if g.mission is None else g.resume(t)
+                    event_texts = self._on_guidance_events(started)
                     reason = None
                 else:
-                    self._take_over(t)
                     reason = g.set_mode(t, mode.value)
                 if reason is not None:
                     return self._refusal(m, parsed, mavlink2.MAV_RESULT_DENIED, f"{mode.value}: {reason}")
@@ -215,8 +219,8 @@ class GroundStationComponent:
         except (ValueError, RuntimeError) as exc:
             return self._refusal(m, parsed, mavlink2.MAV_RESULT_DENIED, str(exc))
         self._count("accepted")
-        return Handled([parsed.ack] if parsed.ack is not None else [], [(_SEV.MAV_SEVERITY_INFO, text)],
-                       events=[text])
+        return Handled([parsed.ack] if parsed.ack is not None else [],
+                       [(_SEV.MAV_SEVERITY_INFO, x) for x in (text, *event_texts)], events=[text])
 
     def _take_over(self, t: float) -> None:
         """The law tracks the guidance from now on (from the current reference; a no-op once it does)."""
@@ -245,8 +249,9 @@ class GroundStationComponent:
                 h.events.append(f"mission of {ev[1]} items accepted")
                 h.texts.append((_SEV.MAV_SEVERITY_INFO, f"mission: {ev[1]} items"))
                 if self.pipeline.guidance is g and g.mode is Mode.AUTO and t is not None:
-                    g.start_mission(t, self.missions.legs)
+                    started = g.start_mission(t, self.missions.legs)
                     h.texts.append((_SEV.MAV_SEVERITY_INFO, "AUTO: the new mission from its first item"))
+                    h.texts.extend((_SEV.MAV_SEVERITY_INFO, x) for x in self._on_guidance_events(started))
                 elif g.mission is not None:
                     g.mission = None  # the next AUTO flies the new one
             elif kind == "cleared":
