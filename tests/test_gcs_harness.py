@@ -314,3 +314,63 @@ def closest(truth, point, rows=None) -> tuple[int, float]:
         d = np.where(rows, d, math.inf)
     i = int(np.argmin(d))
     return i, float(d[i])
+
+
+# -------------------------------------------------------------------- flows and figures shared with tools/gcs_figures.py
+
+def guided_switch(st: Station, first_m: float = 20.0, second_m: float = 10.0, turn_deg: float = 75.0,
+                  speed_mps: float = 0.5, timeout_s: float = 60.0) -> dict:
+    """GUIDED ``first_m`` ahead along the reference's direction of travel (the cruise speed set to ``speed_mps``
+    first, by GUID_SPEED), then, when the reference is half-way, a new target ``second_m`` away at ``turn_deg``
+    to starboard of that direction. Returns the targets and the CLOCK_MONOTONIC ns at which each was sent."""
+    got = st.param_set("GUID_SPEED", speed_mps).param_value
+    assert abs(got - speed_mps) <= 1e-6 * speed_mps, f"GUID_SPEED {speed_mps} refused: {got}"  # float32
+    pt = st.wait_type("POSITION_TARGET_LOCAL_NED")
+    p0 = np.array([pt.x, pt.y, pt.z])
+    psi = math.atan2(pt.vy, pt.vx)
+    a = p0 + first_m * np.array([math.cos(psi), math.sin(psi), 0.0])
+    st.goto(*a)
+    t1 = time.monotonic_ns()
+    end = time.monotonic() + timeout_s
+    while True:
+        pt = st.wait_type("POSITION_TARGET_LOCAL_NED", max(0.1, end - time.monotonic()))
+        p = np.array([pt.x, pt.y, pt.z])
+        if np.linalg.norm(p - p0) >= first_m / 2:
+            break
+    psi2 = psi + math.radians(turn_deg)
+    b = p + second_m * np.array([math.cos(psi2), math.sin(psi2), 0.0])
+    st.goto(*b)
+    return {"p0": p0, "a": a, "b": b, "t_ns": [t1, time.monotonic_ns()]}
+
+
+def switch_figures(truth, t_ns: int, span_s: float = 2.0) -> dict:
+    """Around a command sent at CLOCK_MONOTONIC ``t_ns``: the fraction of frames with a thruster at its limit and
+    the largest |command| in the ``span_s`` after it and the ``span_s`` before (plant frames of the truth log)."""
+    k = frame_at(truth, t_ns)
+    n = int(round(span_s / float(truth["t"][1] - truth["t"][0])))
+    sat, u = saturated(truth), np.abs(truth["command"]).max(axis=1)
+    after, before = slice(k, min(k + n, len(sat))), slice(max(0, k - n), k)
+    return {"t_s": float(truth["t"][k]), "frame": k, "complete": k + n <= len(sat),
+            "sat_after": float(sat[after].mean()), "sat_before": float(sat[before].mean()) if k else None,
+            "peak_after": float(u[after].max()), "peak_before": float(u[before].max()) if k else None}
+
+
+def leg_figures(st: Station, truth, items) -> list[dict]:
+    """Per waypoint reached: the leg's start (its MISSION_CURRENT, or the first report of the run), the report,
+    the leg's time, the true distance to the point at the report and the closest approach during the leg (plant
+    time, m)."""
+    starts = {}
+    for t, m in st.of("MISSION_CURRENT"):
+        starts.setdefault(m.seq, t)
+    out = []
+    for t, m in st.of("MISSION_ITEM_REACHED"):
+        it = items[m.seq]
+        k = frame_at(truth, t)
+        k0 = frame_at(truth, starts[m.seq]) if m.seq in starts else 0
+        rows = np.zeros(len(truth["t"]), bool)
+        rows[k0:k + 1] = True
+        out.append({"seq": int(m.seq), "t_start_s": float(truth["t"][k0]), "t_reached_s": float(truth["t"][k]),
+                    "leg_s": float(truth["t"][k] - truth["t"][k0]), "radius_m": float(it[4]),
+                    "err_at_report_m": distance(truth, k, it[7:10]), "closest_m": closest(truth, it[7:10])[1],
+                    "closest_in_leg_m": closest(truth, it[7:10], rows)[1]})
+    return out
