@@ -36,13 +36,14 @@ REACH_NOISE_SIGMAS = 3.0
 """A waypoint is reached when the *measured* position first comes within its radius: with position noise σ per
 axis, the first such sample is the most favourable one, so the true distance then exceeds the radius by about
 a σ. Measured on bluerov-helix (σ 0.02 m): +0.014 m and +0.026 m beyond the radius (0.5 m, 1 m); paper-helix (no
-noise): 0.005 and 0.003 m inside. Allowed: 3 σ (0.06 m), plus LAG_M."""
+noise): 0.005 and 0.003 m inside; in two more runs bluerov +0.019 and +0.007 m, paper 0.000 m. Allowed: 3 σ
+(0.06 m), plus LAG_M."""
 LAG_M = 0.01
 """The ground station hears MISSION_ITEM_REACHED at most a few frames after the frame it was decided on (the
 plant may already have sent the next one): 2 frames × 0.5 m/s × 0.01 s."""
 MISSION_SAT_MAX = 0.02
-"""Fraction of the mission's frames with a thruster command at its limit. Measured: bluerov 0.0 %, paper 0.28 %
-(the engage transient). Allowed: 2 % (7× paper's)."""
+"""Fraction of the mission's frames with a thruster command at its limit. Measured: bluerov 0.0 %, paper
+0.28–0.33 % (the engage transient). Allowed: 2 % (6× paper's)."""
 
 
 def _noise_sigma(scenario: str) -> float:
@@ -58,19 +59,23 @@ def _mission(scenario: str):
             (3, L, 16, 0.0, 1.0, 0, NAN, n - 2.5, e - 6.5, d + 1.0)]  # a turn to port; radius 1 m
 
 
-@pytest.mark.parametrize("scenario, duration_s, by_protocol", [
-    ("bluerov-helix", 30.0, False),
-    ("paper-helix", 30.0, True),
+@pytest.mark.parametrize("scenario, duration_s, by_protocol, realtime", [
+    ("bluerov-helix", 28.0, False, False),
+    ("paper-helix", 33.0, True, False),
+    pytest.param("bluerov-helix", 30.0, True, True, marks=[pytest.mark.slow, pytest.mark.realtime]),
 ])
-def test_a_mission_is_flown_through_its_waypoints(tmp_path, scenario, duration_s, by_protocol):
-    """Measured (lockstep): bluerov reached at 12.9 s and 25.2 s of plant time, paper at 11.6 s and 23.9 s; done
-    (HOLD) about 2–3 s after the last. Duration 30 s. Wall: 7–12 s on 2 shared cores."""
+def test_a_mission_is_flown_through_its_waypoints(tmp_path, scenario, duration_s, by_protocol, realtime):
+    """Measured (lockstep, plant time): bluerov (AUTO at the engage) reached item 2 at 10.5 s and item 3 at
+    21.3 s, done (HOLD) at 24.4 s; paper (AUTO by the protocol at 3.9 s: the upload waits for ACTIVE and the
+    ground station's turn) at 11.7 s and 23.4 s, done at 27.1 s. The durations leave 3.6 s and 5.9 s after
+    that. Wall: 5–13 s each on 2 shared cores. Real time (slow): both paced by the wall clock, the plant's
+    sensors 20 ms late (``--latency-ms 20``), AUTO by the protocol; the same bounds."""
     items = _mission(scenario)
     ap_args = ()
     if not by_protocol:
         (tmp_path / "m.waypoints").write_text(wpl_text(items))
         ap_args = ("--mission", tmp_path / "m.waypoints", "--auto")
-    f = Flight(tmp_path, scenario, duration_s, ap_args=ap_args)
+    f = Flight(tmp_path, scenario, duration_s, ap_args=ap_args, realtime=realtime, latency_ms=20.0 if realtime else 0)
     try:
         st = f.station
         st.connect()
@@ -113,12 +118,14 @@ def test_a_mission_is_flown_through_its_waypoints(tmp_path, scenario, duration_s
 
 
 SWITCH_SAT_MAX = 0.05
-"""Fraction of the 200 frames after the mid-way switch with a thruster at its limit. Measured (bluerov-helix,
-lockstep): 0 % in 5 runs (and 0 % in the 2 s before). Allowed: 5 % (10 frames), a spike that long would be
-a step in the reference."""
+"""Fraction of the 200 frames after the mid-way switch with a thruster at its limit. Measured (bluerov-helix):
+0 % in 6 lockstep runs and 1 real-time run (20 ms sensor latency), and 0 % in the 2 s before
+(``python tools/gcs_figures.py --only bluerov-lockstep --what guided --repeat 4``). Allowed: 5 % (10 frames):
+a spike that long would be a step in the reference."""
 SWITCH_PEAK_RISE_MAX = 0.15
 """The largest |command| (normalised) in the 2 s after the switch minus that in the 2 s before. Measured:
-+0.038 … +0.05 (0.79 → 0.83). Allowed: +0.15 (3×)."""
++0.038 … +0.039 in lockstep (0.792 → 0.830/0.831, 6 runs), +0.034 in real time (0.825 → 0.859). Allowed: +0.15
+(about 4×)."""
 
 
 def test_guided_to_a_target_and_a_new_one_half_way_without_a_saturation_spike(tmp_path):

@@ -356,9 +356,9 @@ def switch_figures(truth, t_ns: int, span_s: float = 2.0) -> dict:
 
 
 def leg_figures(st: Station, truth, items) -> list[dict]:
-    """Per waypoint reached: the leg's start (its MISSION_CURRENT, or the first report of the run), the report,
-    the leg's time, the true distance to the point at the report and the closest approach during the leg (plant
-    time, m)."""
+    """Per waypoint reached: the leg's start (its first MISSION_CURRENT), the report, the leg's time, the true
+    distance to the point at the report, and the closest approach from the leg's start to the next leg's (the
+    vehicle goes on towards the point after the report while it holds there or cuts the corner) (plant time, m)."""
     starts = {}
     for t, m in st.of("MISSION_CURRENT"):
         starts.setdefault(m.seq, t)
@@ -367,8 +367,9 @@ def leg_figures(st: Station, truth, items) -> list[dict]:
         it = items[m.seq]
         k = frame_at(truth, t)
         k0 = frame_at(truth, starts[m.seq]) if m.seq in starts else 0
+        later = [frame_at(truth, ts) for seq, ts in starts.items() if seq > m.seq]
         rows = np.zeros(len(truth["t"]), bool)
-        rows[k0:k + 1] = True
+        rows[k0:(min(later) if later else len(rows))] = True
         out.append({"seq": int(m.seq), "t_start_s": float(truth["t"][k0]), "t_reached_s": float(truth["t"][k]),
                     "leg_s": float(truth["t"][k] - truth["t"][k0]), "radius_m": float(it[4]),
                     "err_at_report_m": distance(truth, k, it[7:10]), "closest_m": closest(truth, it[7:10])[1],

@@ -10,7 +10,8 @@ the scenario file's helix in closed form, the scenario's gain from its TOML, the
 the items as sent. The replay test then asks ``autopilot replay`` for the run bit for bit (commands, cycle rows
 and what we told the ground station).
 
-One run for all (a module fixture): starting the two processes costs about 2 s of the ~10 s this module takes.
+One run for all (a module fixture): starting the two processes costs about 2 s; the module takes 12–15 s, the
+replay 4–5 s of it.
 """
 from __future__ import annotations
 
@@ -31,8 +32,9 @@ L = M.MAV_FRAME_LOCAL_NED
 NAN = float("nan")
 SCENARIO = "bluerov-helix"
 DURATION_S = 20.0
-"""Plant time of the run. Measured: the script below ends by 3–6 s of plant time (lockstep at 3–5× real time
-on the shared 2 cores); 20 s leaves it more than 3× that."""
+"""Plant time of the run. Measured: the script below ends at 8.5–10.5 s of plant time (it waits for four
+1 Hz HEARTBEATs and one 1 s mission retry; lockstep at 3–5× real time on the shared 2 cores); 20 s leaves it
+about 2× that."""
 GOOD = [(0, L, 16, 0, 0, 0, 0, 0, 0, 0),
         (1, L, 178, 1, 0.4, -1, 0, 0, 0, 0),
         (2, L, 16, 1, 0.5, 0, NAN, 10.0, -4.0, 0.5),
