@@ -87,7 +87,6 @@ def _until(station, cond, timeout_s: float, what: str) -> None:
     raise AssertionError(f"not within {timeout_s} s: {what}")
 
 
-@pytest.mark.slow
 def test_mavproxy_loads_a_mission_sets_a_parameter_and_switches_to_auto(tmp_path):
     """Measured: 7–9 s of wall time (MAVProxy's start, about 2 s, while the lockstep run goes on at 3–5× real
     time); the waypoint reached at 11–12 s of plant time; the autopilot is then stopped (SIGINT)."""

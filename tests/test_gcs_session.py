@@ -245,9 +245,6 @@ def test_the_run_replays_bit_for_bit(session):
     assert rep["inbound_left"] == 0
 
 
-@pytest.mark.xfail(strict=True, reason="Runner._announce (autopilot/loop/runner.py) sends every STATUSTEXT on the "
-                   "vehicle's link only: on the --gcs endpoint the ground station hears the protocol servers' texts "
-                   "(parameters, mission items) but not the component's (refusals, mode changes, waypoints)")
 def test_refusals_and_mode_changes_are_told_on_the_gcs_endpoint(session):
     """docs/ground-station.md: a refused request gets 'a STATUSTEXT naming the system', mode changes are
     announced in STATUSTEXT. The ground station on our own endpoint must hear them."""

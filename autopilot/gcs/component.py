@@ -99,6 +99,7 @@ class GroundStationComponent:
         self._next_mc_s = -math.inf
         self._terminating = False
         self._out: list = []  # messages made between ticks (guidance events), sent at the next tick
+        self._unsupported_said: set = set()  # commands refused as unsupported, announced once each
 
     # ------------------------------------------------------------------ what mode we announce
 
@@ -171,6 +172,13 @@ class GroundStationComponent:
         a = parsed.action
         if isinstance(a, commands.Refused):
             self._count("refused")
+            if a.result == mavlink2.MAV_RESULT_UNSUPPORTED and parsed.ack is not None:
+                # a ground station's periodic request we do not serve (MAVProxy's GET_HOME_POSITION every few
+                # seconds): acked every time, said once
+                cmd = parsed.ack.command
+                if cmd in self._unsupported_said:
+                    return Handled([parsed.ack])
+                self._unsupported_said.add(cmd)
             return Handled([parsed.ack] if parsed.ack is not None else [],
                            [(_SEV.MAV_SEVERITY_WARNING, parsed.text)] if parsed.text else [],
                            events=[f"refused: {parsed.text}"])

@@ -719,7 +719,7 @@ class Runner:
         t = self.clock.now_ns() / NS_PER_S
         if event:
             self.events.append((t, text))
-        self._text_id = self._text_id % 65535 + 1  # a long text goes out in chunks of one id (MAVLink 2)
+        self._text_id = self._text_id % 0x7FFF + 1  # a long text goes out in chunks of one id (0x8000.. are the servers')
         gcs = getattr(self.link, "has_gcs_endpoint", False)  # --gcs: the ground station hears it there too
         for msg in codec.statustext_chunks(severity, text, self._text_id):
             self.link.send(msg)

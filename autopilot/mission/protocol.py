@@ -49,7 +49,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from auv.wire.mavlink import mavlink2, statustext
+from auv.wire.mavlink import mavlink2, statustext, statustext_chunks
 from autopilot.guidance.legs import Leg
 from autopilot.mission.convert import MAX_RANGE_M, Home, MissionRefused, check_item, to_legs
 from autopilot.mission.items import (BadItem, MissionItem, item_float_message, item_from_message,
@@ -287,7 +287,9 @@ class MissionServer:
         up, self._upload = self._upload, None
         self._events.append(("upload_failed", seq, result, reason))
         text = f"Mission refused: {reason}" if seq < 0 else f"Mission item {seq}: {reason}"  # 50 bytes are sent
-        return [self._ack(to if to is not None else up.partner, result), statustext(M.MAV_SEVERITY_WARNING, text)]
+        self._text_id = 0xC000 + (getattr(self, "_text_id", 0xBFFF) - 0xC000 + 1) % 0x4000  # not the loop's ids
+        return [self._ack(to if to is not None else up.partner, result),
+                *statustext_chunks(M.MAV_SEVERITY_WARNING, text, self._text_id)]
 
     def _ack_received(self, sender, mission_type: int, result: int) -> list:
         if self._download is not None and self._download.partner == sender:

@@ -37,7 +37,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-from auv.wire.mavlink import mavlink2, statustext
+from auv.wire.mavlink import mavlink2, statustext_chunks
 from autopilot.params.store import ParamStore, SetContext, SetResult
 
 __all__ = ["ParamServer", "Reply", "param_name"]
@@ -89,8 +89,10 @@ class ParamServer:
         return mavlink2.MAVLink_param_value_message(name.encode("ascii"), float(self.store.get(name)), d.param_type,
                                                     len(t), t.index[name])
 
-    def _text(self, severity: int, text: str):
-        return statustext(severity, text)
+    def _text(self, severity: int, text: str) -> list:
+        """STATUSTEXT chunks (a long reason whole; text ids 0x8000.. so as not to mix with the loop's)."""
+        self._text_id = 0x8000 + (getattr(self, "_text_id", 0x7FFF) - 0x8000 + 1) % 0x4000
+        return statustext_chunks(severity, text, self._text_id)
 
     # ------------------------------------------------------------------ messages in
 
@@ -113,13 +115,13 @@ class ParamServer:
             idx = int(msg.param_index)
             if idx >= 0:
                 if idx >= len(table):
-                    out.messages.append(self._text(mavlink2.MAV_SEVERITY_WARNING, f"param index {idx} unknown"))
+                    out.messages.extend(self._text(mavlink2.MAV_SEVERITY_WARNING, f"param index {idx} unknown"))
                     return out
                 name = table.defs[idx].name
             else:
                 name = self._lookup(param_name(msg.param_id))
                 if name is None:
-                    out.messages.append(self._text(mavlink2.MAV_SEVERITY_WARNING,
+                    out.messages.extend(self._text(mavlink2.MAV_SEVERITY_WARNING,
                                                    f"param {param_name(msg.param_id)[:16]} unknown"))
                     return out
             out.messages.append(self.value_message(name))
@@ -131,7 +133,7 @@ class ParamServer:
         src = int(msg.get_srcSystem())
         if name is None:
             res = SetResult(False, math.nan, f"{asked}: unknown parameter")
-            out.messages.append(self._text(mavlink2.MAV_SEVERITY_WARNING, f"{asked[:16]} unknown"))
+            out.messages.extend(self._text(mavlink2.MAV_SEVERITY_WARNING, f"{asked[:16]} unknown"))
             out.sets.append((src, asked, value, res))
             return out
         if src not in self.allowed_sysids:
@@ -141,7 +143,7 @@ class ParamServer:
         out.sets.append((src, name, value, res))
         out.messages.append(self.value_message(name))
         if not res.accepted:
-            out.messages.append(self._text(mavlink2.MAV_SEVERITY_WARNING, _short(name, res.reason)))
+            out.messages.extend(self._text(mavlink2.MAV_SEVERITY_WARNING, res.reason if res.reason.startswith(name) else f"{name}: {res.reason}"))
         return out
 
     def _lookup(self, name: str) -> str | None:
@@ -167,15 +169,3 @@ class ParamServer:
         """PARAM_VALUE for each record whose value was put back at apply time (``refused``), so every GCS sees
         the value in use."""
         return [self.value_message(r.name) for r in records if r.event == "refused"]
-
-
-def _short(name: str, reason: str) -> str:
-    """A STATUSTEXT-sized (50 byte) reason: the name and the advice, when there is one."""
-    body = reason[len(name) + 2:] if reason.startswith(name + ": ") else reason
-    for key in ("lower ", "raise ", "set at least", "read-only", "outside", "may not", "only while",
-                "cannot move"):
-        i = body.find(key)
-        if i >= 0:
-            body = body[i:]
-            break
-    return f"{name} {body}"[:50]
