@@ -85,6 +85,9 @@ def run_main(ap, args) -> int:
         s.close()
         ap.error(str(exc))
     pipe = s.pipeline(args.reference or "scenario", cfg)
+    rc = _check_files(s, pipe)
+    if rc is not None:
+        return rc
     if not args.quiet:
         stderr(f"{'lockstep' if args.lockstep else 'realtime'} {rate:g} Hz on {args.connect}, "
                f"scenario {sc.name}, controller {args.controller}, output {s.live.route.name}, "
@@ -100,6 +103,24 @@ def run_main(ap, args) -> int:
         if rc is not None:
             return rc
     return _fly(s, cfg, pipe, early)
+
+
+def _check_files(s: _Session, pipe) -> int | None:
+    """``--mission``, ``--params``, ``--home`` read and checked before anything waits or is commanded (the
+    component is made again for the run's final pipeline in :func:`_fly`); exit status 2 with the file's errors."""
+    from autopilot.gcs.build import GcsSetupError, build_component
+
+    args = s.args
+    if not (args.mission or args.params or args.home):
+        return None
+    try:
+        build_component(args, s.veh, pipe, s.live.safety, None, (args.system_id, args.component_id))
+    except (GcsSetupError, OSError) as exc:
+        s.close(route=True)
+        stderr(f"error: {exc}")
+        stderr("refused: nothing was commanded")
+        return 2
+    return None
 
 
 def _open(ap, s: _Session) -> int | None:
