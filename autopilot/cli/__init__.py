@@ -13,6 +13,8 @@ Examples
     autopilot run --connect udpin:127.0.0.1:14550 --lockstep --duration 30 --log-dir runs/hil
     autopilot check --connect udpin:0.0.0.0:14550 --output ardusub-lua     # preflight (docs/first-dive.md)
     autopilot run --connect udpin:0.0.0.0:14550 --output ardusub-lua --thrust-scale 0.3 --dry-run
+    autopilot demo --scenario bluerov-helix --mission docs/missions/bluerov-box.waypoints --duration 200
+    autopilot run --connect udpin:127.0.0.1:14550 --gcs udpin:127.0.0.1:14560   # a ground station's own endpoint
     autopilot replay runs/<run directory> --json     # same commands, bit for bit? (autopilot.replay.run)
     autopilot replay someone-elses.tlog              # open loop on a foreign log: what would it command?
 
