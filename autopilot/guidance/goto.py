@@ -52,7 +52,7 @@ from auv.config import GuidanceLimits
 from autopilot.guidance.station import loiter_through
 from autopilot.guidance.trajectory import Blend, KnotPath
 
-__all__ = ["Plan", "plan_goto", "plan_settle", "min_loiter_radius", "KNOT_S", "HIT_M", "PASS_M"]
+__all__ = ["Plan", "plan_goto", "plan_settle", "plan_goto_reference", "plan_settle_reference", "min_loiter_radius", "KNOT_S", "HIT_M", "PASS_M"]
 
 KNOT_S = 0.2
 """Knot spacing (s)."""
@@ -243,7 +243,7 @@ class _Knots:
         self.A.append(a)
 
 
-def _settle(vv: _Virtual, knots: _Knots, lim: _Lim, t: float, z_hold: float | None, max_s: float = 120.0):
+def _settle_reference(vv: _Virtual, knots: _Knots, lim: _Lim, t: float, z_hold: float | None, max_s: float = 120.0):
     """Fly ``vv`` onto the loiter (speed and curvature), the depth to ``z_hold`` (or to a stop); knots each
     ``KNOT_S``. Returns the end time, once settled and ``_TAIL_BLEND_S`` more."""
     dt = KNOT_S / _SUB
@@ -275,22 +275,24 @@ def _finish(t0: float, knots: _Knots, vv: _Virtual, lim: _Lim, t_end: float, bef
     return Plan(ref=ref, t0_s=t0, target_ned_m=target, t_arrive_s=t_arrive, t_loiter_s=t_end, loiter=loiter)
 
 
-def plan_settle(t0_s: float, state, heading_rad: float, limits: GuidanceLimits, before=None,
-                loiter_radius_m: float | None = None) -> Plan:
-    """HOLD from a moving reference: slow to the loiter speed and curve onto the loiter circle from ``state``
+def plan_settle_reference(t0_s: float, state, heading_rad: float, limits: GuidanceLimits, before=None,
+                          loiter_radius_m: float | None = None) -> Plan:
+    """:func:`plan_settle` as first written (sub-steps of 40 ms, the readable :class:`_Virtual`): the reference the
+    fast one is compared with (tests/test_guidance_fastplan.py). HOLD from a moving reference: slow to the loiter speed and curve onto the loiter circle from ``state``
     (``(η, η̇, η̈)`` of the reference at ``t0_s``), stopping the depth rate; the hold is where that ends."""
     lim = _Lim.of(limits, loiter_radius_m)
     vv = _Virtual(*state, heading_rad)
     knots = _Knots()
     knots.add(vv)
-    t_end = _settle(vv, knots, lim, t0_s, None)
+    t_end = _settle_reference(vv, knots, lim, t0_s, None)
     return _finish(t0_s, knots, vv, lim, t_end, before, None, None)
 
 
-def plan_goto(t0_s: float, state, heading_rad: float, target_ned_m, limits: GuidanceLimits,
-              speed_mps: float | None = None, arrive: str = "loiter", before=None, max_s: float | None = None,
-              loiter_radius_m: float | None = None) -> Plan:
-    """Go to ``target_ned_m`` from the reference state ``state = (η, η̇, η̈)`` at ``t0_s``.
+def plan_goto_reference(t0_s: float, state, heading_rad: float, target_ned_m, limits: GuidanceLimits,
+                        speed_mps: float | None = None, arrive: str = "loiter", before=None,
+                        max_s: float | None = None, loiter_radius_m: float | None = None) -> Plan:
+    """:func:`plan_goto` as first written (sub-steps of 40 ms, the readable :class:`_Virtual`): the reference the
+    fast one is compared with (tests/test_guidance_fastplan.py). Go to ``target_ned_m`` from the reference state ``state = (η, η̇, η̈)`` at ``t0_s``.
 
     ``arrive``: ``"loiter"`` (slow to the loiter speed, pass through the point, settle onto the loiter there) or
     ``"pass"`` (through the point at the cruise speed: a mission's waypoint the next leg starts from; the
@@ -352,5 +354,247 @@ def plan_goto(t0_s: float, state, heading_rad: float, target_ned_m, limits: Guid
             t_arrive = t
             break
         dh_prev = dh
-    t_end = _settle(vv, knots, lim, t, tz)
+    t_end = _settle_reference(vv, knots, lim, t, tz)
     return _finish(t0_s, knots, vv, lim, t_end, before, (tx, ty, tz), t_arrive)
+
+
+# ---------------------------------------------------------------------------------------------- the fast planner
+#
+# The same virtual vehicle, laws and limits as above, integrated for a real-time loop (module docstring, "Cost").
+# Everything is inlined on plain floats: the readable version spends most of its time in method calls, tuple
+# packing and min/max/_clip calls, not in arithmetic.
+
+_REF_DT = KNOT_S / _SUB
+"""The reference's sub-step (s): its controls are held over it, so applied on average ``_REF_DT / 2`` late."""
+_N_FAR = 1
+"""Sub-steps per knot away from the target and while settling (one 0.2 s step, extrapolated controls)..."""
+_N_NEAR = 5
+"""... within ``_NEAR_M`` of the target, where its bearing swings fast and decides the arrival: the reference's
+own 40 ms zero-order hold."""
+_NEAR_M = 1.0
+EXTRAP = True
+XF = 0.4
+
+
+def _fly(lim: _Lim, st: tuple, t: float, t_stop: float, target, cruise: float, v_floor: float, loiter: bool,
+         rows: list):
+    """Integrate from ``st = (x, y, z, ψ, v, a_t, κ, w, a_z)`` at ``t``: towards ``target`` until it is reached
+    (or ``t_stop``), then settle onto the loiter as :func:`_settle_reference` does (``target`` None: settle
+    only, holding the depth rate at 0). Appends the state at every knot to ``rows``. Returns
+    ``(state, t_arrive or None, t_end)``."""
+    x, y, z, psi, v, at, k, w, az = st
+    sqrt, hypot, sin, cos, copysign = math.sqrt, math.hypot, math.sin, math.cos, math.copysign
+    a_t, j_t, j_n, v_z, a_z, j_z = lim.a_t, lim.j_t, lim.j_n, lim.v_z, lim.a_z, lim.j_z
+    k_turn, v_l, k_l = lim.kappa_turn, lim.v_l, lim.kappa_loiter
+    a_n_goto = lim.a_n
+    a_n_settle = max(lim.a_n, v_l * v_l * k_l)  # the loiter's own curvature is allowed
+    k_top = max(k_turn, k_l)
+    a_w2 = 2.0 * 0.5 * a_z  # _w_toward
+    lin = a_w2 / (_K_Z * _K_Z)
+    t_zc = v_z / a_z
+    a_brake2 = 2.0 * (0.5 * a_t)
+    vf2 = v_floor * v_floor
+    dcr = cruise - v_floor
+    goto = target is not None and t < t_stop
+    if target is not None:
+        tx, ty, tz = target
+        z_hold = tz
+    else:
+        tx = ty = tz = 0.0
+        z_hold = None
+    t_arrive = None
+    dh_prev = math.inf
+    settled_at = None
+    t_end = math.inf if goto else t + 120.0
+    tol = _SETTLE_TOL
+    xf = XF if EXTRAP else 0.0
+    pjt = psg = pjz = 0.0
+    prev_n = 0
+    while True:
+        n = _N_NEAR if goto and hypot(tx - x, ty - y) < _NEAR_M else _N_FAR
+        dt = KNOT_S / n
+        d2, d3 = dt * dt / 2.0, dt * dt * dt / 6.0
+        extrap = n == 1 and prev_n == 1
+        prev_n = n
+        for _ in range(n):
+            c, s = cos(psi), sin(psi)
+            v2 = v * v
+            # the set points: the go-to's pursuit, speed and depth laws, or the settle's
+            if goto:
+                ex, ey, ez = tx - x, ty - y, tz - z
+                dh = hypot(ex, ey)
+                if dh > 1e-9:  # sin and cos of the bearing off the heading (α = ±π: -π, as _wrap)
+                    sa, ca = (ey * c - ex * s) / dh, (ex * c + ey * s) / dh
+                else:
+                    sa, ca = 0.0, 1.0
+                kcap = a_n_goto / (v2 if v2 > 1e-9 else 1e-9)
+                if k_turn < kcap:
+                    kcap = k_turn
+                L = 2.0 * v / _K_KAPPA + 0.2
+                if dh > L:
+                    L = dh
+                if L > _LOOKAHEAD_M:
+                    L = _LOOKAHEAD_M
+                side = 1.0 if sa > 0.0 or (sa == 0.0 and ca >= 0.0) else -1.0
+                kd = side * kcap if ca < 0.0 else 2.0 * sa / L  # behind: the tightest turn towards it
+                if kd >= kcap or kd <= -kcap:
+                    r = 1.0 / kcap
+                    kd = 0.0 if hypot(tx - (x - side * r * s), ty - (y + side * r * c)) < 1.05 * r else side * kcap
+                v_des = v_floor + dcr * (ca if ca > 0.0 else 0.0)
+                if loiter:
+                    e = dh - HIT_M
+                    vb = sqrt(vf2 + a_brake2 * (e if e > 0.0 else 0.0))
+                    if vb < v_des:
+                        v_des = vb
+                aez = ez if ez >= 0.0 else -ez
+                if aez > _Z_TOL:
+                    vq = dh / (aez / v_z + t_zc)
+                    if vq < v_floor:
+                        vq = v_floor
+                    if vq < v_des:
+                        v_des = vq
+                a_n = a_n_goto
+            else:
+                kcap = a_n_settle / (v2 if v2 > 1e-9 else 1e-9)
+                if k_top < kcap:
+                    kcap = k_top
+                kd, v_des, a_n = k_l, v_l, a_n_settle
+                if z_hold is None:
+                    ez = aez = 0.0
+                else:
+                    ez = z_hold - z
+                    aez = ez if ez >= 0.0 else -ez
+            mag = _K_Z * aez if aez < lin else sqrt(a_w2 * aez)
+            w_des = copysign(v_z if mag > v_z else mag, ez)
+            # the controls (_Virtual.controls): jerk, curvature rate, vertical jerk
+            ak = k if k >= 0.0 else -k
+            if ak > 1e-9:
+                vc = sqrt(a_n / ak)
+                if vc < v_des:
+                    v_des = vc
+            a_des = _K_V * (v_des - v)
+            a_des = a_t if a_des > a_t else -a_t if a_des < -a_t else a_des
+            jt = _K_A * (a_des - at)
+            jt = j_t if jt > j_t else -j_t if jt < -j_t else jt
+            kd = kcap if kd > kcap else -kcap if kd < -kcap else kd
+            if v2 < 1e-4:
+                v2 = 1e-4
+            cross = 3.0 * v * at * k
+            hi = (j_n - cross) / v2
+            lo = (-j_n - cross) / v2
+            if hi > 2.0 * kcap:
+                hi = 2.0 * kcap
+            if lo < -2.0 * kcap:
+                lo = -2.0 * kcap
+            sg = _K_KAPPA * (kd - k)
+            sg = lo if sg < lo else hi if sg > hi else sg
+            azd = _K_V * 2.0 * (w_des - w)
+            azd = a_z if azd > a_z else -a_z if azd < -a_z else azd
+            jz = _K_A * 2.0 * (azd - az)
+            jz = j_z if jz > j_z else -j_z if jz < -j_z else jz
+            if extrap:  # the controls a fraction xf of the step ahead (module docstring), within the limits
+                pjt, jt = jt, jt + xf * (jt - pjt)
+                psg, sg = sg, sg + xf * (sg - psg)
+                pjz, jz = jz, jz + xf * (jz - pjz)
+                jt = j_t if jt > j_t else -j_t if jt < -j_t else jt
+                sg = lo if sg < lo else hi if sg > hi else sg
+                jz = j_z if jz > j_z else -j_z if jz < -j_z else jz
+            else:
+                pjt, psg, pjz = jt, sg, jz
+            # the step (_Virtual.step): third-order Taylor with the controls held
+            r = v * k
+            an = v2 * k if v2 > 1e-4 else v * v * k
+            jtt = jt - an * r
+            jnn = at * r + 2.0 * v * at * k + v * v * sg
+            dv = at * dt + jt * d2
+            dk = sg * dt
+            x += v * c * dt + (at * c - an * s) * d2 + (jtt * c - jnn * s) * d3
+            y += v * s * dt + (at * s + an * c) * d2 + (jtt * s + jnn * c) * d3
+            z += w * dt + az * d2 + jz * d3
+            w += az * dt + jz * d2
+            az += jz * dt
+            psi += dt * (v * k + 0.5 * (dv * k + v * dk)) + (dv * dk) * dt / 3.0
+            v += dv
+            if v < 0.0:
+                v = 0.0
+            at += jt * dt
+            k += dk
+        t += KNOT_S
+        rows.append((x, y, z, psi, v, at, k, w, az))
+        if goto:
+            ex, ey, ez = tx - x, ty - y, tz - z
+            dh = hypot(ex, ey)
+            if hypot(dh, ez) < HIT_M or (dh > dh_prev and dh_prev < PASS_M and abs(ez) < _Z_TOL):
+                t_arrive = t
+                goto = False
+            else:
+                dh_prev = dh
+                goto = t < t_stop
+            if not goto:
+                t_end = t + 120.0
+            continue
+        if settled_at is None and (abs(v - v_l) < tol and abs(at) < tol and abs(k - k_l) < tol and abs(w) < tol
+                                   and abs(az) < tol and (z_hold is None or abs(z_hold - z) < tol)):
+            settled_at = t
+        if (settled_at is not None and t >= settled_at + _TAIL_BLEND_S - 1e-9) or t >= t_end:
+            return (x, y, z, psi, v, at, k, w, az), t_arrive, t
+
+
+def _plan_of(t0: float, rows: list, st: tuple, lim: _Lim, t_end: float, before, target, t_arrive) -> Plan:
+    """The knots (the rows' states → position, velocity, acceleration, at once in numpy), the loiter, the Plan."""
+    R = np.array(rows)
+    psi, v, at, k = R[:, 3], R[:, 4], R[:, 5], R[:, 6]
+    c, s = np.cos(psi), np.sin(psi)
+    an = v * v * k
+    V = np.column_stack((v * c, v * s, R[:, 7]))
+    A = np.column_stack((at * c - an * s, at * s + an * c, R[:, 8]))
+    loiter = loiter_through(st[0:3], st[3], t_end, lim.r_l, lim.v_l)
+    path = KnotPath(t0, KNOT_S, R[:, 0:3], V, A, before=before)
+    ref = Blend(path, loiter, t_end - _TAIL_BLEND_S, _TAIL_BLEND_S)
+    return Plan(ref=ref, t0_s=t0, target_ned_m=target, t_arrive_s=t_arrive, t_loiter_s=t_end, loiter=loiter)
+
+
+def _start(state, heading_rad: float) -> tuple:
+    vv = _Virtual(*state, heading_rad)
+    return (vv.x, vv.y, vv.z, vv.psi, vv.v, vv.at, vv.kappa, vv.w, vv.az)
+
+
+def plan_settle(t0_s: float, state, heading_rad: float, limits: GuidanceLimits, before=None,
+                loiter_radius_m: float | None = None) -> Plan:
+    """HOLD from a moving reference: slow to the loiter speed and curve onto the loiter circle from ``state``
+    (``(η, η̇, η̈)`` of the reference at ``t0_s``), stopping the depth rate; the hold is where that ends."""
+    lim = _Lim.of(limits, loiter_radius_m)
+    st = _start(state, heading_rad)
+    rows = [st]
+    st, _, t_end = _fly(lim, st, t0_s, t0_s, None, lim.v_l, lim.v_l, True, rows)
+    return _plan_of(t0_s, rows, st, lim, t_end, before, None, None)
+
+
+def plan_goto(t0_s: float, state, heading_rad: float, target_ned_m, limits: GuidanceLimits,
+              speed_mps: float | None = None, arrive: str = "loiter", before=None, max_s: float | None = None,
+              loiter_radius_m: float | None = None) -> Plan:
+    """Go to ``target_ned_m`` from the reference state ``state = (η, η̇, η̈)`` at ``t0_s``.
+
+    ``arrive``: ``"loiter"`` (slow to the loiter speed, pass through the point, settle onto the loiter there) or
+    ``"pass"`` (through the point at the cruise speed: a mission's waypoint the next leg starts from; the
+    plan still ends on a loiter if nobody re-plans). ``speed_mps``: the cruise speed (default
+    ``limits.speed_mps``; clamped to the horizontal share of ``max_speed_mps``). ``heading_rad``: the heading
+    to assume if the reference is at rest. ``before``: the reference for ``t < t0_s``. ``loiter_radius_m``:
+    the loiter it ends on (default the vehicle's; at least :func:`min_loiter_radius`).
+    """
+    if arrive not in ("loiter", "pass"):
+        raise ValueError(f"arrive must be 'loiter' or 'pass' (got {arrive!r})")
+    lim = _Lim.of(limits, loiter_radius_m)
+    tx, ty, tz = (float(c) for c in target_ned_m)
+    if not all(map(math.isfinite, (tx, ty, tz))):
+        raise ValueError(f"target must be finite (got {target_ned_m!r})")
+    cruise = min(float(limits.speed_mps if speed_mps is None else speed_mps), lim.v_h)
+    if not cruise > 0.0:
+        raise ValueError(f"speed must be > 0 (got {speed_mps!r})")
+    v_floor = min(lim.v_l, cruise)
+    st = _start(state, heading_rad)
+    rows = [st]
+    d0 = math.dist(st[0:3], (tx, ty, tz))
+    horizon = max_s if max_s is not None else 60.0 + 4.0 * d0 / v_floor
+    st, t_arrive, t_end = _fly(lim, st, t0_s, t0_s + horizon, (tx, ty, tz), cruise, v_floor, arrive == "loiter", rows)
+    return _plan_of(t0_s, rows, st, lim, t_end, before, (tx, ty, tz), t_arrive)
