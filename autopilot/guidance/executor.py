@@ -35,6 +35,9 @@ from autopilot.guidance.legs import ChangeSpeed, LoiterTime, Waypoint
 
 __all__ = ["MissionExecutor"]
 
+_LOITER_FIXES = 2
+"""Corrections of a LoiterTime's entry point (one per :meth:`MissionExecutor.update` after the leg starts)."""
+
 
 class MissionExecutor:
     """One mission's progress. ``legs``: a sequence of Waypoint / LoiterTime / ChangeSpeed."""
@@ -53,6 +56,7 @@ class MissionExecutor:
         self.plan: Plan | None = None
         self._reached_at: float | None = None
         self._waiting = False
+        self._loiter_fix: tuple | None = None  # (entry, corrections left) while a LoiterTime's entry is refined
 
     def index_of(self, seq: int) -> int:
         """The index of the first leg whose ``seq`` is at least ``seq`` (ValueError if none)."""
@@ -92,6 +96,7 @@ class MissionExecutor:
         leg = self.legs[self.index]
         self._reached_at = None
         self._waiting = False
+        self._loiter_fix = None
         state = ref(t)
         if isinstance(leg, Waypoint):
             arrive = "loiter" if (leg.hold_s > 0.0 or self._last_nav(self.index)) else "pass"
@@ -101,23 +106,32 @@ class MissionExecutor:
         events.append(("current", leg.seq))
         return events
 
+    def _loiter_radius(self, leg: LoiterTime) -> float:
+        return max(leg.radius_m if leg.radius_m > 0.0 else self.limits.loiter_radius_m, min_loiter_radius(self.limits))
+
     def _plan_loiter(self, t: float, state, heading_rad: float, leg: LoiterTime) -> Plan:
-        r = max(leg.radius_m if leg.radius_m > 0.0 else self.limits.loiter_radius_m, min_loiter_radius(self.limits))
+        r = self._loiter_radius(leg)
         c = np.asarray(leg.pos_ned_m, float)
         p = np.asarray(state[0], float)
         d = c[:2] - p[:2]
         psi = math.atan2(d[1], d[0]) if float(np.hypot(*d)) > 1e-6 else heading_rad
         # the circle turns to starboard: its centre is r to the right of the heading where it is entered
         entry = np.array([c[0] + r * math.sin(psi), c[1] - r * math.cos(psi), c[2]])
-        # the settle onto the circle (curvature ramped) moves its centre off the point: shift the entry by that
-        # offset and plan again (twice: measured 0.39 m of centre error on a 2 m circle without, 0.056 m with)
-        for _ in range(2):
-            plan = plan_goto(t, state, heading_rad, tuple(entry), self.limits, self.speed_mps, "loiter",
-                             loiter_radius_m=r)
-            off = c - np.asarray(plan.loiter.centre_ned_m)
-            off[2] = 0.0
-            entry = entry + off
+        # the settle onto the circle (curvature ramped) moves its centre off the point: the entry is shifted by
+        # that offset and planned again, twice (measured 0.39 m of centre error on a 2 m circle without, 0.056 m
+        # with). One plan per call (a re-plan is the most a control period can afford): the corrections are made
+        # by the next two calls of update, each from the reference at that time (C² as every re-plan).
+        self._loiter_fix = (entry, _LOITER_FIXES)
         return plan_goto(t, state, heading_rad, tuple(entry), self.limits, self.speed_mps, "loiter", loiter_radius_m=r)
+
+    def _refine_loiter(self, t: float, ref, heading_rad: float, leg: LoiterTime) -> None:
+        entry, left = self._loiter_fix
+        off = np.asarray(leg.pos_ned_m, float) - np.asarray(self.plan.loiter.centre_ned_m)
+        off[2] = 0.0
+        entry = entry + off
+        self._loiter_fix = (entry, left - 1) if left > 1 else None
+        self.plan = plan_goto(t, ref(t), heading_rad, tuple(entry), self.limits, self.speed_mps, "loiter",
+                              loiter_radius_m=self._loiter_radius(leg))
 
     def _arrived(self, t: float) -> bool:
         p = self.plan
@@ -148,7 +162,9 @@ class MissionExecutor:
                 self.plan = plan_goto(t, ref(t), heading_rad, leg.pos_ned_m, self.limits, self.speed_mps, "loiter")
             return events
         # LoiterTime
-        r = max(leg.radius_m if leg.radius_m > 0.0 else self.limits.loiter_radius_m, min_loiter_radius(self.limits))
+        if self._loiter_fix is not None:
+            self._refine_loiter(t, ref, heading_rad, leg)
+        r = self._loiter_radius(leg)
         d = float(np.linalg.norm(pos - np.asarray(leg.pos_ned_m)))
         if self._reached_at is None and self._arrived(t) and d <= r + self.limits.acceptance_m:
             self._reached_at = t

@@ -45,6 +45,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from itertools import chain
 
 import numpy as np
 
@@ -407,11 +408,13 @@ def _fly(lim: _Lim, st: tuple, t: float, t_stop: float, target, cruise: float, v
     settled_at = None
     t_end = math.inf if goto else t + 120.0
     tol = _SETTLE_TOL
+    k_v, k_a, k_v2, k_a2, k_z, k_k = _K_V, _K_A, 2.0 * _K_V, 2.0 * _K_A, _K_Z, _K_KAPPA
+    l_gain, look, hit, z_tol, near_m, n_near, n_far = 2.0 / _K_KAPPA, _LOOKAHEAD_M, HIT_M, _Z_TOL, _NEAR_M, _N_NEAR, _N_FAR
     xf = XF if EXTRAP else 0.0
     pjt = psg = pjz = 0.0
     prev_n = 0
     while True:
-        n = _N_NEAR if goto and hypot(tx - x, ty - y) < _NEAR_M else _N_FAR
+        n = n_near if goto and hypot(tx - x, ty - y) < near_m else n_far
         dt = KNOT_S / n
         d2, d3 = dt * dt / 2.0, dt * dt * dt / 6.0
         extrap = n == 1 and prev_n == 1
@@ -430,11 +433,11 @@ def _fly(lim: _Lim, st: tuple, t: float, t_stop: float, target, cruise: float, v
                 kcap = a_n_goto / (v2 if v2 > 1e-9 else 1e-9)
                 if k_turn < kcap:
                     kcap = k_turn
-                L = 2.0 * v / _K_KAPPA + 0.2
+                L = l_gain * v + 0.2
                 if dh > L:
                     L = dh
-                if L > _LOOKAHEAD_M:
-                    L = _LOOKAHEAD_M
+                if L > look:
+                    L = look
                 side = 1.0 if sa > 0.0 or (sa == 0.0 and ca >= 0.0) else -1.0
                 kd = side * kcap if ca < 0.0 else 2.0 * sa / L  # behind: the tightest turn towards it
                 if kd >= kcap or kd <= -kcap:
@@ -442,12 +445,12 @@ def _fly(lim: _Lim, st: tuple, t: float, t_stop: float, target, cruise: float, v
                     kd = 0.0 if hypot(tx - (x - side * r * s), ty - (y + side * r * c)) < 1.05 * r else side * kcap
                 v_des = v_floor + dcr * (ca if ca > 0.0 else 0.0)
                 if loiter:
-                    e = dh - HIT_M
+                    e = dh - hit
                     vb = sqrt(vf2 + a_brake2 * (e if e > 0.0 else 0.0))
                     if vb < v_des:
                         v_des = vb
                 aez = ez if ez >= 0.0 else -ez
-                if aez > _Z_TOL:
+                if aez > z_tol:
                     vq = dh / (aez / v_z + t_zc)
                     if vq < v_floor:
                         vq = v_floor
@@ -464,7 +467,7 @@ def _fly(lim: _Lim, st: tuple, t: float, t_stop: float, target, cruise: float, v
                 else:
                     ez = z_hold - z
                     aez = ez if ez >= 0.0 else -ez
-            mag = _K_Z * aez if aez < lin else sqrt(a_w2 * aez)
+            mag = k_z * aez if aez < lin else sqrt(a_w2 * aez)
             w_des = copysign(v_z if mag > v_z else mag, ez)
             # the controls (_Virtual.controls): jerk, curvature rate, vertical jerk
             ak = k if k >= 0.0 else -k
@@ -472,9 +475,9 @@ def _fly(lim: _Lim, st: tuple, t: float, t_stop: float, target, cruise: float, v
                 vc = sqrt(a_n / ak)
                 if vc < v_des:
                     v_des = vc
-            a_des = _K_V * (v_des - v)
+            a_des = k_v * (v_des - v)
             a_des = a_t if a_des > a_t else -a_t if a_des < -a_t else a_des
-            jt = _K_A * (a_des - at)
+            jt = k_a * (a_des - at)
             jt = j_t if jt > j_t else -j_t if jt < -j_t else jt
             kd = kcap if kd > kcap else -kcap if kd < -kcap else kd
             if v2 < 1e-4:
@@ -482,15 +485,16 @@ def _fly(lim: _Lim, st: tuple, t: float, t_stop: float, target, cruise: float, v
             cross = 3.0 * v * at * k
             hi = (j_n - cross) / v2
             lo = (-j_n - cross) / v2
-            if hi > 2.0 * kcap:
-                hi = 2.0 * kcap
-            if lo < -2.0 * kcap:
-                lo = -2.0 * kcap
-            sg = _K_KAPPA * (kd - k)
+            k2 = 2.0 * kcap
+            if hi > k2:
+                hi = k2
+            if lo < -k2:
+                lo = -k2
+            sg = k_k * (kd - k)
             sg = lo if sg < lo else hi if sg > hi else sg
-            azd = _K_V * 2.0 * (w_des - w)
+            azd = k_v2 * (w_des - w)
             azd = a_z if azd > a_z else -a_z if azd < -a_z else azd
-            jz = _K_A * 2.0 * (azd - az)
+            jz = k_a2 * (azd - az)
             jz = j_z if jz > j_z else -j_z if jz < -j_z else jz
             if extrap:  # the controls a fraction xf of the step ahead (module docstring), within the limits
                 pjt, jt = jt, jt + xf * (jt - pjt)
@@ -524,7 +528,7 @@ def _fly(lim: _Lim, st: tuple, t: float, t_stop: float, target, cruise: float, v
         if goto:
             ex, ey, ez = tx - x, ty - y, tz - z
             dh = hypot(ex, ey)
-            if hypot(dh, ez) < HIT_M or (dh > dh_prev and dh_prev < PASS_M and abs(ez) < _Z_TOL):
+            if hypot(dh, ez) < hit or (dh > dh_prev and dh_prev < PASS_M and abs(ez) < z_tol):
                 t_arrive = t
                 goto = False
             else:
@@ -542,7 +546,7 @@ def _fly(lim: _Lim, st: tuple, t: float, t_stop: float, target, cruise: float, v
 
 def _plan_of(t0: float, rows: list, st: tuple, lim: _Lim, t_end: float, before, target, t_arrive) -> Plan:
     """The knots (the rows' states → position, velocity, acceleration, at once in numpy), the loiter, the Plan."""
-    R = np.array(rows)
+    R = np.fromiter(chain.from_iterable(rows), float, 9 * len(rows)).reshape(-1, 9)  # half np.array(rows)'s time
     psi, v, at, k = R[:, 3], R[:, 4], R[:, 5], R[:, 6]
     c, s = np.cos(psi), np.sin(psi)
     an = v * v * k
