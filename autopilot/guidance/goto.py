@@ -38,8 +38,30 @@ passes 0.004–0.025 m from a GUIDED target. The heading is not where one would 
 regulate it, and in these runs the vehicles fly crabbing or backwards (bluerov in GUIDED at −0.3 m/s of
 surge; the paper vehicle, undamped, with 0.25 m/s of sway), so "behind" means behind the motion.
 
-The plan is integrated once (sub-steps of 40 ms, third-order Taylor) and stored as knots every 0.2 s joined by
-quintics (:class:`autopilot.guidance.trajectory.KnotPath`); evaluation is pure.
+The plan is integrated once and stored as knots every 0.2 s joined by quintics
+(:class:`autopilot.guidance.trajectory.KnotPath`); evaluation is pure.
+
+Cost. A re-plan runs inside the control loop (a GUIDED target, a mission leg, DO_CHANGE_SPEED, HOLD), so it
+must fit in a period (10 ms at 100 Hz) beside the law. The first version (kept as :func:`plan_goto_reference`,
+readable, with its :class:`_Virtual`) integrates sub-steps of 40 ms with the controls held over each
+(third-order Taylor): 5–15 ms of CPU per go-to on this machine (cProfile: all of it in the Python of the
+sub-step loop, 6 µs per sub-step, half of it calls, min/max and tuple packing; the numpy knot fit is 2 %).
+:func:`plan_goto` integrates the same vehicle, laws and limits with
+
+* one 0.2 s step per knot, the controls (jerk, curvature rate, vertical jerk) evaluated once at the knot and
+  extrapolated 0.4 of the step ahead from the last knot's (``_XF``: the reference's 20 ms mean lag of a 40 ms
+  hold, reproduced), then clipped to their limits again, so the limits hold as in the reference;
+* the reference's own 40 ms hold within 1 m of the target (``_N_NEAR``, ``_NEAR_M``), where the bearing to it
+  swings fast and decides the arrival knot;
+* everything inlined on floats, the knots' velocity and acceleration computed once in numpy at the end.
+
+Measured (``python tools/bench_guidance.py``: 13 cases, 7 repeats, thread CPU time, load ≈ 1.5 on 2 cores):
+median of the cases 1.23 ms (reference 7.69 ms), the longest case 1.94 ms median and 3.13 ms at worst
+(reference 15.1 and 16.9 ms); a HOLD 0.24 ms. The plans differ from the reference's by at most 0.013 m over
+the whole plan in 43 of 46 go-tos; in the 3 others the arrival is decided one knot (0.2 s) apart, the point
+being passed within a few mm of ``HIT_M``, and they differ by up to 0.10 m after it
+(tests/test_guidance_fastplan.py). With the reference's sub-steps everywhere (``_N_FAR = _N_NEAR = 5``) the
+fast planner *is* the reference (3.6e-15 m), which checks the inlined arithmetic.
 """
 from __future__ import annotations
 
@@ -53,7 +75,8 @@ from auv.config import GuidanceLimits
 from autopilot.guidance.station import loiter_through
 from autopilot.guidance.trajectory import Blend, KnotPath
 
-__all__ = ["Plan", "plan_goto", "plan_settle", "plan_goto_reference", "plan_settle_reference", "min_loiter_radius", "KNOT_S", "HIT_M", "PASS_M"]
+__all__ = ["Plan", "plan_goto", "plan_settle", "plan_goto_reference", "plan_settle_reference", "min_loiter_radius",
+           "KNOT_S", "HIT_M", "PASS_M"]
 
 KNOT_S = 0.2
 """Knot spacing (s)."""
@@ -279,8 +302,7 @@ def _finish(t0: float, knots: _Knots, vv: _Virtual, lim: _Lim, t_end: float, bef
 def plan_settle_reference(t0_s: float, state, heading_rad: float, limits: GuidanceLimits, before=None,
                           loiter_radius_m: float | None = None) -> Plan:
     """:func:`plan_settle` as first written (sub-steps of 40 ms, the readable :class:`_Virtual`): the reference the
-    fast one is compared with (tests/test_guidance_fastplan.py). HOLD from a moving reference: slow to the loiter speed and curve onto the loiter circle from ``state``
-    (``(η, η̇, η̈)`` of the reference at ``t0_s``), stopping the depth rate; the hold is where that ends."""
+    fast one is compared with (tests/test_guidance_fastplan.py)."""
     lim = _Lim.of(limits, loiter_radius_m)
     vv = _Virtual(*state, heading_rad)
     knots = _Knots()
@@ -293,7 +315,7 @@ def plan_goto_reference(t0_s: float, state, heading_rad: float, target_ned_m, li
                         speed_mps: float | None = None, arrive: str = "loiter", before=None,
                         max_s: float | None = None, loiter_radius_m: float | None = None) -> Plan:
     """:func:`plan_goto` as first written (sub-steps of 40 ms, the readable :class:`_Virtual`): the reference the
-    fast one is compared with (tests/test_guidance_fastplan.py). Go to ``target_ned_m`` from the reference state ``state = (η, η̇, η̈)`` at ``t0_s``.
+    fast one is compared with (tests/test_guidance_fastplan.py); the same arguments.
 
     ``arrive``: ``"loiter"`` (slow to the loiter speed, pass through the point, settle onto the loiter there) or
     ``"pass"`` (through the point at the cruise speed: a mission's waypoint the next leg starts from; the
@@ -373,8 +395,12 @@ _N_NEAR = 5
 """... within ``_NEAR_M`` of the target, where its bearing swings fast and decides the arrival: the reference's
 own 40 ms zero-order hold."""
 _NEAR_M = 1.0
-EXTRAP = True
-XF = 0.4
+_XF = 0.5 - 0.5 * _REF_DT / KNOT_S
+"""How far ahead (a fraction of the 0.2 s step) the controls are extrapolated from this knot's and the last's:
+held over the step, controls evaluated at ``t + f·h`` act on average ``(1/2 − f)·h`` late, and the
+reference's act ``_REF_DT / 2`` late, hence ``f = 0.4``. Measured over 46 go-tos (tests/test_guidance_fastplan.py):
+median difference with the reference 0.0020 m for 0.4, 0.0025 m for 0.35, 0.0081 m for 0.25, 0.021 m with
+no extrapolation (0)."""
 
 
 def _fly(lim: _Lim, st: tuple, t: float, t_stop: float, target, cruise: float, v_floor: float, loiter: bool,
@@ -409,8 +435,9 @@ def _fly(lim: _Lim, st: tuple, t: float, t_stop: float, target, cruise: float, v
     t_end = math.inf if goto else t + 120.0
     tol = _SETTLE_TOL
     k_v, k_a, k_v2, k_a2, k_z, k_k = _K_V, _K_A, 2.0 * _K_V, 2.0 * _K_A, _K_Z, _K_KAPPA
-    l_gain, look, hit, z_tol, near_m, n_near, n_far = 2.0 / _K_KAPPA, _LOOKAHEAD_M, HIT_M, _Z_TOL, _NEAR_M, _N_NEAR, _N_FAR
-    xf = XF if EXTRAP else 0.0
+    l_gain, look, hit, z_tol = 2.0 / _K_KAPPA, _LOOKAHEAD_M, HIT_M, _Z_TOL
+    near_m, n_near, n_far = _NEAR_M, _N_NEAR, _N_FAR
+    xf = _XF
     pjt = psg = pjz = 0.0
     prev_n = 0
     while True:
