@@ -101,4 +101,5 @@ def build_component(options, vehicle, pipeline, safety, operator, ours, *, via_g
         params = (store, ParamServer(store, ours[0], ours[1], allowed))
     tel = Telemetry(heartbeat_hz=1.0 if via_gcs_link else 0.0)  # the runner's heartbeat covers the vehicle link
     return GroundStationComponent(ours, allowed, pipeline, guidance, missions, params, operator, home, version,
-                                  tel, auto_on_engage=bool(get("auto", False)))
+                                  tel, auto_on_engage=bool(get("auto", False)),
+                                  vehicle_system=get("vehicle_system_id", None))

@@ -81,11 +81,14 @@ class GroundStationComponent:
     version : our software version (AUTOPILOT_VERSION).
     telemetry : :class:`~autopilot.gcs.telemetry.Telemetry` (its heartbeat is sent by the runner's housekeeping).
     auto_on_engage : start the loaded mission (AUTO) as soon as the guidance is engaged (``demo --mission``).
+    vehicle_system : the vehicle's system id: without ``home``, its HOME_POSITION (or else GPS_GLOBAL_ORIGIN) is the
+        home of the global frames from when it is heard (ArduSub sends GPS_GLOBAL_ORIGIN when its EKF origin is set,
+        HOME_POSITION on request and when home changes). A ``--home`` given is never replaced.
     """
 
     def __init__(self, ours, allowed_sysids, pipeline, guidance: Guidance, missions: MissionServer | None = None,
                  params=None, operator=None, home=None, version: str = "0", telemetry: Telemetry | None = None,
-                 auto_on_engage: bool = False):
+                 auto_on_engage: bool = False, vehicle_system: int | None = None):
         self.ours = (int(ours[0]), int(ours[1]))
         self.allowed = frozenset(int(s) for s in allowed_sysids)
         self.pipeline, self.guidance, self.missions = pipeline, guidance, missions
@@ -93,6 +96,8 @@ class GroundStationComponent:
         self.operator, self.home, self.version = operator, home, version
         self.telemetry = telemetry or Telemetry(heartbeat_hz=0.0)
         self.auto_pending = bool(auto_on_engage)
+        self.vehicle_system = vehicle_system  # whose HOME_POSITION / GPS_GLOBAL_ORIGIN sets home (no --home given)
+        self.home_given = home is not None
         self.counters: dict = {}
         self.t_last: float | None = None  # the reference time of the last cycle (commands apply from it)
         self._mission_seq: int | None = None
@@ -127,6 +132,9 @@ class GroundStationComponent:
     def handle(self, m, now_s: float, via_gcs: bool = False) -> Handled | None:
         """The component's answer to ``m``, or None when ``m`` is not for us (the runner goes on with it)."""
         kind = m.get_type()
+        if kind in ("HOME_POSITION", "GPS_GLOBAL_ORIGIN"):
+            self._vehicle_home(m)
+            return None  # the runner goes on with it (the vehicle's message)
         if kind in MISSION_MESSAGES:
             if self.missions is None or not self._addressed(m, via_gcs):
                 return None
@@ -149,6 +157,33 @@ class GroundStationComponent:
             return None
         self._count("commands")
         return self._act(m, parsed)
+
+    def _vehicle_home(self, m) -> None:
+        """The vehicle's home (module docstring of the parameter ``vehicle_system``): HOME_POSITION wins over the
+        origin; the stored mission's legs are recomputed about it when they can be (kept as they were if not)."""
+        if self.home_given or self.vehicle_system is None or m.get_srcSystem() != self.vehicle_system:
+            return
+        if m.get_type() == "GPS_GLOBAL_ORIGIN" and getattr(self, "_home_from", None) == "HOME_POSITION":
+            return
+        from autopilot.mission.convert import MissionRefused, home_from_message, to_legs
+
+        try:
+            home = home_from_message(m)
+        except (ValueError, AttributeError):
+            return
+        if home == self.home:
+            return
+        self.home, self._home_from = home, m.get_type()
+        self._count("home_updates")
+        if self.missions is not None:
+            self.missions.set_home(home)
+            if self.missions.items:
+                try:
+                    self.missions.legs = tuple(to_legs(self.missions.items, home,
+                                                       item0_is_home=self.missions.item0_is_home,
+                                                       max_range_m=self.missions.max_range_m))
+                except MissionRefused:
+                    pass
 
     def _pose(self) -> commands.Pose | None:
         t = self.t_last
