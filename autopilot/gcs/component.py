@@ -96,6 +96,7 @@ class GroundStationComponent:
         self.operator, self.home, self.version = operator, home, version
         self.telemetry = telemetry or Telemetry(heartbeat_hz=0.0)
         self.auto_pending = bool(auto_on_engage)
+        self.timing = None  # the runner's LoopTimingTracker (set by the runner): the delay the gains are set for
         self.vehicle_system = vehicle_system  # whose HOME_POSITION / GPS_GLOBAL_ORIGIN sets home (no --home given)
         self.home_given = home is not None
         self.counters: dict = {}
@@ -272,8 +273,10 @@ class GroundStationComponent:
     def _param(self, m, now_s: float) -> Handled:
         from autopilot.params.store import context_of
 
-        tracker_delay = getattr(self.pipeline, "assumed_delay", (0.0, 0.0))
-        ctx = context_of(self.pipeline, self.pipeline.engaged, *tracker_delay[:2])
+        # the stability check at the delay the gains are set for now: the timing tracker's applied decision (replay
+        # applies the same decisions at the same cycles), else what the pipeline was built for
+        applied = getattr(self.timing, "applied", None) or getattr(self.pipeline, "assumed_delay", (0.0, 0.0))
+        ctx = context_of(self.pipeline, self.pipeline.engaged, *applied[:2])
         reply = self.param_server.handle(m, now_s, ctx)
         h = Handled(list(reply.messages))
         for src, name, asked, res in reply.sets:

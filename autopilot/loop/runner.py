@@ -145,8 +145,9 @@ class Runner:
         self.keeper = LinkKeeper(link, self.counters, self._on_link_down,
                                  lambda: self._announce("link re-established", mavlink2.MAV_SEVERITY_NOTICE))
         self.housekeeping = Housekeeping(link, config, self.timing, self.counters)
-        if gcs is not None:  # our heartbeat announces the guidance mode
+        if gcs is not None:  # our heartbeat announces the guidance mode; parameter checks at the applied delay
             self.housekeeping.heartbeat = gcs.heartbeat
+            gcs.timing = self.timing
         self._operator_hold: str | None = None  # an operator hold latches also without a safety monitor
         self._engaged_before = False
         self._text_id = 0
