@@ -49,6 +49,8 @@ __all__ = ["GroundStationComponent", "Handled", "MODE_OF", "CUSTOM_OF"]
 MODE_OF = {CustomMode.HOLD: Mode.HOLD, CustomMode.GUIDED: Mode.GUIDED, CustomMode.AUTO: Mode.AUTO}
 CUSTOM_OF = {v: k for k, v in MODE_OF.items()}
 PARAM_MESSAGES = frozenset({"PARAM_REQUEST_LIST", "PARAM_REQUEST_READ", "PARAM_SET"})
+COMMAND_MESSAGES = frozenset({"COMMAND_LONG", "COMMAND_INT", "SET_MODE", "SET_POSITION_TARGET_LOCAL_NED"})
+"""What :func:`autopilot.gcs.commands.parse` reads."""
 MISSION_CURRENT_PERIOD_S = 1.0
 _SEV = mavlink2
 
@@ -152,6 +154,8 @@ class GroundStationComponent:
                 return None
             ack, action = self.operator.handle(m)
             return Handled([ack], operator=action)
+        if kind not in COMMAND_MESSAGES:  # the vehicle's sensor stream: nothing for us (and no reference evaluated)
+            return None
         pose = self._pose()
         parsed = commands.parse(m, self.ours, self.allowed, pose=pose, home=self.home, accept_broadcast=via_gcs)
         if parsed is None:
