@@ -34,6 +34,10 @@ def test_a_parameter_file_is_in_use_from_the_first_cycle_and_saved_at_the_end(tm
     back.load(str(saved))
     assert back["NNB_LAM1"] == pytest.approx(40.0) and back["GUID_SPEED"] == pytest.approx(0.25)
     assert (tmp_path / "ap" / "params.parm").read_text() == pfile.read_text()  # the copy replay loads
+    from autopilot.replay.run import replay_run
+
+    r = replay_run(tmp_path / "ap").result  # the file applied before the first cycle in the replay too
+    assert r["first_divergence"] is None and r["first_row_divergence"] is None and r["compared"] > 0, r
 
 
 def test_a_bad_parameter_file_refuses_the_run_naming_the_line(tmp_path):

@@ -114,7 +114,7 @@ def _check_files(s: _Session, pipe) -> int | None:
     if not (args.mission or args.params or args.home):
         return None
     try:
-        build_component(args, s.veh, pipe, s.live.safety, None, (args.system_id, args.component_id))
+        build_component(args, s.veh, pipe, s.live.safety, None, (args.system_id, args.component_id), apply=False)
     except (GcsSetupError, OSError) as exc:
         s.close(route=True)
         stderr(f"error: {exc}")

@@ -59,10 +59,11 @@ def _resolve(path: str, run_dir: Path | None) -> Path:
 
 
 def build_component(options, vehicle, pipeline, safety, operator, ours, *, via_gcs_link: bool = False,
-                    run_dir: Path | None = None, version: str = "0") -> GroundStationComponent:
+                    run_dir: Path | None = None, version: str = "0", apply: bool = True) -> GroundStationComponent:
     """The component for a run (see the module docstring). ``options``: the run's namespace or dict (``mission``,
     ``params``, ``home``, ``auto``, ``command_sysid``); ``safety``: the :class:`~autopilot.safety.monitor.SafetyMonitor`
-    (its config is what the FS_ parameters set); ``ours``: (system id, component id). Raises
+    (its config is what the FS_ parameters set); ``ours``: (system id, component id); ``apply``: a parameter file's
+    values are applied to the pipeline and the safety config (False: only checked, nothing changed). Raises
     :class:`GcsSetupError` for a bad mission or parameter file."""
     get = options.get if isinstance(options, dict) else (lambda k, d=None: getattr(options, k, d))
     allowed = tuple(get("command_sysid", None) or (255,))
@@ -97,7 +98,8 @@ def build_component(options, vehicle, pipeline, safety, operator, ours, *, via_g
                 load_into(store, path, context_of(pipeline, engaged=False), component_id=ours[1])
             except ParamFileError as exc:
                 raise GcsSetupError("\n".join(exc.errors)) from None
-            store.apply(pipeline, safety, 0.0, ramp=False)  # before the first cycle: no ramp
+            if apply:
+                store.apply(pipeline, safety, 0.0, ramp=False)  # before the first cycle: no ramp
         params = (store, ParamServer(store, ours[0], ours[1], allowed))
     tel = Telemetry(heartbeat_hz=1.0 if via_gcs_link else 0.0)  # the runner's heartbeat covers the vehicle link
     return GroundStationComponent(ours, allowed, pipeline, guidance, missions, params, operator, home, version,
