@@ -73,3 +73,4 @@ def test_a_given_home_is_never_replaced_by_the_vehicle():
     comp = _component({"home": "10.0,20.0"})
     comp.handle(_origin(1), 0.0)
     assert (comp.home.lat_deg, comp.home.lon_deg) == (10.0, 20.0)
+

@@ -239,6 +239,9 @@ class GroundStationComponent:
                 if mode is None:
                     return self._refusal(m, parsed, mavlink2.MAV_RESULT_DENIED,
                                          f"mode {CustomMode(a.mode).name} is the scenario's path: not a mode to switch to")
+                has_mission = g.mission is not None or (self.missions is not None and bool(self.missions.legs))
+                if mode is Mode.AUTO and not has_mission:  # refused before anything changes (no take-over)
+                    return self._refusal(m, parsed, mavlink2.MAV_RESULT_DENIED, "AUTO: no mission loaded")
                 self._take_over(t)
                 if (mode is Mode.AUTO and g.mode is not Mode.AUTO and self.missions is not None
                         and (g.mission is not None or self.missions.legs)):
@@ -256,8 +259,12 @@ class GroundStationComponent:
                 if not a.change_mode and not (self.pipeline.guidance is g and g.mode is Mode.GUIDED):
                     return self._refusal(m, parsed, mavlink2.MAV_RESULT_DENIED,
                                          "reposition without the change-mode flag needs GUIDED")
+                sp = a.speed_mps
+                if sp is not None and not (math.isfinite(sp) and 0.0 < sp <= g.limits.max_speed_mps):
+                    return self._refusal(m, parsed, mavlink2.MAV_RESULT_DENIED,  # before anything changes
+                                         f"speed {sp:g} m/s outside (0, {g.limits.max_speed_mps:g}]")
                 self._take_over(t)
-                g.goto(t, a.target_ned, yaw=a.yaw_rad, speed=a.speed_mps)
+                g.goto(t, a.target_ned, yaw=a.yaw_rad, speed=sp)
                 x, y, z = a.target_ned
                 text = f"GUIDED to N {x:.1f} E {y:.1f} D {z:.1f} m from system {a.sysid}"
                 if parsed.text:
