@@ -26,6 +26,7 @@ from autopilot.loop.scheduler import Scheduler
 from autopilot.loop.state import Mode
 from autopilot.pipeline import ControlPipeline
 from auv.path import reference_of
+from tests.procs import end_processes
 
 ROOT = Path(__file__).resolve().parents[1]
 SC = load_scenario("paper-helix")
@@ -311,12 +312,5 @@ def test_flood_of_10000_messages_per_second_keeps_the_loop_period(tmp_path):
         assert runner.mode is Mode.ACTIVE
         assert link.stats.as_dict()["bad_frames"] + link.stats.overload_dropped > 1000
     finally:
-        for p in procs:
-            p.terminate()
-        for p in procs:
-            try:
-                p.wait(timeout=5)
-            except subprocess.TimeoutExpired:
-                p.kill()
-                p.wait()
+        end_processes(*procs)
         link.close()

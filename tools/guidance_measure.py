@@ -69,6 +69,15 @@ def _common(res, cmd_times):
     return out
 
 
+def _arrival(a, target, t_ref_arrive: float) -> tuple[float, float]:
+    """The vehicle's closest approach to ``target`` within 10 s of the reference's arrival (not a later lap):
+    (distance m, time s)."""
+    win = (a["t"] >= t_ref_arrive - 10.0) & (a["t"] <= t_ref_arrive + 10.0)
+    d = np.where(win, np.linalg.norm(a["eta1"] - target, axis=1), np.inf)
+    k = int(d.argmin())
+    return float(d[k]), float(a["t"][k])
+
+
 def run_goto(scenario: str, duration_s: float = 140.0) -> dict:
     veh = load_vehicle(load_scenario(scenario).vehicle)
     g = Guidance(veh.guidance)
@@ -92,14 +101,10 @@ def run_goto(scenario: str, duration_s: float = 140.0) -> dict:
     res = simulate(scenario, actuators="thrusters", guidance=g, hook=hook, duration_s=duration_s)
     a = res.arrays
     out = _common(res, [st["t1"], st["t2"]])
-    # the arrival: the vehicle's closest approach to the target around the reference's arrival (not a later lap)
-    ta = st["t_ref_arrive"] if st["t_ref_arrive"] else st["t2"]
-    after = (a["t"] >= ta - 10.0) & (a["t"] <= ta + 10.0)
-    d = np.linalg.norm(a["eta1"][after] - st["b"], axis=1)
-    k = int(d.argmin())
-    out.update(t_switch_s=st["t2"], arrival_err_m=float(d.min()), arrival_after_switch_s=float(a["t"][after][k] - st["t2"]),
+    err, t_arr = _arrival(a, st["b"], st["t_ref_arrive"] or st["t2"])
+    out.update(t_switch_s=st["t2"], arrival_err_m=err, arrival_after_switch_s=t_arr - st["t2"],
                ref_arrival_after_switch_s=(st["t_ref_arrive"] - st["t2"]) if st["t_ref_arrive"] else None,
-               within_acceptance=bool(d.min() <= veh.guidance.acceptance_m))
+               within_acceptance=bool(err <= veh.guidance.acceptance_m))
     return out
 
 
@@ -119,13 +124,10 @@ def run_behind(scenario: str, duration_s: float = 100.0) -> dict:
     res = simulate(scenario, actuators="thrusters", guidance=g, hook=hook, duration_s=duration_s)
     a = res.arrays
     out = _common(res, [st["t1"]])
-    ta = st["t_ref_arrive"] if st["t_ref_arrive"] else st["t1"]
-    win = (a["t"] >= ta - 10.0) & (a["t"] <= ta + 10.0)
-    d = np.where(win, np.linalg.norm(a["eta1"] - st["a"], axis=1), np.inf)
-    k = int(d.argmin())
+    err, t_arr = _arrival(a, st["a"], st["t_ref_arrive"] or st["t1"])
     turn = (a["t"] >= st["t1"]) & (a["t"] <= st["t1"] + 30.0)
-    out.update(max_err_first_30s_m=float(a["pos_err"][turn].max()), arrival_err_m=float(d.min()),
-               arrival_after_cmd_s=float(a["t"][k] - st["t1"]),
+    out.update(max_err_first_30s_m=float(a["pos_err"][turn].max()), arrival_err_m=err,
+               arrival_after_cmd_s=t_arr - st["t1"],
                ref_arrival_after_cmd_s=(st["t_ref_arrive"] - st["t1"]) if st["t_ref_arrive"] else None)
     return out
 

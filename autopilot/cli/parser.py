@@ -63,12 +63,6 @@ def _delay_compensation(p: argparse.ArgumentParser) -> None:
                         "off: the configured gains as they are (default: the scenario's, auto)")
 
 
-def _auto_id(text: str) -> int | None:
-    from autopilot.gcs.identity import id_arg
-
-    return id_arg(text)
-
-
 def _ground_station(p: argparse.ArgumentParser) -> None:
     p.add_argument("--mission", default=None, metavar="FILE",
                    help="a mission (QGC WPL 110: MAVProxy's wp save, QGroundControl's .waypoints export) to load "
@@ -76,6 +70,12 @@ def _ground_station(p: argparse.ArgumentParser) -> None:
     p.add_argument("--home", default=None, metavar="LAT,LON[,ALT]",
                    help="the home position for global-frame mission items and repositions (degrees, m above mean "
                         "sea level; default: none, global frames are refused)")
+
+
+def _id_arg(text: str) -> int | None:  # imported when parsing only (--help stays fast)
+    from autopilot.gcs.identity import id_arg
+
+    return id_arg(text)
 
 
 def parser() -> argparse.ArgumentParser:
@@ -89,10 +89,10 @@ def parser() -> argparse.ArgumentParser:
     run.add_argument("--connect", required=True, metavar="URL",
                      help="pymavlink connection string: udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT, /dev/tty…[,BAUD]")
     run.add_argument("--lockstep", action="store_true", help="one cycle per plant frame (HIL plant only)")
-    run.add_argument("--system-id", type=_auto_id, default=None, metavar="auto|N",
+    run.add_argument("--system-id", type=_id_arg, default=None, metavar="auto|N",
                      help="our MAVLink system id (default auto: the vehicle's, or for --output ardusub-rc the ground "
                           "station's, 255; docs/ground-station.md)")
-    run.add_argument("--component-id", type=_auto_id, default=None, metavar="auto|N",
+    run.add_argument("--component-id", type=_id_arg, default=None, metavar="auto|N",
                      help="our component id (default auto: 191, MAV_COMP_ID_ONBOARD_COMPUTER)")
     run.add_argument("--vehicle-system-id", type=int, default=1, help="only messages from this system are used")
     run.add_argument("--vehicle-component-id", type=int, default=1)

@@ -101,6 +101,7 @@ class GroundStationComponent:
         self.timing = None  # the runner's LoopTimingTracker (set by the runner): the delay the gains are set for
         self.vehicle_system = vehicle_system  # whose HOME_POSITION / GPS_GLOBAL_ORIGIN sets home (no --home given)
         self.home_given = home is not None
+        self._home_from: str | None = None  # the message type the vehicle's home came from
         self.counters: dict = {}
         self.t_last: float | None = None  # the reference time of the last cycle (commands apply from it)
         self._mission_seq: int | None = None
@@ -168,7 +169,7 @@ class GroundStationComponent:
         origin; the stored mission's legs are recomputed about it when they can be (kept as they were if not)."""
         if self.home_given or self.vehicle_system is None or m.get_srcSystem() != self.vehicle_system:
             return
-        if m.get_type() == "GPS_GLOBAL_ORIGIN" and getattr(self, "_home_from", None) == "HOME_POSITION":
+        if m.get_type() == "GPS_GLOBAL_ORIGIN" and self._home_from == "HOME_POSITION":
             return
         from autopilot.mission.convert import MissionRefused, home_from_message, to_legs
 
@@ -394,6 +395,8 @@ class GroundStationComponent:
                 msgs.append(self.missions.mission_current(self._mission_seq))
         if self.param_server is not None:
             msgs.extend(self.param_server.tick(now_s))
+        if not self.telemetry.pending(now_s):  # most cycles: nothing due, no sample built
+            return msgs
         ref = None
         e1 = math.nan
         norms: tuple = ()

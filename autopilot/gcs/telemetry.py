@@ -94,6 +94,10 @@ class RateLimiter:
         self.period_s = 1.0 / rate_hz if rate_hz > 0 else math.inf
         self._next: float | None = None
 
+    def would_be_due(self, t_s: float) -> bool:
+        """What :meth:`due` would answer, without taking the slot."""
+        return self.period_s != math.inf and (self._next is None or t_s >= self._next)
+
     def due(self, t_s: float) -> bool:
         if self.period_s == math.inf:
             return False
@@ -212,6 +216,11 @@ class Telemetry:
     def __post_init__(self):
         self._limits = {"hb": RateLimiter(self.heartbeat_hz), "target": RateLimiter(self.target_hz),
                         "values": RateLimiter(self.values_hz)}
+
+    def pending(self, t_s: float) -> bool:
+        """A message is due at ``t_s``: when not, :meth:`messages` would send nothing and change nothing, so the
+        caller need not build the sample (the loop asks every cycle; the messages go at 1–2 Hz)."""
+        return any(r.would_be_due(t_s) for r in self._limits.values())
 
     def messages(self, t_s: float, s: TelemetrySample) -> list:
         """The messages due at ``t_s`` (s) for the state ``s``: HEARTBEAT, POSITION_TARGET_LOCAL_NED (once the

@@ -311,19 +311,8 @@ def plan_settle_reference(t0_s: float, state, heading_rad: float, limits: Guidan
     return _finish(t0_s, knots, vv, lim, t_end, before, None, None)
 
 
-def plan_goto_reference(t0_s: float, state, heading_rad: float, target_ned_m, limits: GuidanceLimits,
-                        speed_mps: float | None = None, arrive: str = "loiter", before=None,
-                        max_s: float | None = None, loiter_radius_m: float | None = None) -> Plan:
-    """:func:`plan_goto` as first written (sub-steps of 40 ms, the readable :class:`_Virtual`): the reference the
-    fast one is compared with (tests/test_guidance_fastplan.py); the same arguments.
-
-    ``arrive``: ``"loiter"`` (slow to the loiter speed, pass through the point, settle onto the loiter there) or
-    ``"pass"`` (through the point at the cruise speed: a mission's waypoint the next leg starts from; the
-    plan still ends on a loiter if nobody re-plans). ``speed_mps``: the cruise speed (default
-    ``limits.speed_mps``; clamped to the horizontal share of ``max_speed_mps``). ``heading_rad``: the heading
-    to assume if the reference is at rest. ``before``: the reference for ``t < t0_s``. ``loiter_radius_m``:
-    the loiter it ends on (default the vehicle's; at least :func:`min_loiter_radius`).
-    """
+def _goto_setup(limits, target_ned_m, speed_mps, arrive: str, loiter_radius_m):
+    """The checked arguments both go-to planners start from: ``(limits, target, cruise speed, floor speed)``."""
     if arrive not in ("loiter", "pass"):
         raise ValueError(f"arrive must be 'loiter' or 'pass' (got {arrive!r})")
     lim = _Lim.of(limits, loiter_radius_m)
@@ -333,7 +322,15 @@ def plan_goto_reference(t0_s: float, state, heading_rad: float, target_ned_m, li
     cruise = min(float(limits.speed_mps if speed_mps is None else speed_mps), lim.v_h)
     if not cruise > 0.0:
         raise ValueError(f"speed must be > 0 (got {speed_mps!r})")
-    v_floor = min(lim.v_l, cruise)
+    return lim, (tx, ty, tz), cruise, min(lim.v_l, cruise)
+
+
+def plan_goto_reference(t0_s: float, state, heading_rad: float, target_ned_m, limits: GuidanceLimits,
+                        speed_mps: float | None = None, arrive: str = "loiter", before=None,
+                        max_s: float | None = None, loiter_radius_m: float | None = None) -> Plan:
+    """:func:`plan_goto` as first written (sub-steps of 40 ms, the readable :class:`_Virtual`): the reference the
+    fast one is compared with (tests/test_guidance_fastplan.py); the same arguments (see :func:`plan_goto`)."""
+    lim, (tx, ty, tz), cruise, v_floor = _goto_setup(limits, target_ned_m, speed_mps, arrive, loiter_radius_m)
     a_brake = 0.5 * lim.a_t
     vv = _Virtual(*state, heading_rad)
     knots = _Knots()
@@ -613,16 +610,7 @@ def plan_goto(t0_s: float, state, heading_rad: float, target_ned_m, limits: Guid
     to assume if the reference is at rest. ``before``: the reference for ``t < t0_s``. ``loiter_radius_m``:
     the loiter it ends on (default the vehicle's; at least :func:`min_loiter_radius`).
     """
-    if arrive not in ("loiter", "pass"):
-        raise ValueError(f"arrive must be 'loiter' or 'pass' (got {arrive!r})")
-    lim = _Lim.of(limits, loiter_radius_m)
-    tx, ty, tz = (float(c) for c in target_ned_m)
-    if not all(map(math.isfinite, (tx, ty, tz))):
-        raise ValueError(f"target must be finite (got {target_ned_m!r})")
-    cruise = min(float(limits.speed_mps if speed_mps is None else speed_mps), lim.v_h)
-    if not cruise > 0.0:
-        raise ValueError(f"speed must be > 0 (got {speed_mps!r})")
-    v_floor = min(lim.v_l, cruise)
+    lim, (tx, ty, tz), cruise, v_floor = _goto_setup(limits, target_ned_m, speed_mps, arrive, loiter_radius_m)
     st = _start(state, heading_rad)
     rows = [st]
     d0 = math.dist(st[0:3], (tx, ty, tz))

@@ -123,6 +123,7 @@ class MissionServer:
         self._download: _Download | None = None
         self._last_done: tuple[tuple[int, int], int] | None = None  # (partner, last seq) of the last upload
         self._events: list[tuple] = []
+        self._text_id = 0xC000 + 0x3FFF  # STATUSTEXT ids 0xC000..: the next one is 0xC000
 
     # ------------------------------------------------------------------ state
     @property
@@ -287,7 +288,7 @@ class MissionServer:
         up, self._upload = self._upload, None
         self._events.append(("upload_failed", seq, result, reason))
         text = f"Mission refused: {reason}" if seq < 0 else f"Mission item {seq}: {reason}"  # 50 bytes are sent
-        self._text_id = 0xC000 + (getattr(self, "_text_id", 0xBFFF) - 0xC000 + 1) % 0x4000  # not the loop's ids
+        self._text_id = 0xC000 + (self._text_id - 0xC000 + 1) % 0x4000  # not the loop's ids
         return [self._ack(to if to is not None else up.partner, result),
                 *statustext_chunks(M.MAV_SEVERITY_WARNING, text, self._text_id)]
 

@@ -79,6 +79,7 @@ class ParamServer:
         self.per_tick, self.interval_s = int(per_tick), float(interval_s)
         self._queue: list[int] = []  # indices still to stream
         self._next_s = -math.inf
+        self._text_id = 0x8000 + 0x3FFF  # STATUSTEXT ids 0x8000..: the next one is 0x8000
 
     # ------------------------------------------------------------------ messages out
 
@@ -91,7 +92,7 @@ class ParamServer:
 
     def _text(self, severity: int, text: str) -> list:
         """STATUSTEXT chunks (a long reason whole; text ids 0x8000.. so as not to mix with the loop's)."""
-        self._text_id = 0x8000 + (getattr(self, "_text_id", 0x7FFF) - 0x8000 + 1) % 0x4000
+        self._text_id = 0x8000 + (self._text_id - 0x8000 + 1) % 0x4000
         return statustext_chunks(severity, text, self._text_id)
 
     # ------------------------------------------------------------------ messages in

@@ -60,10 +60,9 @@ def _route_for(config: dict, vehicle, replay_link, pipeline=None, run_dir: Path 
             if "gcs" in config.get("options", {}) and pipeline is not None:  # recorded since the component exists
                 from autopilot.gcs.build import build_component
 
-                version = config.get("gcs_version", "0")
                 out["gcs"] = build_component(ns, vehicle, pipeline, live.safety, live.operator,
                                              (ns.system_id, ns.component_id), via_gcs_link=bool(ns.gcs),
-                                             run_dir=run_dir, version=version)
+                                             run_dir=run_dir)  # AUTOPILOT_VERSION is not compared
             return out
         from autopilot.routes.registry import demo_plan
 
