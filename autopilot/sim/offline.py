@@ -69,6 +69,7 @@ def simulate(
     thrust_scale: float = 1.0,
     guidance=None,
     hook: Callable[[float, np.ndarray, ControlPipeline], None] | None = None,
+    plant_vehicle: Vehicle | None = None,
 ) -> SimResult:
     """Run one closed-loop simulation.
 
@@ -87,6 +88,8 @@ def simulate(
         (the pipeline's ``reference = "guidance"``); the true error is then measured to its reference.
     hook : called as ``hook(t, x, pipeline)`` before each period (true state ``x``), e.g. to change
         the guidance's target mid-run as a ground station would.
+    plant_vehicle : the plant's vehicle (model mismatch as an object, e.g. a campaign's perturbed copy of
+        ``vehicle``); default the scenario's ``[plant] vehicle`` or ``vehicle``.
     """
     sc = load_scenario(scenario) if isinstance(scenario, str) else scenario
     veh = vehicle if isinstance(vehicle, Vehicle) else load_vehicle(vehicle or sc.vehicle)
@@ -100,7 +103,7 @@ def simulate(
     pipe = ControlPipeline(veh, sc, controller, dt, actuators=actuators, lag_compensation=lag_compensation,
                            anti_windup=anti_windup, thrust_scale=thrust_scale, loop_delay_s=lag * dt,
                            reference="scenario" if guidance is None else "guidance", guidance=guidance)
-    plant = build_plant(sc, veh, rate, thrusters=actuators == "thrusters")
+    plant = build_plant(sc, veh, rate, thrusters=actuators == "thrusters", plant_vehicle=plant_vehicle)
     pp, bank, dist, noise, rng, x = plant.params, plant.bank, plant.dist, plant.noise, plant.rng, plant.x
     if bank is not None and sc.initial.thrusters == "trim":
         pipe.set_thrust_state(bank.thrust_N)  # the plant starts trimmed: tell the lag model

@@ -336,6 +336,9 @@ class Scenario:
     plant_mass_scale: float = 1.0  # plant mass and inertia = scale × the file's (model mismatch)
     plant_thruster_gains: dict[str, float] = field(default_factory=dict)  # name → thrust gain (0.7 = 30 % weak)
     plant_command_delay_s: float = 0.0  # transport delay of thruster commands (whole control periods; offline sim)
+    # [disturbance] current_ned_mps: a steady, uniform water current (NED, m/s); the plant's damping acts on the
+    # velocity relative to the water (hil_plant.physics). Zero: still water (the paper's setting).
+    current_ned_mps: tuple[float, float, float] = (0.0, 0.0, 0.0)
     filter: dict[str, Any] = field(default_factory=dict)
     controller: dict[str, dict[str, Any]] = field(default_factory=dict)
     # [controller] delay_compensation_s: the loop delay (s; whole periods plus a fraction) the pipeline
@@ -474,6 +477,7 @@ def load_scenario(name_or_path: str) -> Scenario:
         initial=init,
         disturbance=d.str("type", "table2", choices=("table2", "none")),
         disturbance_scale=d.float("scale", 1.0, lo=0.0, hi=100.0),
+        current_ned_mps=d.vector("current_ned_mps", 3, Scenario.current_ned_mps, lo=-5.0, hi=5.0),
         noise=NoiseLevels(
             position_m=n.float("position_m", NoiseLevels.position_m, lo=0.0, hi=100.0),
             velocity_mps=n.float("velocity_mps", NoiseLevels.velocity_mps, lo=0.0, hi=10.0),

@@ -32,11 +32,13 @@ def initial_state(sc: Scenario, ref: Helix) -> np.ndarray:
     return make_state(pos, R, v1, np.zeros(3))
 
 
-def plant_params_of(veh: Vehicle, profile: str, mass_scale: float = 1.0) -> PlantParams:
+def plant_params_of(veh: Vehicle, profile: str, mass_scale: float = 1.0,
+                    current_ned_mps: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> PlantParams:
     k = mass_scale
     return PlantParams(M=tuple(k * m for m in veh.M), I=tuple(k * i for i in veh.I), weight_N=k * veh.weight_N,
                        buoyancy_N=veh.buoyancy_N, profile=profile, linear_damping=veh.linear_damping,
-                       quadratic_damping=veh.quadratic_damping, cob_m=veh.cob_m)
+                       quadratic_damping=veh.quadratic_damping, cob_m=veh.cob_m,
+                       current_ned_mps=tuple(float(c) for c in current_ned_mps))
 
 
 def thruster_gains_of(sc: Scenario, veh: Vehicle) -> list[float]:
@@ -65,15 +67,22 @@ class Plant:
 
 
 def build_plant(sc: Scenario, vehicle: Vehicle | None = None, rate_hz: float | None = None,
-                thrusters: bool = True) -> Plant:
+                thrusters: bool = True, plant_vehicle: Vehicle | None = None) -> Plant:
     """The plant of scenario ``sc`` (its own vehicle file if ``[plant] vehicle`` names one).
 
-    ``thrusters=False`` gives ideal actuators (no bank), as the paper assumes.
+    ``thrusters=False`` gives ideal actuators (no bank), as the paper assumes. ``plant_vehicle``: the plant's
+    vehicle as an object (a campaign's perturbed model), instead of ``[plant] vehicle`` or ``vehicle``.
     """
     veh = vehicle or load_vehicle(sc.vehicle)
-    pveh = load_vehicle(sc.plant_vehicle) if sc.plant_vehicle else veh
+    if plant_vehicle is not None:
+        pveh = plant_vehicle
+    else:
+        pveh = load_vehicle(sc.plant_vehicle) if sc.plant_vehicle else veh
     ref = reference_of(sc)
-    params = plant_params_of(pveh, sc.plant_profile, sc.plant_mass_scale)
+    if any(sc.current_ned_mps) and sc.plant_profile != "realistic":
+        raise ConfigError(f"{sc.source}: disturbance.current_ned_mps: a current needs the plant's damping "
+                          f"([plant] profile = \"realistic\"; the paper profile has none)")
+    params = plant_params_of(pveh, sc.plant_profile, sc.plant_mass_scale, sc.current_ned_mps)
     bank = None
     if thrusters:
         if not pveh.thrusters:
