@@ -173,3 +173,38 @@ def test_unstable_gains_with_the_schedule_off_are_refused_naming_the_gain(tmp_pa
     rc2, s2 = _demo(tmp_path, sc_path, duration=3.0)
     assert s2["timing"]["fault"] is None and s2["timing"]["gain_scale"][1] == pytest.approx(0.235, abs=0.005)
     assert s2["max_pos_err_last_half_m"] < 0.2
+
+
+def test_command_delay_arrays_decide_as_the_loop():
+    """The array matcher (every command on the same channels) against the loop over the log (the reference):
+    the same delay samples, lower bounds and counters over random traffic with steady, repeated and changing
+    outputs, reports late, early, lacking a channel, and a channel change mid-way (the loop takes over)."""
+    from autopilot.timing.delays import CommandDelay
+
+    rng = np.random.default_rng(7)
+    fast, ref = CommandDelay(), CommandDelay()
+    t = 0.0
+    pwm = {1: 1500.0, 2: 1500.0, 3: 1500.0}
+    n_arrays = 0
+    for k in range(3000):
+        t += 0.01
+        if rng.random() < 0.7:  # a new output pattern (else the same: neighbours alike, ambiguous)
+            pwm = {c: float(rng.integers(1100, 1900)) for c in pwm}
+        if k == 2000:  # another channel set: the arrays restart
+            pwm = {1: 1500.0, 2: 1600.0, 3: 1400.0, 4: 1500.0}
+        fast.sent(t, pwm)
+        ref.sent(t, pwm)
+        if rng.random() < 0.8:
+            lag = int(rng.integers(0, 150))
+            past = ref.sent_log[max(0, len(ref.sent_log) - 1 - lag)]
+            report = {c: v + float(rng.uniform(-2.0, 2.0)) for c, v in zip(past[2], past[1])}
+            if rng.random() < 0.05:
+                report.pop(next(iter(report)))
+            tr = t + float(rng.uniform(-0.005, 0.02))
+            n_arrays += fast._uniform == len(fast.sent_log)
+            assert fast.reported(tr, report) == ref._reported_loop(tr, report)
+    for name in ("matched", "ambiguous", "unmatched"):
+        assert getattr(fast, name) == getattr(ref, name), name
+    assert list(fast.samples) == list(ref.samples) and list(fast.lower) == list(ref.lower)
+    assert fast.matched > 100 and fast.ambiguous > 10 and fast.unmatched > 10  # every branch was taken
+    assert n_arrays > 2000  # and mostly on the arrays

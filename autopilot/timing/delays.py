@@ -66,10 +66,20 @@ class CommandDelay:
     keep : delay samples kept.
     """
 
+    KEEP_SENT = 256
+    """Commands remembered for matching."""
+
     def __init__(self, tolerance_us: float = 1.5, window_s: float = 1.0, keep: int = 200):
         self.tol = tolerance_us
         self.window_s = window_s
-        self.sent_log: deque[tuple[float, tuple[float, ...], tuple[int, ...]]] = deque(maxlen=256)
+        self.sent_log: deque[tuple[float, tuple[float, ...], tuple[int, ...]]] = deque(maxlen=self.KEEP_SENT)
+        # The same log as arrays (send times, PWM per channel) while every command in it had the same channels (the
+        # usual case): a report is then matched with a few array operations instead of a Python loop over the window
+        # (1 s of commands, ~100 at 100 Hz: that loop was a fifth of a replay's time). Rows [end - len(log), end).
+        self._t = np.empty(2 * self.KEEP_SENT)
+        self._v: np.ndarray | None = None
+        self._end = 0
+        self._uniform = 0  # entries at the log's end that have the channels of the newest one
         self.samples: deque[float] = deque(maxlen=keep)
         self.lower: deque[float] = deque(maxlen=keep)
         self.n_sent = 0
@@ -81,12 +91,35 @@ class CommandDelay:
     def sent(self, t_s: float, pwm_by_channel: dict[int, float]) -> None:
         """A command left at ``t_s``: the PWM (µs) it asks of each output channel (1-based)."""
         ch = tuple(sorted(pwm_by_channel))
-        self.sent_log.append((t_s, tuple(float(pwm_by_channel[c]) for c in ch), ch))
+        vals = tuple(float(pwm_by_channel[c]) for c in ch)
+        log = self.sent_log
+        same = bool(log) and log[-1][2] == ch
+        log.append((t_s, vals, ch))
         self.n_sent += 1
+        cap = self.KEEP_SENT
+        if self._v is None or not same:  # new channels: the arrays start again from this command
+            self._v = np.empty((2 * cap, len(ch)))
+            self._end = 0
+            self._uniform = 0
+        elif self._end == 2 * cap:  # slide the newest cap - 1 rows to the front
+            keep = cap - 1
+            self._t[:keep] = self._t[self._end - keep:self._end]
+            self._v[:keep] = self._v[self._end - keep:self._end]
+            self._end = keep
+        self._t[self._end] = t_s
+        self._v[self._end] = vals
+        self._end += 1
+        self._uniform = min(self._uniform + 1, len(log))
 
     def reported(self, t_report_s: float, pwm_by_channel: dict[int, float]) -> float | None:
         """The vehicle reports its outputs at ``t_report_s`` (our clock); the delay sample (s) if it matched."""
         self.reports += 1
+        if self._uniform == len(self.sent_log) and self.sent_log:
+            return self._reported_arrays(t_report_s, pwm_by_channel)
+        return self._reported_loop(t_report_s, pwm_by_channel)
+
+    def _reported_loop(self, t_report_s: float, pwm_by_channel: dict[int, float]) -> float | None:
+        """:meth:`reported` for any log (commands with different channels), newest first: the reference."""
         hits = []
         log = self.sent_log
         for i in range(len(log) - 1, -1, -1):
@@ -116,6 +149,40 @@ class CommandDelay:
         d = t_report_s - t
         self.samples.append(d)
         self.lower.append(t_report_s - log[i + 1][0] if i + 1 < len(log) and log[i + 1][0] <= t_report_s else 0.0)
+        self.matched += 1
+        return d
+
+    def _reported_arrays(self, t_report_s: float, pwm_by_channel: dict[int, float]) -> float | None:
+        """:meth:`reported` on the arrays (every logged command has the same channels): the same decisions.
+
+        The loop's order does not matter: send times only grow, so "newer than the report: skip; older than the
+        window: stop" is the window ``t_report − window ≤ t ≤ t_report``; a report lacking one of the channels
+        fails the loop at the first command in the window, or finds no hit without one: unmatched either way."""
+        ch = self.sent_log[-1][2]
+        try:
+            rep = np.array([pwm_by_channel[c] for c in ch], float)
+        except KeyError:
+            self.unmatched += 1
+            return None
+        n = len(self.sent_log)
+        T = self._t[self._end - n:self._end]
+        V = self._v[self._end - n:self._end]
+        close = np.abs(V - rep) <= self.tol
+        hits = np.flatnonzero((T <= t_report_s) & (T >= t_report_s - self.window_s) & close.all(axis=1))
+        if hits.size != 1:
+            if hits.size:
+                self.ambiguous += 1
+            else:
+                self.unmatched += 1
+            return None
+        i = int(hits[0])
+        for j in (i - 1, i + 1):  # a neighbour with the same outputs: the report could be either
+            if 0 <= j < n and bool((np.abs(V[j] - V[i]) <= self.tol).all()):
+                self.ambiguous += 1
+                return None
+        d = t_report_s - float(T[i])
+        self.samples.append(d)
+        self.lower.append(t_report_s - float(T[i + 1]) if i + 1 < n and T[i + 1] <= t_report_s else 0.0)
         self.matched += 1
         return d
 
