@@ -2,6 +2,7 @@
 place, `run` refuses the paper vehicle, `--output hil` and an endless run on a vehicle that is not a
 simulation, and the HIL plant's behaviour is unchanged."""
 import math
+import json
 import os
 import subprocess
 import sys
@@ -216,6 +217,12 @@ def test_run_against_an_ardusub_heartbeat_refuses_the_unsafe_defaults(tmp_path):
     assert r.returncode == 2, r.stderr
     for says in ("--vehicle is required", "--output is required", "--duration S is required", "nothing was commanded"):
         assert says in r.stderr, r.stderr
+    # The run directory says why (it held only the tlog of the wait before): the stage, each reason, the vehicle.
+    run_dir = tmp_path / "ap"  # --log-dir: the run directory itself
+    refused = json.loads((run_dir / "refused.json").read_text())
+    assert refused["stage"] == "defaults" and "SUBMARINE" in refused["vehicle"], refused
+    assert [any(k in reason for reason in refused["reasons"]) for k in ("--vehicle", "--output", "--duration")] == [True] * 3
+    assert str(run_dir) in r.stderr and not (run_dir / "summary.json").exists()
 
 
 def test_depth_prefers_the_external_sensor_scaled_pressure2():

@@ -40,6 +40,18 @@ class _Session:
         if self.recorder is not None:
             self.recorder.close_streams()
 
+    def refuse(self, stage: str, reasons: list[str], route: bool = False, **extra) -> None:
+        """Close everything, and leave in the run directory why nothing was commanded (``refused.json``: the
+        stage, the reasons, ``extra``) beside the tlog of what was heard, so that the directory explains itself."""
+        self.close(route=route)
+        if self.recorder is None:
+            return
+        from autopilot.logs.recorder import write_json_atomic
+
+        write_json_atomic(self.recorder.dir / "refused.json", {"refused": True, "stage": stage, "reasons": reasons,
+                                                                **extra})
+        stderr(f"run directory: {self.recorder.dir} (refused.json says why; the tlog holds what was heard)")
+
     def config(self, ref_origin, duration_clock):
         from autopilot.loop.settings import RunnerConfig
 
@@ -116,9 +128,9 @@ def _check_files(s: _Session, pipe) -> int | None:
     try:
         build_component(args, s.veh, pipe, s.live.safety, None, (args.system_id, args.component_id), apply=False)
     except (GcsSetupError, OSError) as exc:
-        s.close(route=True)
         stderr(f"error: {exc}")
         stderr("refused: nothing was commanded")
+        s.refuse("files", [str(exc)], route=True)
         return 2
     return None
 
@@ -195,10 +207,10 @@ def _decide(s: _Session, cfg, pipe):
     decision = decide(hello, asked, sc.vehicle)  # on the options as given
     args.max_tracking_error = decision.max_tracking_error_m  # what config.json records (replay)
     if decision.errors:
-        s.close()
         for e in decision.errors:
             stderr(f"error: {e}")
         stderr("refused: nothing was commanded (autopilot.preflight.real_vehicle)")
+        s.refuse("defaults", list(decision.errors), vehicle=hello.describe())
         return 2
     if not args.quiet:
         stderr(f"vehicle: {hello.describe()}; {'simulation' if decision.simulated else 'REAL VEHICLE'}, "
@@ -232,8 +244,8 @@ def _preflight(s: _Session) -> int | None:
         if args.json:
             print(json.dumps({"preflight": {"ready": False, "reasons": ready.reasons,
                                             "report": ready.report.as_dict()}}, default=str))
-        s.close(route=True)
         stderr("refused: preflight NOT READY, nothing was commanded (--skip-preflight on a bench only)")
+        s.refuse("preflight", list(ready.reasons), route=True, report=ready.report.as_dict())
         return 2
     if not args.quiet:
         stderr(f"preflight: READY ({ready.elapsed_s:.1f} s)")
