@@ -221,3 +221,29 @@ def test_gate_px4_extra_motor_and_rotor_count():
     e = errors(r)
     assert "PWM_MAIN_MIN/MAX3" in e and "stop is 1450" in e["PWM_MAIN_MIN/MAX3"]  # (1000 + 1900) / 2
     assert "on link loss" in e  # no timeout, not accepted
+
+
+def test_gate_takes_the_heartbeat_run_already_heard():
+    """``run`` waited for the vehicle's HEARTBEAT before the gate: handed over (``heard``), the gate does not wait
+    for another (it did: up to 1 s at ArduSub's rate). Oracle: on a silent link with a simulated clock, the gate
+    without it is NOT READY for want of a heartbeat; with it, it asks for the route's parameters (what comes after
+    the heartbeat) and has no heartbeat finding; a heartbeat from another component is not taken."""
+    from autopilot.io.mavlink_link import FakeLink
+    from autopilot.loop.clock import SimulatedClock
+
+    route = make_route("ardusub-rc", VEH)
+    hb = mavlink2.MAVLink_heartbeat_message(mavlink2.MAV_TYPE_SUBMARINE, mavlink2.MAV_AUTOPILOT_ARDUPILOTMEGA,
+                                            mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 19, 3, 3)
+    for heard, waits in (([], True), ([hb], False), (["other"], True)):
+        clock = SimulatedClock()
+        link = FakeLink(clock=clock)
+        msgs = []
+        for h in heard:  # packed and parsed as a real link would give them
+            link.inject_msg(hb, 1, 1 if h is hb else 2)
+            msgs.extend(link.read())
+        r = preflight_gate(link, route, "vehicle file paper", timeout_s=2.0, retries=1,
+                           clock=lambda: clock.now_ns() * 1e-9, heard=msgs)
+        kinds = [f.what for f in r.report.findings]
+        assert ("heartbeat" in kinds) == waits, (heard, kinds)
+        asked = [m for m in link.sent if m.get_type() in ("PARAM_REQUEST_READ", "PARAM_REQUEST_LIST")]
+        assert bool(asked) != waits, (heard, len(asked))

@@ -111,7 +111,7 @@ def run_main(ap, args) -> int:
         return decided
     hello, early, cfg, pipe = decided
     if not (hello.simulated or args.dry_run or args.skip_preflight):
-        rc = _preflight(s)
+        rc = _preflight(s, early)
         if rc is not None:
             return rc
     return _fly(s, cfg, pipe, early)
@@ -228,7 +228,7 @@ def _decide(s: _Session, cfg, pipe):
     return hello, early, cfg, pipe
 
 
-def _preflight(s: _Session) -> int | None:
+def _preflight(s: _Session, heard: list) -> int | None:
     """What ``autopilot check`` would say, on the raw link (its traffic stays out of the tlog): the vehicle file
     against the vehicle (frame, outputs, PWM ranges, flight mode), what the outputs do when we stop."""
     from autopilot.preflight.gate import preflight_gate
@@ -238,7 +238,7 @@ def _preflight(s: _Session) -> int | None:
                            accept_non_neutral_stop=args.accept_non_neutral_stop, system_id=args.system_id,
                            component_id=args.component_id, requested=s.requested_ids,
                            thruster_names=[t.name for t in s.veh.thrusters], timeout_s=None,
-                           stop=lambda: s.stop["now"])
+                           stop=lambda: s.stop["now"], heard=heard)
     if not ready.ready:
         stderr(ready.text())
         if args.json:

@@ -59,7 +59,7 @@ def preflight_gate(link, route, vehicle_file: str = "the vehicle file", *, accep
                    component_id: int = 191, requested: tuple[int | None, int | None] | None = None,
                    quiet_s: float = 0.5,
                    clock: Callable[[], float] = time.monotonic,
-                   stop: Callable[[], bool] | None = None) -> Readiness:
+                   stop: Callable[[], bool] | None = None, heard: list | None = None) -> Readiness:
     """Readiness of ``route`` (a :class:`~autopilot.routes.base.Route`, or ``run``'s dry-run wrapper of one) on
     the vehicle behind ``link`` (see the module docstring).
 
@@ -67,7 +67,9 @@ def preflight_gate(link, route, vehicle_file: str = "the vehicle file", *, accep
     as the loop would: ``run`` started before the vehicle or the plant); ``retries``: requests
     per parameter before it counts as not answered; ``vehicle_file``, ``thruster_names``: how the findings name
     the vehicle file and its thrusters; ``component_id``, ``requested``: our ids in use and as asked (the identity
-    check: :mod:`autopilot.preflight.identity_check`); ``stop``: polled while waiting (True: give up, NOT READY).
+    check: :mod:`autopilot.preflight.identity_check`); ``stop``: polled while waiting (True: give up, NOT READY);
+    ``heard``: messages read before (``run``'s wait for the vehicle): the vehicle's last HEARTBEAT among them is the
+    one the gate would wait for (up to a second at ArduSub's 1 Hz), so it does not wait again.
     Names not
     answered are asked again every 0.25 s, at most ``retries`` times; the gate stops asking once every name is
     answered, or after two rounds when no new answer came for ``quiet_s`` (ArduPilot does not answer a name it
@@ -77,6 +79,9 @@ def preflight_gate(link, route, vehicle_file: str = "the vehicle file", *, accep
     t0 = clock()
     L = Listener(route.target_system, route.target_component)
     pump = Pump(link, L, clock)
+    for m in reversed(heard or ()):
+        if L.know_heartbeat(m):
+            break
     stopped = stop or (lambda: False)
     pump(t0 + (math.inf if timeout_s is None else timeout_s), done=lambda: L.hb is not None or stopped())
     rep = CheckReport(route=route.name)

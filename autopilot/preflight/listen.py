@@ -50,6 +50,16 @@ class Listener:
         self.statustext: list[str] = []
         self.components: dict[tuple[int, int], int] = {}
 
+    def know_heartbeat(self, m) -> bool:
+        """The vehicle's HEARTBEAT ``m`` heard before listening began (``run`` waited for it): taken as the one the
+        gate waits for (not into the streams: its time is not ours to count rates with). False if ``m`` is not
+        from the vehicle's system and component."""
+        if m.get_type() != "HEARTBEAT" or (m.get_srcSystem(), m.get_srcComponent()) != (self.vs, self.vc):
+            return False
+        self.components[(self.vs, self.vc)] = int(m.type)
+        self.hb = m
+        return True
+
     def take(self, m, t: float) -> None:
         src = m.get_srcSystem()
         kind = m.get_type()
