@@ -49,6 +49,20 @@ class Helix:
         ddeta = np.array([-r * w * w * ca, -s * r * w * w * sa, 0.0])
         return eta, deta, ddeta
 
+    def samples(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`__call__` at every time of ``t`` (n,) at once: ``(η_d, η̇_d, η̈_d)``, each (n, 3) (the same
+        arithmetic element by element, so the same numbers; the offline fast path takes the whole run's)."""
+        t = np.asarray(t, float)
+        r, w, s = self.radius_m, self.omega_radps, float(self.direction)
+        a = w * t + self.phase_rad
+        ca, sa = np.cos(a), np.sin(a)
+        cx, cy, cz = self.centre_ned_m
+        n = t.shape[0]
+        eta = np.column_stack([cx + r * ca, cy + s * r * sa, cz - self.climb_mps * t])
+        deta = np.column_stack([-r * w * sa, s * r * w * ca, np.full(n, -self.climb_mps)])
+        ddeta = np.column_stack([-r * w * w * ca, -s * r * w * w * sa, np.zeros(n)])
+        return eta, deta, ddeta
+
     def speed_mps(self) -> float:
         """Constant speed along the helix."""
         return math.hypot(self.radius_m * self.omega_radps, self.climb_mps)

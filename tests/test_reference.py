@@ -52,3 +52,21 @@ def test_approach_starts_at_rest_on_the_vehicle_and_ends_on_the_path():
 def test_on_the_path_the_guidance_does_nothing():
     h = Helix()
     assert ApproachBlend.engage(h, 0.0, h(0.0)[0] + 0.3, speed_mps=0.5, min_distance_m=1.0) is h
+
+
+def test_helix_samples_are_the_calls_at_every_time():
+    """``Helix.samples`` (the whole run's reference at once, for the offline fast path) against ``Helix.__call__``
+    at each time: the same numbers to the last bit (numpy's cos/sin against math's: equal on this machine;
+    if a numpy build differs by an ulp this test says so, and the fast path's tolerance then owns it)."""
+    import numpy as np
+
+    from auv.path import Helix
+
+    h = Helix(radius_m=10.0, omega_radps=0.02, direction=-1, climb_mps=0.02, centre_ned_m=(1.0, -2.0, 3.0),
+              phase_rad=0.3)
+    t = np.arange(60000) * 0.01
+    E, D, A = h.samples(t)
+    assert E.shape == D.shape == A.shape == (60000, 3)
+    for k in range(0, 60000, 13):
+        e, d, a = h(float(t[k]))
+        assert np.array_equal(e, E[k]) and np.array_equal(d, D[k]) and np.array_equal(a, A[k]), k
