@@ -1,4 +1,4 @@
-"""``autopilot``: command-line entry (subcommands ``run``, ``demo``, ``check`` and ``replay``).
+"""``autopilot``: command-line entry (subcommands ``run``, ``demo``, ``check``, ``replay`` and ``campaign``).
 
 Every ``run`` and ``demo`` writes a run directory (tlog, per-cycle log, configuration;
 layout in :mod:`autopilot.logs`) that ``replay`` re-runs bit for bit.
@@ -17,6 +17,8 @@ Examples
     autopilot run --connect udpin:127.0.0.1:14550 --gcs udpin:127.0.0.1:14560   # a ground station's own endpoint
     autopilot replay runs/<run directory> --json     # same commands, bit for bit? (autopilot.replay.run)
     autopilot replay someone-elses.tlog              # open loop on a foreign log: what would it command?
+    autopilot campaign docs/campaigns/bluerov-grid-small.toml --dry-run   # a campaign's cases (docs/campaigns.md)
+    autopilot campaign docs/campaigns/bluerov-montecarlo.toml --out runs/mc   # re-run: only the missing cases
 
 Exit status: 0 done, 1 the run diverged (replay: the outputs differ; demo: also
 when the plant's state diverged), 2 bad arguments/configuration, 3 the link or the
@@ -46,6 +48,9 @@ def main(argv: list[str] | None = None) -> int:
         except ConfigError as exc:
             stderr(f"error: {exc}")
             return 2
+    if args.command == "campaign":  # its own options and exit status (autopilot.campaign.cli)
+        from autopilot.campaign.cli import main as campaign_main
+        return campaign_main(args)
     check_args(ap, args)
     if args.rt_priority is not None:
         set_rt_priority(args.rt_priority)

@@ -170,6 +170,13 @@ def parser() -> argparse.ArgumentParser:
     _common(check)
     add_check_arguments(check)
 
+    from autopilot.campaign.cli import DESCRIPTION as CAMPAIGN_DESCRIPTION, EPILOG as CAMPAIGN_EPILOG
+    from autopilot.campaign.cli import add_arguments as add_campaign_arguments
+    campaign = sub.add_parser("campaign", help="many offline runs over axes of a scenario (grid or Monte-Carlo), "
+                                               "a report", description=CAMPAIGN_DESCRIPTION, epilog=CAMPAIGN_EPILOG,
+                              formatter_class=argparse.RawDescriptionHelpFormatter)
+    add_campaign_arguments(campaign)
+
     from autopilot.replay.run import add_arguments as add_replay_arguments
     replay = sub.add_parser("replay", help="re-run a recorded run (or a foreign tlog) through the loop and compare")
     add_replay_arguments(replay)

@@ -1,0 +1,123 @@
+"""Where a campaign's cases run: in this process, on a pool of local processes, or on a Ray cluster.
+
+Each back end is a generator of ``(case, row)`` in the order the cases finish, every row
+:func:`autopilot.campaign.case.run_case` of the case's configuration, so the rows are the same on every back
+end (only ``wall_s`` differs). Closing the generator early (an interrupt, an error) stops what is still
+running: the pool's processes are terminated, Ray's tasks cancelled, and a Ray session the back end started is
+shut down. ``ray`` is imported only by :func:`ray_cases` (the ``cluster`` extra).
+"""
+from __future__ import annotations
+
+import multiprocessing
+import os
+import signal
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from typing import Iterator
+
+from autopilot.campaign.spec import Case
+
+__all__ = ["serial_cases", "pool_cases", "ray_cases", "RayUnavailable", "default_workers"]
+
+
+class RayUnavailable(RuntimeError):
+    """``--ray`` was asked for and Ray is not installed, or its cluster cannot be reached."""
+
+
+def default_workers() -> int:
+    """All local cores (the CPUs this process may run on)."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # not Linux
+        return max(1, os.cpu_count() or 1)
+
+
+def _run(config: dict) -> dict:
+    from autopilot.campaign.case import run_case
+
+    return run_case(config)
+
+
+def serial_cases(cases: list[Case]) -> Iterator[tuple[Case, dict]]:
+    """One case after the other in this process."""
+    for c in cases:
+        yield c, _run(c.config)
+
+
+def _worker_init() -> None:
+    # A Ctrl-C reaches the whole process group: the parent stops the pool, the workers do not print tracebacks.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def pool_cases(cases: list[Case], workers: int) -> Iterator[tuple[Case, dict]]:
+    """The cases on ``workers`` local processes (started by ``spawn``: nothing of this process is inherited but
+    its environment; each imports the simulator once). A worker that dies raises ``BrokenProcessPool``."""
+    ex = ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"),
+                             initializer=_worker_init)
+    finished = False
+    try:
+        pending = {ex.submit(_run, c.config): c for c in cases}
+        while pending:
+            done, _ = wait(pending, return_when=FIRST_COMPLETED)
+            for f in sorted(done, key=lambda f: pending[f].index):
+                c = pending.pop(f)
+                yield c, f.result()
+        finished = True
+    finally:
+        if finished:
+            ex.shutdown(wait=True)
+        else:
+            ex.shutdown(wait=False, cancel_futures=True)
+            terminate = getattr(ex, "terminate_workers", None)  # Python >= 3.14
+            if terminate is not None:
+                terminate()
+            else:
+                for p in list((getattr(ex, "_processes", None) or {}).values()):
+                    p.terminate()
+                for p in list((getattr(ex, "_processes", None) or {}).values()):
+                    p.join(5)
+
+
+def _ray_init(ray, address: str, workers: int | None) -> bool:
+    """Start or join a Ray session; True when this call started it (then it is ours to shut down)."""
+    if ray.is_initialized():
+        return False  # a session this process already has (e.g. a test's) is used as it is
+    try:
+        if address == "local":
+            ray.init(num_cpus=workers or default_workers(), include_dashboard=False,
+                     _node_ip_address="127.0.0.1", log_to_driver=False)
+        else:
+            ray.init(address=address, log_to_driver=False)
+    except (ConnectionError, RuntimeError, ValueError) as exc:
+        what = "start a local Ray" if address == "local" else f"join the Ray cluster at {address!r}"
+        raise RayUnavailable(f"cannot {what}: {exc}") from None
+    return True
+
+
+def ray_cases(cases: list[Case], address: str, workers: int | None) -> Iterator[tuple[Case, dict]]:
+    """The cases as Ray tasks (one CPU each).
+
+    Parameters
+    ----------
+    address : ``local`` (start a Ray on this machine, loopback only: ``127.0.0.1``, no dashboard, ``workers``
+        CPUs or all), ``auto`` (join the cluster this machine belongs to) or a cluster's address.
+    workers : the local Ray's CPUs (None: all); ignored when joining a cluster.
+    """
+    try:
+        import ray
+    except ImportError:
+        raise RayUnavailable("--ray needs Ray: pip install 'nnauv-autopilot[cluster]'") from None
+    started = _ray_init(ray, address, workers)
+    task = ray.remote(num_cpus=1)(_run)
+    pending: dict = {}
+    try:
+        pending = {task.remote(c.config): c for c in cases}
+        while pending:
+            done, _ = ray.wait(list(pending), num_returns=1)
+            for ref in done:
+                c = pending.pop(ref)
+                yield c, ray.get(ref)
+    finally:
+        for ref in pending:
+            ray.cancel(ref, force=True)
+        if started:
+            ray.shutdown()
