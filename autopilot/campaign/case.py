@@ -107,8 +107,9 @@ def run_case(config: dict) -> dict:
     m = {k: None for k in METRIC_COLUMNS}
     m.update(floor_m=floor, threshold_m=threshold)
     try:
-        res = simulate(inp.scenario, inp.controller, vehicle=inp.vehicle, duration_s=inp.duration_s, record=False,
-                       actuators=inp.actuators, plant_vehicle=inp.plant_vehicle)
+        with np.errstate(over="ignore", invalid="ignore"):  # a diverging run's overflow: counted, not printed
+            res = simulate(inp.scenario, inp.controller, vehicle=inp.vehicle, duration_s=inp.duration_s,
+                           record=False, actuators=inp.actuators, plant_vehicle=inp.plant_vehicle)
     except Exception as exc:  # a numerical failure the simulator does not catch: the case failed, not the campaign
         m.update(diverged=True, verdict="diverged", success=False, error=f"{type(exc).__name__}: {exc}")
     else:

@@ -290,7 +290,7 @@ def _axis(a: Table, name: str, mode: str, thruster_names: tuple[str, ...]) -> Ax
         raise a.error(name, f"expected a table: [axes.{name}] with values = [...] or range = [lo, hi] "
                             f"(got {a.data[name]!r})")
     t = a.sub(name)
-    has_v, has_r = t.has("values"), t.has("range")
+    has_v, has_r = t.raw("values", None) is not None, t.raw("range", None) is not None  # (both known fields)
     if has_v == has_r:
         raise t.error("values", "give exactly one of values = [...] (a grid's points, or a Monte-Carlo's choices) "
                                 "or range = [lo, hi] (Monte-Carlo, uniform)")
@@ -395,7 +395,7 @@ def parse_spec(data: dict, source: str, base_dir: Path | None = None) -> Campaig
         sc = cached_scenario(scenario)
     except ConfigError as exc:
         raise c.error("scenario", str(exc)) from None
-    vehicle = _resolve_ref(c, "vehicle", base_dir) if c.has("vehicle") else None
+    vehicle = _resolve_ref(c, "vehicle", base_dir) if c.raw("vehicle", None) is not None else None
     try:
         pveh = plant_base_vehicle(scenario, vehicle)
         nominal_vehicle(scenario, vehicle)
@@ -440,7 +440,8 @@ def parse_spec(data: dict, source: str, base_dir: Path | None = None) -> Campaig
             raise a.error(names[0], f"the grid has {n_cases} cases (more than {MAX_CASES}): fewer values")
 
     s = root.sub("success")
-    threshold = s.float("max_pos_err_m", lo=0.0, lo_open=True, hi=1e3) if s.has("max_pos_err_m") else None
+    threshold = (s.float("max_pos_err_m", lo=0.0, lo_open=True, hi=1e3) if s.raw("max_pos_err_m", None) is not None
+                 else None)
     s.check_unknown()
 
     ct = root.sub("controller")
