@@ -166,3 +166,49 @@ def test_the_report_files(tmp_path):
         assert "No box plots: matplotlib is not installed" in md
     else:
         assert (tmp_path / "boxplots.png").stat().st_size > 1000 and "](boxplots.png)" in md
+
+
+def _children(pid: int) -> set[int]:
+    out: set[int] = set()
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        out |= {int(x) for x in (task / "children").read_text().split()}
+    return out
+
+
+@pytest.mark.skipif(not Path("/proc/self/task").is_dir(), reason="needs Linux's /proc")
+def test_a_killed_pool_campaign_leaves_no_worker_behind(tmp_path):
+    """SIGKILL gives the campaign no time to stop its pool: the workers end on their own (parent-death signal)."""
+    spec_file = tmp_path / "pool.toml"
+    spec_file.write_text('[campaign]\nname = "pool"\nscenario = "bluerov-helix"\nduration_s = 2.0\n'
+                         'controllers = ["pid"]\nmode = "montecarlo"\ncases = 30\n[axes.mass]\nrange = [0.8, 1.2]\n')
+    out = tmp_path / "out"
+    cmd = [sys.executable, "-m", "autopilot", "campaign", str(spec_file), "--out", str(out), "--workers", "2",
+           "--quiet"]
+    proc = subprocess.Popen(cmd, env={**os.environ, "PYTHONPATH": str(ROOT)}, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline and proc.poll() is None:
+            if (out / "results.jsonl").exists() and (out / "results.jsonl").read_text().count("\n") >= 2:
+                break
+            time.sleep(0.02)
+        assert proc.poll() is None, "the campaign finished before it could be killed"
+        workers = _children(proc.pid)
+        assert len(workers) >= 2  # the two workers (and multiprocessing's resource tracker)
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(10)
+    finally:
+        end_processes(proc)
+    def running(pid: int) -> bool:  # a zombie (ended, not yet reaped by whoever adopted it) is not running
+        try:
+            return "\tZ" not in Path(f"/proc/{pid}/status").read_text().split("State:")[1].split("\n")[0]
+        except (FileNotFoundError, IndexError, ProcessLookupError):
+            return False
+
+    deadline = time.monotonic() + 20
+    while time.monotonic() < deadline and any(map(running, workers)):
+        time.sleep(0.1)
+    alive = [p for p in workers if running(p)]
+    for p in alive:  # do not leave them running if the test fails
+        os.kill(p, signal.SIGKILL)
+    assert not alive

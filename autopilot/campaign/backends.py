@@ -43,16 +43,42 @@ def serial_cases(cases: list[Case]) -> Iterator[tuple[Case, dict]]:
         yield c, _run(c.config)
 
 
-def _worker_init() -> None:
+def _die_with(parent_pid: int) -> None:
+    """End this worker when the campaign's process dies, even by SIGKILL (which leaves it no time to stop the
+    pool): Linux's parent-death signal, else a thread that watches the parent's pid."""
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        if libc.prctl(1, signal.SIGTERM, 0, 0, 0) == 0:  # PR_SET_PDEATHSIG
+            if os.getppid() != parent_pid:  # it died before the call
+                os._exit(1)
+            return
+    except (OSError, AttributeError):
+        pass
+    import threading
+    import time
+
+    def watch() -> None:
+        while os.getppid() == parent_pid:
+            time.sleep(1.0)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="campaign-parent-watch", daemon=True).start()
+
+
+def _worker_init(parent_pid: int) -> None:
     # A Ctrl-C reaches the whole process group: the parent stops the pool, the workers do not print tracebacks.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    _die_with(parent_pid)
 
 
 def pool_cases(cases: list[Case], workers: int) -> Iterator[tuple[Case, dict]]:
     """The cases on ``workers`` local processes (started by ``spawn``: nothing of this process is inherited but
-    its environment; each imports the simulator once). A worker that dies raises ``BrokenProcessPool``."""
+    its environment; each imports the simulator once). A worker that dies raises ``BrokenProcessPool``; the
+    workers end with the campaign's process, however it ends."""
     ex = ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"),
-                             initializer=_worker_init)
+                             initializer=_worker_init, initargs=(os.getpid(),))
     finished = False
     try:
         pending = {ex.submit(_run, c.config): c for c in cases}
