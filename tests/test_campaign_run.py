@@ -212,3 +212,15 @@ def test_a_killed_pool_campaign_leaves_no_worker_behind(tmp_path):
     for p in alive:  # do not leave them running if the test fails
         os.kill(p, signal.SIGKILL)
     assert not alive
+
+
+def test_two_campaigns_do_not_write_into_one_directory(tmp_path):
+    from auv.config.validate import ConfigError
+
+    first = ResultStore(tmp_path, ["key"])
+    try:
+        with pytest.raises(ConfigError, match="another campaign is writing"):
+            ResultStore(tmp_path, ["key"])
+    finally:
+        first.close()
+    ResultStore(tmp_path, ["key"]).close()  # free again once the first is closed

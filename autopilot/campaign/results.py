@@ -15,6 +15,8 @@ import json
 import os
 from pathlib import Path
 
+from auv.config.validate import ConfigError
+
 __all__ = ["ResultStore", "JSONL", "CSV", "PARQUET"]
 
 JSONL, CSV, PARQUET = "results.jsonl", "results.csv", "results.parquet"
@@ -26,6 +28,23 @@ def _cell(v) -> str:
     if isinstance(v, (dict, list)):
         return json.dumps(v, sort_keys=True, separators=(",", ":"))
     return repr(v) if isinstance(v, float) else str(v)
+
+
+def _lock(directory: Path):
+    """An exclusive lock on ``directory/.lock`` for this store's life (None where ``fcntl`` is missing): two
+    campaigns appending to the same files would interleave their rows."""
+    try:
+        import fcntl
+    except ImportError:
+        return None
+    f = open(directory / ".lock", "a")
+    try:
+        fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        f.close()
+        raise ConfigError(f"{directory}: another campaign is writing its results here (wait for it, or give "
+                          "another --out)") from None
+    return f
 
 
 class ResultStore:
@@ -41,6 +60,7 @@ class ResultStore:
     def __init__(self, out_dir: Path, columns: list[str]):
         self.dir = Path(out_dir)
         self.dir.mkdir(parents=True, exist_ok=True)
+        self._lock = _lock(self.dir)
         self.columns = list(columns)
         self.rows: list[dict] = []  # every row in the files, oldest first
         self.dropped = 0  # lines read back that were not whole rows
@@ -117,3 +137,5 @@ class ResultStore:
     def close(self) -> None:
         self._jsonl.close()
         self._csv.close()
+        if self._lock is not None:
+            self._lock.close()  # releases the lock
