@@ -77,16 +77,25 @@ def _apply(obj: Any, over: dict[str, Any], where: str) -> Any:
         raise OverrideError(f"{where}: {exc}") from None
 
 
+ENGINES = ("reference", "fast")
+"""How an NN law is computed: ``reference`` (:class:`~autopilot.core.law.NNBacksteppingLaw`, the readable
+definition) or ``fast`` (:class:`~autopilot.core.fast_law.FastNNLaw`, compiled kernels started from it)."""
+
+
 def make_controller(name: str, model: VehicleModel, dt: float, overrides: dict[str, dict[str, Any]] | None = None,
-                    source: str = "controller", seed: int = 0):
+                    source: str = "controller", seed: int = 0, engine: str = "reference"):
     """Build a controller by name; ``overrides`` is the scenario's ``[controller.*]`` tables.
 
     ``overrides["all"]`` applies to every NN law (and λ1, ρ to the PID's error
-    definitions), then ``overrides[name]``.
+    definitions), then ``overrides[name]``. ``engine`` (:data:`ENGINES`): ``fast`` gives the NN laws as
+    :class:`~autopilot.core.fast_law.FastNNLaw` (the same law and initial weights; numba is imported only then);
+    the PID is the same class with either.
     """
     overrides = overrides or {}
     if name not in CONTROLLERS:
         raise ValueError(f"unknown controller {name!r} (known: {', '.join(CONTROLLERS)})")
+    if engine not in ENGINES:
+        raise ValueError(f"unknown engine {engine!r} (known: {', '.join(ENGINES)})")
     if name == "pid":
         law_cfg = _apply(_BASE, {k: v for k, v in overrides.get("all", {}).items()}, f"{source}: controller.all")
         pid_cfg = _apply(PIDConfig(), overrides.get("pid", {}), f"{source}: controller.pid")
@@ -97,4 +106,8 @@ def make_controller(name: str, model: VehicleModel, dt: float, overrides: dict[s
     cfg = dataclasses.replace(cfg, seed=seed)
     law = NNBacksteppingLaw(model, cfg, dt)
     law.name = name
+    if engine == "fast":
+        from autopilot.core.fast_law import FastNNLaw  # numba: only for the fast engine
+
+        return FastNNLaw.from_reference(law)
     return law
