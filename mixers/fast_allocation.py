@@ -60,16 +60,20 @@ class FastAllocator:
         self._n = alloc.B.shape[1]
 
     def allocate(self, wrench: ArrayLike) -> AllocationResult:
-        """:meth:`Allocator.allocate`: one controlled wrench [X, Z, K, M, N] (N, N·m, body FRD)."""
-        w = wrench if type(wrench) is np.ndarray and wrench.dtype == np.float64 else np.asarray(wrench, float)
-        if w.shape != (5,):
-            raise ValueError(f"wrench must have shape (5,) [X, Z, K, M, N], got {w.shape}")
-        if not w.flags.c_contiguous:
-            w = np.ascontiguousarray(w)
+        """:meth:`Allocator.allocate`: one controlled wrench [X, Z, K, M, N] (N, N·m, body FRD). The result's
+        float arrays are read-only views of one new array."""
+        w = wrench
+        if not (type(w) is np.ndarray and w.dtype == _F64 and w.shape == (5,) and w.flags.c_contiguous):
+            w = np.ascontiguousarray(wrench, dtype=float)
+            if w.shape != (5,):
+                raise ValueError(f"wrench must have shape (5,) [X, Z, K, M, N], got {w.shape}")
         n = self._n
-        f, achieved, unallocated = np.empty(n), np.empty(5), np.empty(5)
+        out = np.empty(n + 10)
         saturated = np.empty(n, np.bool_)
-        feasible, finite = allocate(self.params, w, f, achieved, unallocated, saturated)
-        for a in (f, achieved, unallocated, saturated):
-            a.flags.writeable = False
-        return AllocationResult(f, achieved, unallocated, saturated, bool(feasible), bool(finite))
+        feasible, finite = allocate(self.params, w, out, saturated)
+        out.flags.writeable = False
+        saturated.flags.writeable = False
+        return AllocationResult(out[:n], out[n:n + 5], out[n + 5:], saturated, feasible, finite)
+
+
+_F64 = np.dtype(np.float64)

@@ -101,6 +101,11 @@ def allocator_params(alloc: Allocator) -> np.ndarray:
     return out
 
 
+def result_views(out: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``thrust_N, achieved, unallocated``: the views of :func:`allocate`'s ``out`` for ``n`` thrusters."""
+    return out[:n], out[n:n + 5], out[n + 5:n + 10]
+
+
 @njit(cache=True)
 def _solve_box(alp, n, m, ws, f):
     """The reference's ``Allocator._solve_box``: active-set bounded least squares from ``f`` (in place), on the
@@ -110,12 +115,13 @@ def _solve_box(alp, n, m, ws, f):
     lo = int(alp[AL_OFF_LOWER])
     up = lo + n
     oS = int(alp[AL_OFF_SUB])
-    side = np.empty(n)
-    step = np.empty(n)
-    bound = np.empty(n)
-    ratio = np.empty(n)
-    towards = np.empty(n, np.bool_)
-    r = np.empty(m)
+    work = np.empty(5 * n + m)  # one allocation for the iteration's vectors
+    side = work[0:n]
+    step = work[n:2 * n]
+    bound = work[2 * n:3 * n]
+    ratio = work[3 * n:4 * n]
+    towards = work[4 * n:5 * n]  # 1.0 where the step goes towards the upper limit
+    r = work[5 * n:5 * n + m]
     for i in range(n):
         side[i] = (1.0 if f[i] >= alp[up + i] else 0.0) - (1.0 if f[i] <= alp[lo + i] else 0.0)
         v = f[i]
@@ -145,9 +151,9 @@ def _solve_box(alp, n, m, ws, f):
             for j in range(m):
                 s += alp[base + i * m + j] * r[j]
             step[i] = s
-            towards[i] = s > 0.0
-            bound[i] = alp[up + i] if towards[i] else alp[lo + i]
-            ratio[i] = (bound[i] - f[i]) / s if (towards[i] or s < 0.0) else math.inf
+            towards[i] = 1.0 if s > 0.0 else 0.0
+            bound[i] = alp[up + i] if s > 0.0 else alp[lo + i]
+            ratio[i] = (bound[i] - f[i]) / s if (s > 0.0 or s < 0.0) else math.inf
             if ratio[i] != ratio[i]:
                 t_nan = True
             elif ratio[i] < t:
@@ -161,7 +167,7 @@ def _solve_box(alp, n, m, ws, f):
                 f[i] += tt * step[i]
                 if ratio[i] <= thresh:
                     f[i] = bound[i]
-                    side[i] = 1.0 if towards[i] else -1.0
+                    side[i] = 1.0 if towards[i] != 0.0 else -1.0
             continue
         for i in range(n):
             f[i] += step[i]
@@ -188,8 +194,8 @@ def _solve_box(alp, n, m, ws, f):
 
 
 @njit(cache=True)
-def allocate(alp, w, thrust, achieved, unallocated, saturated):
-    """:meth:`Allocator.allocate` of the wrench ``w`` (5,) into the output arrays; returns
+def allocate(alp, w, out, saturated):
+    """:meth:`Allocator.allocate` of the wrench ``w`` (5,) into ``out`` and ``saturated``; returns
     ``(feasible, finite_input)``.
 
     Parameters
@@ -198,15 +204,19 @@ def allocate(alp, w, thrust, achieved, unallocated, saturated):
         Parameters (module docstring).
     w : (5,) float64
         Requested [X N, Z N, K N·m, M N·m, N N·m], body FRD.
-    thrust : (n,) float64, out
-        Thrust per thruster (N), within the limits.
-    achieved, unallocated : (5,) float64, out
-        ``B f`` and ``w − B f`` (0 on passive rows).
+    out : (n + 10,) float64, out
+        ``[thrust_N (n), achieved (5), unallocated (5)]``: thrust per thruster (N) within the limits, ``B f``,
+        ``w − B f`` (0 on passive rows); :func:`result_views` splits it.
     saturated : (n,) bool, out
         Thruster at a limit (within ``SATURATION_RTOL``).
     """
     n = int(alp[AL_N])
     m = int(alp[AL_M])
+    if w.shape[0] != 5 or out.shape[0] != n + 10 or saturated.shape[0] != n:
+        raise ValueError("allocate: w (5,), out (n + 10,), saturated (n,)")
+    thrust = out[0:n]
+    achieved = out[n:n + 5]
+    unallocated = out[n + 5:n + 10]
     for j in range(5):
         if not math.isfinite(w[j]):  # Allocator._fault
             for i in range(n):

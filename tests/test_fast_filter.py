@@ -271,3 +271,23 @@ def test_what_the_kernel_does_not_implement_is_refused():
 
     with pytest.raises(NotImplementedError, match="outlier_gate"):
         FastStateFilter(Extended(), 0.01)
+
+
+def test_the_drop_in_interface():
+    """Lists as the reference takes them, a transposed R, the estimate's R a copy; the bias attribute; shapes."""
+    cfg = CONFIGS["kalman-model"]
+    ref, fast = StateFilter(cfg, 0.01), FastStateFilter(cfg, 0.01)
+    R = np.asfortranarray(rot_zyx(0.1, -0.2, 0.3))
+    for k in range(5):
+        args = ([1.0, 2.0, 3.0 + 0.01 * k], R, (0.1, 0.0, 0.0), np.array([0, 0, 1]))  # lists, tuples, int arrays
+        a, b = ref.step(*args, accel_ned=[0.0, 0.0, 0.1]), fast.step(*args, accel_ned=[0.0, 0.0, 0.1])
+        for x, y in ((a.eta1, b.eta1), (a.R, b.R), (a.v1, b.v1), (a.v2, b.v2)):
+            assert y.dtype == np.float64 and _rel_err(y, x) <= TOL_REL
+        assert b.R is not R and b.R.flags.c_contiguous
+    fast.accel_bias_body = [0.1, 0.2, 0.3]
+    assert np.array_equal(fast.accel_bias_body, [0.1, 0.2, 0.3])
+    state = fast.state.copy()
+    for bad in ((np.zeros(4), R, np.zeros(3), np.zeros(3)), (np.zeros(3), np.eye(3), np.zeros(2), np.zeros(3))):
+        with pytest.raises(ValueError):
+            fast.step(*bad)
+    assert np.array_equal(fast.state, state, equal_nan=True)  # a refused step changes nothing (NaN: no fix time)

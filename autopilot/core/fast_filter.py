@@ -15,7 +15,8 @@ import math
 import numpy as np
 
 from autopilot.core.estimator import FilterConfig, StateFilter
-from autopilot.core.kernels.filter import FS_BIAS, filter_params, filter_state, filter_step
+from autopilot.core.kernels.filter import (FS_BIAS, OUT_ETA1, OUT_V1, OUT_V2, filter_params, filter_state,
+                                           filter_step)
 from autopilot.core.kernels.filter import unsupported as _unsupported
 from autopilot.core.types import StateEstimate
 
@@ -83,24 +84,28 @@ class FastStateFilter:
 
     def step(self, eta1: np.ndarray, R: np.ndarray, v1: np.ndarray, v2: np.ndarray,
              accel_ned: np.ndarray | None = None) -> StateEstimate:
-        """:meth:`StateFilter.step`: filter one sample (SI, NED/FRD) and return the estimate."""
-        R = np.array(R, float, order="C")  # the estimate's (a copy, as the reference's)
-        if R.shape != (3, 3):
-            raise ValueError(f"R must be 3 x 3, got shape {R.shape}")
-        eta1_out, v1_out, v2_out = np.empty(3), np.empty(3), np.empty(3)
+        """:meth:`StateFilter.step`: filter one sample (SI, NED/FRD) and return the estimate (its ``η1, v1, v2``
+        are views of one new array, its ``R`` a copy of the input)."""
+        # the estimate's R: a float64 C-ordered copy, as the reference's
+        R = R.copy() if type(R) is _NDARRAY and R.dtype is _F64 else np.array(R, float, order="C")
+        # Arrays go to the kernel as they are (numba types them; the kernel checks the shapes), anything else
+        # through numpy as the reference takes it.
+        eta1 = eta1 if type(eta1) is _NDARRAY else np.asarray(eta1, float)
+        v1 = v1 if type(v1) is _NDARRAY else np.asarray(v1, float)
+        v2 = v2 if type(v2) is _NDARRAY else np.asarray(v2, float)
+        out = np.empty(9)
         t = self.eta1_time_s
-        has_accel = accel_ned is not None
-        filter_step(self.params, self.state, _vec3(eta1), R, _vec3(v1), _vec3(v2),
-                    math.nan if t is None else float(t), has_accel,
-                    _vec3(accel_ned) if has_accel else self._zero3, eta1_out, v1_out, v2_out)
-        return StateEstimate(eta1=eta1_out, R=R, v1=v1_out, v2=v2_out)
+        if accel_ned is None:
+            filter_step(self.params, self.state, eta1, R, v1, v2, _NAN if t is None else float(t), False,
+                        self._zero3, out)
+        else:
+            accel_ned = accel_ned if type(accel_ned) is _NDARRAY else np.asarray(accel_ned, float)
+            filter_step(self.params, self.state, eta1, R, v1, v2, _NAN if t is None else float(t), True,
+                        accel_ned, out)
+        return StateEstimate(eta1=out[OUT_ETA1:OUT_ETA1 + 3], R=R, v1=out[OUT_V1:OUT_V1 + 3],
+                             v2=out[OUT_V2:OUT_V2 + 3])
 
 
-def _vec3(a) -> np.ndarray:
-    """``a`` as a contiguous float64 (3,) array (no copy when it is one)."""
-    if type(a) is np.ndarray and a.dtype == np.float64 and a.shape == (3,) and a.flags.c_contiguous:
-        return a
-    out = np.ascontiguousarray(a, dtype=float)
-    if out.shape != (3,):
-        raise ValueError(f"expected a 3-vector, got shape {out.shape}")
-    return out
+_NDARRAY = np.ndarray
+_F64 = np.dtype(np.float64)
+_NAN = math.nan

@@ -44,7 +44,10 @@ def lag_step(lp, f_hat, f_desired, u, limited):
     ``raw = f̂ + (f_d − f̂)/α``, ``u = min(max(raw, lower), upper)`` (NaN propagates, as numpy's),
     ``limited = |u − raw| > 1e-9``, ``f̂ ← f̂ + α (u − f̂)``.
     """
-    for i in range(f_hat.shape[0]):
+    n = f_hat.shape[0]
+    if lp.shape[0] != 4 or lp.shape[1] != n or f_desired.shape[0] != n or u.shape[0] != n or limited.shape[0] != n:
+        raise ValueError("lag_step: lp (4, n), f_hat, f_desired, u, limited (n,)")
+    for i in range(n):
         fh = f_hat[i]
         raw = fh + (f_desired[i] - fh) / lp[LP_ALPHA, i]
         lo, hi = lp[LP_LOWER, i], lp[LP_UPPER, i]
@@ -59,6 +62,8 @@ def lag_step(lp, f_hat, f_desired, u, limited):
 def lag_mean_factors(lp, dt, h, out):
     """:meth:`LagCompensator.mean_factors`: per thruster the :func:`~autopilot.core.actuator.lag_mean_factor`
     over the last ``h`` (s) of a period ``dt`` into ``out`` (n,)."""
+    if lp.shape[0] != 4 or lp.shape[1] != out.shape[0]:
+        raise ValueError("lag_mean_factors: lp (4, n), out (n,)")
     for i in range(out.shape[0]):
         tau = lp[LP_TAU, i]
         if tau <= 0.0 or h <= 0.0:
@@ -72,5 +77,7 @@ def lag_mean_factors(lp, dt, h, out):
 def lag_mean_thrust(f0, f1, m, out):
     """``f0 + (f1 − f0) · m`` into ``out`` (n,): what a command moving the modelled thrust from ``f0`` to ``f1``
     delivers on average with the mean factors ``m`` (the pipeline's predictor and expected force)."""
+    if f0.shape[0] != out.shape[0] or f1.shape[0] != out.shape[0] or m.shape[0] != out.shape[0]:
+        raise ValueError("lag_mean_thrust: f0, f1, m, out (n,)")
     for i in range(out.shape[0]):
         out[i] = f0[i] + (f1[i] - f0[i]) * m[i]

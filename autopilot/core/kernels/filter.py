@@ -100,6 +100,8 @@ FS_KR_X = FS_KR_INIT + 1
 FS_KR_P = FS_KR_X + 6
 FS_SIZE = FS_KR_P + 12
 
+OUT_ETA1, OUT_V1, OUT_V2 = 0, 3, 6  # the estimate in filter_step's out (9,)
+
 AP_W = 0
 AP_M = 1
 AP_DLIN = 4
@@ -280,7 +282,7 @@ def expected_accel_ned(ap, force_prev, R, v1, v2, out):
 
 @njit(cache=True)
 def _td_step(fp, fs, s, x, out):
-    """TD signal ``s`` with input ``x`` (3,): filtered value into ``out``."""
+    """TD signal ``s`` with input ``x`` (3,): filtered value into ``out`` (3,; may be ``x`` itself)."""
     o = FS_TD + 7 * s
     if fs[o] == 0.0:  # the first step starts on the input
         fs[o] = 1.0
@@ -331,16 +333,16 @@ def _predict(fp, fs, oq, ox, oP):
 
 
 @njit(cache=True)
-def _update_translation(fs, z, r_p, r_v):
-    """Update of the translation filter with ``z = [p_N, v_N, p_E, v_E, p_D, v_D]``, ``H = I``,
-    ``R = diag(r_p, r_v)`` per axis (variances)."""
+def _update_translation(fs, p, v, r_p, r_v):
+    """Update of the translation filter with the position ``p`` (3,) and the NED velocity ``v`` (3,) (filterpy's
+    ``z = [p_N, v_N, p_E, v_E, p_D, v_D]``), ``H = I``, ``R = diag(r_p, r_v)`` per axis (variances)."""
     bad = False
     for a in range(3):
         i = FS_KT_X + 2 * a
         j = FS_KT_P + 4 * a
         P00, P01, P10, P11 = fs[j], fs[j + 1], fs[j + 2], fs[j + 3]
-        y0 = z[2 * a] - fs[i]
-        y1 = z[2 * a + 1] - fs[i + 1]
+        y0 = p[a] - fs[i]
+        y1 = v[a] - fs[i + 1]
         bad = bad or not (math.isfinite(y0) and math.isfinite(y1))
         S00, S01, S10, S11 = P00 + r_p, P01, P10, P11 + r_v
         det = S00 * S11 - S01 * S10
@@ -403,9 +405,9 @@ def _learn_bias(fp, fs, dv0, dv1, dv2, R, periods):
 
 
 @njit(cache=True)
-def filter_step(fp, fs, eta1, R, v1, v2, t_eta1, has_accel, accel_ned, eta1_out, v1_out, v2_out):
-    """One :meth:`StateFilter.step`: the estimate's ``η1, v1, v2`` into the ``*_out`` (3,) arrays (its ``R`` is
-    the input's), ``fs`` advanced in place.
+def filter_step(fp, fs, eta1, R, v1, v2, t_eta1, has_accel, accel_ned, out):
+    """One :meth:`StateFilter.step`: the estimate's ``η1, v1, v2`` into ``out`` (9,) at :data:`OUT_ETA1`,
+    :data:`OUT_V1`, :data:`OUT_V2` (its ``R`` is the input's), ``fs`` advanced in place. Allocates nothing.
 
     Parameters
     ----------
@@ -421,7 +423,13 @@ def filter_step(fp, fs, eta1, R, v1, v2, t_eta1, has_accel, accel_ned, eta1_out,
         An expected acceleration is given (the reference's ``accel_ned is not None``).
     accel_ned : (3,) float64
         That acceleration (m/s², NED); ignored unless ``has_accel`` and ``velocity_between_fixes = "model"``.
+    out : (9,) float64
+        The estimate ``[η1, v1, v2]``; also the kernel's scratch (it must not be one of the inputs).
     """
+    if (eta1.shape[0] != 3 or v1.shape[0] != 3 or v2.shape[0] != 3 or accel_ned.shape[0] != 3
+            or R.shape[0] != 3 or R.shape[1] != 3 or out.shape[0] != 9
+            or fp.shape[0] != FP_SIZE or fs.shape[0] != FS_SIZE):
+        raise ValueError("filter_step: eta1, v1, v2, accel_ned (3,), R (3, 3), out (9,), fp, fs of their sizes")
     kind = int(fp[FP_KIND])
     dt = fp[FP_DT]
     # periods the previous sample stood for; whether this one is new (StateFilter._new_position)
@@ -448,19 +456,19 @@ def filter_step(fp, fs, eta1, R, v1, v2, t_eta1, has_accel, accel_ned, eta1_out,
                 _learn_bias(fp, fs, vm0 - (fs[x + 1] + dt * a0), vm1 - (fs[x + 3] + dt * a1),
                             vm2 - (fs[x + 5] + dt * a2), R, periods)
             fs[FS_PROPAGATED] = 0.0
-            z = np.empty(6)
-            z[0], z[2], z[4] = eta1[0], eta1[1], eta1[2]
-            z[1], z[3], z[5] = vm0, vm1, vm2
+            vm = out[OUT_V1:OUT_V1 + 3]  # scratch until the estimate is written
+            vm[0], vm[1], vm[2] = vm0, vm1, vm2
             if fs[FS_KT_INIT] == 0.0:
-                for k in range(6):
-                    fs[x + k] = z[k]
+                for i in range(3):
+                    fs[x + 2 * i] = eta1[i]
+                    fs[x + 2 * i + 1] = vm[i]
                 fs[FS_KT_INIT] = 1.0
             else:
                 _predict(fp, fs, FP_KT_Q, FS_KT_X, FS_KT_P)
                 if periods == 1.0:
-                    _update_translation(fs, z, fp[FP_KT_R], fp[FP_KT_R + 1])
+                    _update_translation(fs, eta1, vm, fp[FP_KT_R], fp[FP_KT_R + 1])
                 else:
-                    _update_translation(fs, z, fp[FP_KT_R] / periods, fp[FP_KT_R + 1] / periods)
+                    _update_translation(fs, eta1, vm, fp[FP_KT_R] / periods, fp[FP_KT_R + 1] / periods)
         else:
             if use_accel:
                 fs[FS_PROPAGATED] = 1.0
@@ -475,10 +483,10 @@ def filter_step(fp, fs, eta1, R, v1, v2, t_eta1, has_accel, accel_ned, eta1_out,
                 fs[FS_KT_X + 5] += dt * a2
         x = FS_KT_X
         for i in range(3):
-            eta1_out[i] = fs[x + 2 * i]
+            out[OUT_ETA1 + i] = fs[x + 2 * i]
             fs[FS_ETA1_IN + i] = fs[x + 2 * i]
         for i in range(3):  # v1 = Rᵀ v_ned
-            v1_out[i] = R[0, i] * fs[x + 1] + R[1, i] * fs[x + 3] + R[2, i] * fs[x + 5]
+            out[OUT_V1 + i] = R[0, i] * fs[x + 1] + R[1, i] * fs[x + 3] + R[2, i] * fs[x + 5]
         if fs[FS_KR_INIT] == 0.0:
             for i in range(3):
                 fs[FS_KR_X + 2 * i] = v2[i]
@@ -488,12 +496,12 @@ def filter_step(fp, fs, eta1, R, v1, v2, t_eta1, has_accel, accel_ned, eta1_out,
             _predict(fp, fs, FP_KR_Q, FS_KR_X, FS_KR_P)
             _update_rates(fs, v2, fp[FP_KR_R])
         for i in range(3):
-            v2_out[i] = fs[FS_KR_X + 2 * i]
+            out[OUT_V2 + i] = fs[FS_KR_X + 2 * i]
         fs[FS_STARTED] = 1.0
         return
     # td and none: the position input, measured or propagated over the period
-    vb = np.empty(3)  # the body velocity the filter takes (measured, or propagated)
-    e = np.empty(3)
+    e = out[OUT_ETA1:OUT_ETA1 + 3]  # the position input, then the estimate
+    vb = out[OUT_V1:OUT_V1 + 3]  # the body velocity the filter takes (measured, or propagated), then the estimate
     for i in range(3):
         vb[i] = v1[i]
     if new:
@@ -526,12 +534,11 @@ def filter_step(fp, fs, eta1, R, v1, v2, t_eta1, has_accel, accel_ned, eta1_out,
     for i in range(3):
         fs[FS_ETA1_IN + i] = e[i]
     fs[FS_STARTED] = 1.0
+    v2_out = out[OUT_V2:OUT_V2 + 3]
     if kind == KIND_TD:
-        _td_step(fp, fs, 0, e, eta1_out)
-        _td_step(fp, fs, 1, vb, v1_out)
+        _td_step(fp, fs, 0, e, e)
+        _td_step(fp, fs, 1, vb, vb)
         _td_step(fp, fs, 2, v2, v2_out)
     else:
         for i in range(3):
-            eta1_out[i] = e[i]
-            v1_out[i] = vb[i]
             v2_out[i] = v2[i]
