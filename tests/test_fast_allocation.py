@@ -236,13 +236,14 @@ def test_random_wrenches_on_every_layout(layout):
     assert ties <= MAX_TIES[layout]
 
 
-_ENTRY = st.one_of(st.floats(-1e4, 1e4), st.sampled_from([0.0, np.nan, np.inf, -np.inf]))
+_ENTRY = st.one_of(st.floats(-1e4, 1e4), st.floats(), st.sampled_from([0.0, np.nan, np.inf, -np.inf]))
 
 
 @HYPOTHESIS
 @given(layout=st.sampled_from(sorted(LAYOUTS)), w=st.lists(_ENTRY, min_size=5, max_size=5))
 def test_hypothesis_wrenches(layout, w):
-    """Any wrench of entries within ±1e4 (N, N·m: up to a hundred times the shipped limits) or non-finite."""
+    """Any wrench: entries within ±1e4 (N, N·m: up to a hundred times the shipped limits), any float (up to
+    ±1.8e308, subnormals), non-finite."""
     alloc = _built(layout)
     w = np.array(w, float)
     assert _compare(alloc, w, alloc.allocate(w), _built_fast(layout).allocate(w))[0] <= TOL_REL
