@@ -168,7 +168,14 @@ def blas_matvec(A, off, rows, cols, x, out):
     OpenBLAS x86-64 (``cblas_dgemv`` row-major → ``dgemv_t``, Haswell / Zen / SkylakeX kernels; ``cols`` <
     2048): the first ``4 ⌊cols/4⌋`` terms by the 4-row AVX2 kernel (fused lanes), the 2-row and 1-row SSE
     kernels for the rows left over (pairs, or lanes, without fma), then the last ``cols mod 4`` terms added
-    as that kernel's C tail (compiled with contraction) does."""
+    as that kernel's C tail (compiled with contraction) does. One row is numpy's dot (``ddot``: in index
+    order, no fma, for ``cols`` < 32)."""
+    if rows == 1:
+        acc = 0.0
+        for j in range(cols):
+            acc += A[off + j] * x[j]
+        out[0] = acc
+        return
     m3 = cols & 3
     nb = cols - m3
     r = 0
