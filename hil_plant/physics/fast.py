@@ -16,11 +16,10 @@ from __future__ import annotations
 import numpy as np
 
 from hil_plant.physics.build import Plant
-from hil_plant.physics.kernels import (MEAS_SIZE, PERIOD_HOLD, PERIOD_IDEAL, PERIOD_NEW_COMMAND,
-                                       bank_params, bank_set_normalised, bank_set_thrust, bank_state, bank_step,
-                                       bank_stop, bank_trim, bank_wrench, delay_line_push, dist_params, measure,
-                                       noise_params, plant_period, plant_rk4_step, rigid_body_params_of,
-                                       table2_forces, trig_state)
+from hil_plant.physics.kernels import (MEAS_SIZE, PERIOD_HOLD, PERIOD_IDEAL, bank_params, bank_set_normalised,
+                                       bank_set_thrust, bank_state, bank_step, bank_stop, bank_trim, bank_wrench,
+                                       dist_params, measure, noise_params, plant_period, plant_period_delayed,
+                                       plant_rk4_step, rigid_body_params_of, table2_forces, trig_state)
 from hil_plant.physics.sensors import Measurement
 
 __all__ = ["FastPlant"]
@@ -165,9 +164,8 @@ class FastPlant:
             self.step_wrench(t, wrench)
             return
         self._sent[:] = thrust_N
-        ready = delay_line_push(self._ring, self._ring_state, self._sent, self._cmd)
-        plant_period(self._x, float(t), self.hdt, self.substeps, PERIOD_NEW_COMMAND if ready else PERIOD_HOLD,
-                     self._w5, self._cmd, self.rb, self.dist, self.trig, self.bp, self.bs, self.work, self._w6)
+        plant_period_delayed(self._x, float(t), self.hdt, self.substeps, self._sent, self._ring, self._ring_state,
+                             self._cmd, self.rb, self.dist, self.trig, self.bp, self.bs, self.work, self._w6)
 
     def substep(self, t: float, h: float, wrench6=None) -> None:
         """One RK4 step of ``h`` (s) from ``t``: under the bank's mean wrench over it (the server's real time),
@@ -201,8 +199,8 @@ class FastPlant:
         m = self._meas
         if measure(self._x, self.noise, z, m) != 0:
             raise ValueError("quaternion has zero norm")
-        return Measurement(eta1=m[0:3].copy(), R=m[3:12].reshape(3, 3).copy(), v1=m[12:15].copy(),
-                           v2=m[15:18].copy())
+        m = m.copy()  # one copy; the four fields are disjoint views of it
+        return Measurement(eta1=m[0:3], R=m[3:12].reshape(3, 3), v1=m[12:15], v2=m[15:18])
 
     def forces(self, v1, v2, t: float) -> tuple[np.ndarray, np.ndarray]:
         """The disturbance ``(d1, d2)`` (body N, N·m) at velocity ``v1``, rate ``v2``, time ``t`` (zeros if none)."""

@@ -87,7 +87,7 @@ __all__ = [
     "BK_N", "BK_NTAB", "CURVE_LINEAR", "CURVE_TABLE", "DIST_SIZE", "MEAS_SIZE", "NOISE_SIZE", "TRIG_SIZE",
     "bank_params", "bank_set_normalised", "bank_set_thrust", "bank_state", "bank_step", "bank_stop",
     "bank_trim", "bank_wrench", "blas_mat3", "blas_matvec", "delay_line_push", "dist_params", "interp",
-    "measure", "noise_params", "normalised_to_thrust", "plant_period", "plant_rk4_step",
+    "measure", "noise_params", "normalised_to_thrust", "plant_period", "plant_period_delayed", "plant_rk4_step",
     "rigid_body_params_of", "table2_forces", "thrust_to_normalised", "trig_state",
     "PERIOD_IDEAL", "PERIOD_NEW_COMMAND", "PERIOD_HOLD",
 ]
@@ -441,6 +441,15 @@ def plant_period(x, t, hdt, sub, mode, wrench5, cmd, rb, dist, trig, bp, bs, wor
     for j in range(sub):
         bank_step(bp, bs, hdt, w6)
         plant_rk4_step(x, w6, t + j * hdt, hdt, rb, dist, trig, work, x)
+
+
+@njit(cache=True)
+def plant_period_delayed(x, t, hdt, sub, sent, ring, ring_state, cmd, rb, dist, trig, bp, bs, work, w6):
+    """:func:`plant_period` through the bank with the command ``sent`` (n,) this period entering the
+    command delay (:func:`delay_line_push`; ``cmd`` (n,) scratch receives what comes out), as the offline
+    simulator's ``pending`` list does."""
+    mode = PERIOD_NEW_COMMAND if delay_line_push(ring, ring_state, sent, cmd) else PERIOD_HOLD
+    plant_period(x, t, hdt, sub, mode, w6, cmd, rb, dist, trig, bp, bs, work, w6)
 
 
 @njit(cache=True)
