@@ -292,11 +292,16 @@ def test_bank_is_the_references(name, data):
             ref.stop()
             pk.bank_stop(bp, bs)
         elif op == "trim":
-            w = np.array([data.draw(_f(-500.0, 500.0)) for _ in range(6)])
+            w = np.array([data.draw(st.one_of(_f(-500.0, 500.0), st.just(math.nan))) for _ in range(6)])
             f = np.zeros(n)
             pk.bank_trim(bp, bs, w, f)
             pinv = np.linalg.pinv(ref.E * ref.gains)
-            assert_blas(f, ref.trim(w), np.clip(np.abs(pinv) @ np.abs(w), 0, None))
+            want = ref.trim(w)
+            if np.isnan(w).any():  # NaN goes through the clip as numpy's does (all rows: pinv is dense)
+                assert np.all(np.isnan(f) == np.isnan(want))
+                assert_bits(f[~np.isnan(f)], want[~np.isnan(want)])
+            else:
+                assert_blas(f, want, np.abs(pinv) @ np.abs(w))
         else:
             w = np.zeros(6)
             if op == "step":
@@ -307,8 +312,24 @@ def test_bank_is_the_references(name, data):
                 ref_w = ref.wrench()
                 pk.bank_wrench(bp, bs, w)
             assert_blas(w, ref_w, E_abs @ np.abs(ref.gains * np.maximum(np.abs(ref.thrust_N), 1e3)))
-        assert_bits(bs[0:n], ref.thrust_N)
-        assert_bits(bs[n:2 * n], ref.target_N)
+        for fast, want in ((bs[0:n], ref.thrust_N), (bs[n:2 * n], ref.target_N)):
+            assert np.all(np.isnan(fast) == np.isnan(want))  # NaN after a NaN trim, where the reference has it
+            assert_bits(fast[~np.isnan(fast)], want[~np.isnan(want)])
+
+
+def test_fast_plant_refuses_commands_of_the_wrong_size():
+    """The kernels index without bounds checks: the Python methods check the shapes."""
+    fp = FastPlant.from_plant(build_plant(load_scenario("paper-helix")))
+    for call in (lambda: fp.set_thrust(np.zeros(5)), lambda: fp.set_normalised(np.zeros(7)),
+                 lambda: fp.step_period(0.0, thrust_N=np.zeros(4)), lambda: fp.trim(np.zeros(5)),
+                 lambda: fp.substep(0.0, 0.01, np.zeros(5))):
+        with pytest.raises(ValueError, match="expected shape"):
+            call()
+    ideal = FastPlant.from_plant(build_plant(load_scenario("paper-helix"), thrusters=False))
+    with pytest.raises(ValueError, match="shape"):
+        ideal.step_wrench(0.0, np.zeros(6))
+    with pytest.raises(RuntimeError, match="no thrusters"):
+        ideal.set_thrust(np.zeros(6))
 
 
 def test_a_curve_without_a_compiled_form_is_refused():

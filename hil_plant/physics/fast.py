@@ -107,15 +107,21 @@ class FastPlant:
             raise RuntimeError("ideal actuators: the plant has no thrusters")
         return self.bp, self.bs
 
+    def _per_thruster(self, values, what: str) -> np.ndarray:
+        v = np.ascontiguousarray(values, dtype=float)
+        if v.shape != (self.n_thrusters,):
+            raise ValueError(f"{what}: expected shape ({self.n_thrusters},), got {v.shape}")
+        return v
+
     def set_thrust(self, thrust_N) -> None:
         """``ThrusterBank.set_thrust``: newtons through each curve (dead band) to the target."""
         bp, bs = self._bank()
-        bank_set_thrust(bp, bs, np.ascontiguousarray(thrust_N, dtype=float))
+        bank_set_thrust(bp, bs, self._per_thruster(thrust_N, "thrust_N"))
 
     def set_normalised(self, u) -> None:
         """``ThrusterBank.set_normalised``: a wire command (normalised; non-finite entries stop)."""
         bp, bs = self._bank()
-        bank_set_normalised(bp, bs, np.ascontiguousarray(u, dtype=float))
+        bank_set_normalised(bp, bs, self._per_thruster(u, "u"))
 
     def stop(self) -> None:
         bp, bs = self._bank()
@@ -124,8 +130,11 @@ class FastPlant:
     def trim(self, body_wrench) -> np.ndarray:
         """``ThrusterBank.trim``: the least-squares thrust of ``body_wrench`` (6,), set now and as target."""
         bp, bs = self._bank()
+        w = np.ascontiguousarray(body_wrench, dtype=float)
+        if w.shape != (6,):
+            raise ValueError(f"body_wrench: expected shape (6,), got {w.shape}")
         f = np.zeros(self.n_thrusters)
-        bank_trim(bp, bs, np.ascontiguousarray(body_wrench, dtype=float), f)
+        bank_trim(bp, bs, w, f)
         return f
 
     def bank_step(self, dt: float) -> np.ndarray:
@@ -147,7 +156,10 @@ class FastPlant:
     def step_wrench(self, t: float, wrench) -> None:
         """A control period from ``t`` under the law's wrench ``[T_x, T_z, τ_x, τ_y, τ_z]`` (ideal actuators:
         no sway force), ``substeps`` RK4 steps."""
-        self._w5[:] = wrench
+        w = np.asarray(wrench, dtype=float)
+        if w.shape != (5,):
+            raise ValueError(f"wrench: expected [T_x, T_z, tau_x, tau_y, tau_z], shape (5,), got {w.shape}")
+        self._w5[:] = w
         plant_period(self._x, float(t), self.hdt, self.substeps, PERIOD_IDEAL, self._w5, self._cmd, self.rb,
                      self.dist, self.trig, self.bp, self.bs, self.work, self._w6)
 
@@ -163,7 +175,7 @@ class FastPlant:
         if self.ideal:
             self.step_wrench(t, wrench)
             return
-        self._sent[:] = thrust_N
+        self._sent[:] = self._per_thruster(thrust_N, "thrust_N")
         plant_period_delayed(self._x, float(t), self.hdt, self.substeps, self._sent, self._ring, self._ring_state,
                              self._cmd, self.rb, self.dist, self.trig, self.bp, self.bs, self.work, self._w6)
 
@@ -174,7 +186,10 @@ class FastPlant:
             bp, bs = self._bank()
             bank_step(bp, bs, float(h), self._w6)
         else:
-            self._w6[:] = wrench6
+            w = np.asarray(wrench6, dtype=float)
+            if w.shape != (6,):
+                raise ValueError(f"wrench6: expected shape (6,), got {w.shape}")
+            self._w6[:] = w
         plant_rk4_step(self._x, self._w6, float(t), float(h), self.rb, self.dist, self.trig, self.work, self._x)
 
     # ---------------------------------------------------------------- sensors and disturbance

@@ -86,7 +86,7 @@ from mixers.geometry import effectiveness_matrix
 __all__ = [
     "BK_N", "BK_NTAB", "CURVE_LINEAR", "CURVE_TABLE", "DIST_SIZE", "MEAS_SIZE", "NOISE_SIZE", "TRIG_SIZE",
     "bank_params", "bank_set_normalised", "bank_set_thrust", "bank_state", "bank_step", "bank_stop",
-    "bank_trim", "bank_wrench", "blas_mat3", "blas_matvec", "delay_line_push", "dist_params", "interp",
+    "bank_trim", "bank_wrench", "blas_mat3", "blas_matvec", "clip", "delay_line_push", "dist_params", "interp",
     "measure", "noise_params", "normalised_to_thrust", "plant_period", "plant_period_delayed", "plant_rk4_step",
     "rigid_body_params_of", "table2_forces", "thrust_to_normalised", "trig_state",
     "PERIOD_IDEAL", "PERIOD_NEW_COMMAND", "PERIOD_HOLD",
@@ -221,6 +221,15 @@ def blas_mat3(A, B, out):
             out[3 * i + j] = _fma(A[3 * i + 2], B[6 + j], _fma(A[3 * i + 1], B[3 + j], A[3 * i] * B[j]))
 
 
+@njit(cache=True)
+def clip(x, lo, hi):
+    """``np.clip(x, lo, hi)`` of one float64: ``min(max(x, lo), hi)`` with NaN propagated (numpy's ``_NPY_CLIP``)."""
+    if math.isnan(x):
+        return x
+    m = x if x > lo else lo
+    return m if m < hi else hi
+
+
 # ------------------------------------------------------------------------------ Table 2
 
 @njit(cache=True)
@@ -281,7 +290,7 @@ def thrust_to_normalised(bp, i, f):
         c = -rev if c < -rev else (fwd if c > fwd else c)
         return c / fwd if c >= 0.0 else c / rev
     # TableCurve: clip, the branch of the inverse on the thrust's side (interp), PWM → u, clip
-    c = min(max(c, -rev), fwd)
+    c = clip(c, -rev, fwd)
     toff = int(bp[bk_vec(n, V_TOFF) + i])
     m = int(bp[bk_vec(n, V_TLEN) + i])
     lo = int(bp[bk_vec(n, V_TLO) + i])
@@ -293,7 +302,7 @@ def thrust_to_normalised(bp, i, f):
     else:
         pwm = 1500.0
     u = (pwm - 1500.0) / 400.0
-    return min(max(u, -1.0), 1.0)
+    return clip(u, -1.0, 1.0)
 
 
 @njit(cache=True)
@@ -379,7 +388,7 @@ def bank_trim(bp, bs, wrench6, out):
     blas_matvec(bp, bk_pinv(n), n, 6, wrench6, out)
     up, lw = bk_vec(n, V_UPPER), bk_vec(n, V_LOWER)
     for i in range(n):
-        f = min(max(out[i], bp[lw + i]), bp[up + i])
+        f = clip(out[i], bp[lw + i], bp[up + i])
         out[i] = f
         bs[i] = f
         bs[n + i] = f
