@@ -107,9 +107,9 @@ PERIOD_IDEAL, PERIOD_NEW_COMMAND, PERIOD_HOLD = 0, 1, 2
 through the bank, then the substeps; the bank holding its command (a command delay filling up)."""
 
 
-@njit(cache=True)
-def bk_vec(n, v):
-    """Offset in ``bp`` of per-thruster vector ``v`` (``V_*``)."""
+def bk_vec(n: int, v: int) -> int:
+    """Offset in ``bp`` of per-thruster vector ``v`` (``V_*``): ``BK_HEAD + v n`` (the kernels write it out, so
+    that numba does not compile one specialisation per constant ``v``)."""
     return BK_HEAD + v * n
 
 
@@ -283,18 +283,18 @@ def plant_rk4_step(x, w, t, dt, rb, dist, trig, work, out):
 def thrust_to_normalised(bp, i, f):
     """Thruster ``i``'s curve: thrust (N) → normalised command (``ThrustCurve.thrust_to_normalised``)."""
     n = int(bp[BK_N])
-    fwd = bp[bk_vec(n, V_FWD) + i]
-    rev = bp[bk_vec(n, V_REV) + i]
+    fwd = bp[(BK_HEAD + V_FWD * n) + i]
+    rev = bp[(BK_HEAD + V_REV * n) + i]
     c = f if math.isfinite(f) else 0.0
-    if bp[bk_vec(n, V_KIND) + i] == CURVE_LINEAR:
+    if bp[(BK_HEAD + V_KIND * n) + i] == CURVE_LINEAR:
         c = -rev if c < -rev else (fwd if c > fwd else c)
         return c / fwd if c >= 0.0 else c / rev
     # TableCurve: clip, the branch of the inverse on the thrust's side (interp), PWM → u, clip
     c = clip(c, -rev, fwd)
-    toff = int(bp[bk_vec(n, V_TOFF) + i])
-    m = int(bp[bk_vec(n, V_TLEN) + i])
-    lo = int(bp[bk_vec(n, V_TLO) + i])
-    hi = int(bp[bk_vec(n, V_THI) + i])
+    toff = int(bp[(BK_HEAD + V_TOFF * n) + i])
+    m = int(bp[(BK_HEAD + V_TLEN * n) + i])
+    lo = int(bp[(BK_HEAD + V_TLO * n) + i])
+    hi = int(bp[(BK_HEAD + V_THI * n) + i])
     if c > 0.0:  # forward branch: fit[hi:]
         pwm = interp(c, bp, toff + m + hi, toff + hi, m - hi)
     elif c < 0.0:  # reverse branch: fit[:lo + 1]
@@ -347,10 +347,10 @@ def normalised_to_thrust(bp, i, u):
     n = int(bp[BK_N])
     c = u if math.isfinite(u) else 0.0
     c = -1.0 if c < -1.0 else (1.0 if c > 1.0 else c)
-    if bp[bk_vec(n, V_KIND) + i] == CURVE_LINEAR:
-        return c * bp[bk_vec(n, V_FWD) + i] if c >= 0.0 else c * bp[bk_vec(n, V_REV) + i]
-    toff = int(bp[bk_vec(n, V_TOFF) + i])
-    m = int(bp[bk_vec(n, V_TLEN) + i])
+    if bp[(BK_HEAD + V_KIND * n) + i] == CURVE_LINEAR:
+        return c * bp[(BK_HEAD + V_FWD * n) + i] if c >= 0.0 else c * bp[(BK_HEAD + V_REV * n) + i]
+    toff = int(bp[(BK_HEAD + V_TOFF * n) + i])
+    m = int(bp[(BK_HEAD + V_TLEN * n) + i])
     return interp(1500.0 + 400.0 * c, bp, toff, toff + m, m)
 
 
@@ -386,7 +386,7 @@ def bank_trim(bp, bs, wrench6, out):
     the thrust now and the target."""
     n = int(bp[BK_N])
     blas_matvec(bp, bk_pinv(n), n, 6, wrench6, out)
-    up, lw = bk_vec(n, V_UPPER), bk_vec(n, V_LOWER)
+    up, lw = (BK_HEAD + V_UPPER * n), (BK_HEAD + V_LOWER * n)
     for i in range(n):
         f = clip(out[i], bp[lw + i], bp[up + i])
         out[i] = f
@@ -398,7 +398,7 @@ def bank_trim(bp, bs, wrench6, out):
 def bank_step(bp, bs, dt, out):
     """``ThrusterBank.step``: advance each lag by ``dt`` (s); the mean body wrench over it into ``out`` (6,)."""
     n = int(bp[BK_N])
-    up, lw, ta, ga = bk_vec(n, V_UPPER), bk_vec(n, V_LOWER), bk_vec(n, V_TAU), bk_vec(n, V_GAIN)
+    up, lw, ta, ga = (BK_HEAD + V_UPPER * n), (BK_HEAD + V_LOWER * n), (BK_HEAD + V_TAU * n), (BK_HEAD + V_GAIN * n)
     fa, fb, sc = 2 * n + 1, 3 * n + 1, 4 * n + 1
     if bs[2 * n] != dt:
         for i in range(n):
@@ -421,7 +421,7 @@ def bank_step(bp, bs, dt, out):
 def bank_wrench(bp, bs, out):
     """``ThrusterBank.wrench``: the body wrench of the thrust now into ``out`` (6,)."""
     n = int(bp[BK_N])
-    ga, sc = bk_vec(n, V_GAIN), 4 * n + 1
+    ga, sc = (BK_HEAD + V_GAIN * n), 4 * n + 1
     for i in range(n):
         bs[sc + i] = bp[ga + i] * bs[i]
     blas_matvec(bp, bk_e(n), 6, n, bs[sc:sc + n], out)
