@@ -60,10 +60,12 @@ Measurement ``out`` (:data:`MEAS_SIZE`,)
     Scratch of :func:`plant_rk4_step` (four RK4 rates, a stage state, the stage's disturbance in row 5).
 
 Where the reference calls numpy on small arrays, the kernels reproduce its order: ``np.interp``'s formula
-(:func:`interp`), and the two BLAS products, ``E @ f`` and ``pinv @ w`` (:func:`blas_matvec`: OpenBLAS's
-``dgemv_t`` kernels on x86-64, Haswell and later, as numpy's wheels ship it) and the attitude noise's 3 × 3
-``R @ R(δ)`` (:func:`blas_mat3`, fused multiply-adds in index order). On a BLAS that sums in another order
-the two differ in the last bits, not more (the tests check both).
+(:func:`interp`), ``np.clip`` (:func:`clip`), and the BLAS products ``E @ f`` and ``pinv @ w``
+(:func:`blas_matvec`) and the attitude noise's 3 × 3 ``R @ R(δ)`` (:func:`blas_mat3`) as OpenBLAS's Haswell
+kernels sum them: the kernels numpy's wheels pick on an AVX2 machine, and the ones ``tests/conftest.py`` and
+``tools/make_golden.py`` pin on every x86-64 machine with AVX2 and FMA (:mod:`autopilot.logs.numerics`). Where
+OpenBLAS runs other kernels (AVX-512 unpinned, another architecture) the reference itself changes in the last
+bits and the kernels then differ from it there by rounding, not more.
 """
 from __future__ import annotations
 
@@ -521,23 +523,19 @@ def measure(x, noise, z, out):
         out[12 + i] = x[7 + i] + sv * z[3 + i]
         out[15 + i] = x[10 + i] + sr * z[6 + i]
     if sa != 0.0:
-        # R · rot_zyx(δ), δ = σ_a z[9:12] (auv.frames.rot_zyx term for term)
+        # R · rot_zyx(δ), δ = σ_a z[9:12] (auv.frames.rot_zyx term for term), multiplied as blas_mat3 does
         roll, pitch, yaw = sa * z[9], sa * z[10], sa * z[11]
         cphi, sphi = math.cos(roll), math.sin(roll)
         cth, sth = math.cos(pitch), math.sin(pitch)
         cpsi, spsi = math.cos(yaw), math.sin(yaw)
-        D = np.empty(9)
-        D[0] = cpsi * cth
-        D[1] = -spsi * cphi + cpsi * sth * sphi
-        D[2] = spsi * sphi + cpsi * cphi * sth
-        D[3] = spsi * cth
-        D[4] = cpsi * cphi + sphi * sth * spsi
-        D[5] = -cpsi * sphi + sth * spsi * cphi
-        D[6] = -sth
-        D[7] = cth * sphi
-        D[8] = cth * cphi
-        R = out[3:12].copy()
-        blas_mat3(R, D, out[3:12])
+        d00, d01, d02 = cpsi * cth, -spsi * cphi + cpsi * sth * sphi, spsi * sphi + cpsi * cphi * sth
+        d10, d11, d12 = spsi * cth, cpsi * cphi + sphi * sth * spsi, -cpsi * sphi + sth * spsi * cphi
+        d20, d21, d22 = -sth, cth * sphi, cth * cphi
+        for i in range(3):
+            a0, a1, a2 = out[3 + 3 * i], out[4 + 3 * i], out[5 + 3 * i]
+            out[3 + 3 * i] = _fma(a2, d20, _fma(a1, d10, a0 * d00))
+            out[4 + 3 * i] = _fma(a2, d21, _fma(a1, d11, a0 * d01))
+            out[5 + 3 * i] = _fma(a2, d22, _fma(a1, d12, a0 * d02))
     return 0
 
 
