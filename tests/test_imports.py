@@ -112,8 +112,10 @@ def forbidden(importer: str, imported: str) -> str | None:
     if importer.startswith("autopilot.core."):
         if top_b in PURE_BANNED:
             return "autopilot.core is pure (no clock, socket, logging or wire library)"
-        if top_b in PROJECT and not imported.startswith(("autopilot.core", "auv.frames", "auv.rigid_body")):
-            return "autopilot.core may import only itself, auv.frames and auv.rigid_body"
+        if top_b in PROJECT and not imported.startswith(("autopilot.core", "auv.frames", "auv.rigid_body",
+                                                         "auv.kernels", "auv.kernel_cache")):
+            return ("autopilot.core may import only itself, auv.frames and auv.rigid_body (and their compiled form, "
+                    "auv.kernels, with its cache guard)")
     return None
 
 

@@ -56,7 +56,8 @@ def test_ramped_gain_change_has_no_jump_and_a_step_would():
 
 
 def test_no_change_is_bit_identical_and_a_change_replays_bit_for_bit():
-    plain = simulate("paper-helix", actuators="thrusters", duration_s=3.0, record=False)
+    # The reference loop both times (a hook runs there; the compiled engine differs from it in the last bits)
+    plain = simulate("paper-helix", actuators="thrusters", duration_s=3.0, record=False, engine="reference")
     state = {}
 
     def hook(t, x, pipe):  # the store applied every period, nothing set: the run must not move by one bit

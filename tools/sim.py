@@ -60,6 +60,9 @@ def main(argv: list[str] | None = None) -> int:
                     help="do not invert the thrusters' first-order lag (thrusters only)")
     ap.add_argument("--anti-windup", default="compensate", choices=("compensate", "freeze", "none"),
                     help="how NN adaptation treats saturation (see autopilot/pipeline.py)")
+    ap.add_argument("--engine", default="auto", choices=("auto", "reference", "fast"),
+                    help="fast: the compiled kernels (autopilot/sim/fast.py; 10-100x faster, the same run to ~1e-12 "
+                         "relative); reference: the readable loop; auto (default): fast where it covers the run")
     ap.add_argument("--json", action="store_true", help="print one JSON object on stdout instead of the table")
     ap.add_argument("--plots", default=None, metavar="DIR", help="write PNG figures to DIR")
     args = ap.parse_args(argv)
@@ -72,13 +75,14 @@ def main(argv: list[str] | None = None) -> int:
         res = simulate(args.scenario, args.controller, vehicle=args.vehicle, rate_hz=args.rate,
                        duration_s=args.duration, progress=prog, record=args.plots is not None,
                        actuators=args.actuators, lag_compensation=not args.no_lag_compensation,
-                       anti_windup=args.anti_windup)
-    except (ConfigError, OverrideError) as exc:
+                       anti_windup=args.anti_windup, engine=args.engine)
+    except (ConfigError, OverrideError, ValueError) as exc:
         prog.done()
         print(f"error: {exc}", file=sys.stderr)
         return 2
     prog.done()
     s = res.summary()
+    s["engine"] = res.engine
     if args.plots:
         from figures import plot_single
 

@@ -39,7 +39,7 @@ __all__ = ["CaseInputs", "case_inputs", "run_case", "config_columns", "METRIC_CO
 
 METRIC_COLUMNS = ("success", "verdict", "diverged", "diverged_at_s", "max_pos_err_last_half_m", "rmse_pos_err_m",
                   "ub_e1", "ub_e2", "ub_e3", "rmse_e1", "saturated_fraction", "energy_Ns", "time_to_converge_s",
-                  "floor_m", "threshold_m", "error", "wall_s")
+                  "floor_m", "threshold_m", "error", "engine", "wall_s")
 """The metric columns of a row, in order (after the key and the configuration columns)."""
 
 
@@ -128,7 +128,7 @@ def run_case(config: dict) -> dict:
                  rmse_pos_err_m=float(rmse(a["pos_err"])) if a["pos_err"].size else None,
                  ub_e1=_f(s["ub"][0]), ub_e2=_f(s["ub"][1]), ub_e3=_f(s["ub"][2]), rmse_e1=_f(s["rmse"][0]),
                  saturated_fraction=_f(s.get("thruster_saturation_fraction")), energy_Ns=energy,
-                 time_to_converge_s=_f(s["time_to_converge_s"]))
+                 time_to_converge_s=_f(s["time_to_converge_s"]), engine=res.engine)
     m["wall_s"] = time.perf_counter() - t0
     row.update({k: None if isinstance(v, float) and not math.isfinite(v) else v for k, v in m.items()})
     return row

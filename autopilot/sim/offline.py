@@ -41,6 +41,7 @@ class SimResult:
     wall_s: float
     actuators: str = "ideal"
     extra: dict = field(default_factory=dict)
+    engine: str = "reference"  # what ran: "reference" or "fast" (autopilot.sim.fast)
 
     def summary(self) -> dict:
         """The run's summary (:func:`autopilot.report.run_summary` of the arrays), plus ``extra``."""
@@ -70,6 +71,7 @@ def simulate(
     guidance=None,
     hook: Callable[[float, np.ndarray, ControlPipeline], None] | None = None,
     plant_vehicle: Vehicle | None = None,
+    engine: str = "auto",
 ) -> SimResult:
     """Run one closed-loop simulation.
 
@@ -90,7 +92,14 @@ def simulate(
         the guidance's target mid-run as a ground station would.
     plant_vehicle : the plant's vehicle (model mismatch as an object, e.g. a campaign's perturbed copy of
         ``vehicle``); default the scenario's ``[plant] vehicle`` or ``vehicle``.
+    engine : ``reference`` (this module's loop, the definition), ``fast`` (the compiled kernels,
+        :mod:`autopilot.sim.fast`; an error naming why when it does not cover the run) or ``auto`` (fast when it
+        covers the run, else the reference). ``SimResult.engine`` says which ran.
     """
+    from autopilot.sim.fast import ENGINES
+
+    if engine not in ENGINES:
+        raise ValueError(f"engine must be one of {', '.join(ENGINES)} (got {engine!r})")
     sc = load_scenario(scenario) if isinstance(scenario, str) else scenario
     veh = vehicle if isinstance(vehicle, Vehicle) else load_vehicle(vehicle or sc.vehicle)
     rate = float(rate_hz or sc.rate_hz)
@@ -107,6 +116,19 @@ def simulate(
     pp, bank, dist, noise, rng, x = plant.params, plant.bank, plant.dist, plant.noise, plant.rng, plant.x
     if bank is not None and sc.initial.thrusters == "trim":
         pipe.set_thrust_state(bank.thrust_N)  # the plant starts trimmed: tell the lag model
+    if engine != "reference":
+        from autopilot.sim.fast import run_fast, unsupported
+
+        why = unsupported(pipe, guidance, hook, actuators, plant)
+        if why is not None and engine == "fast":
+            raise ValueError(f"engine 'fast' does not cover this run: {why}")
+        if why is None:
+            arrays, diverged, within, wall = run_fast(pipe, plant, sc, n_steps, dt, lag, record, DIVERGE_POS_ERR_M)
+            if progress is not None:  # one call ran the whole run
+                progress(dur if diverged is None else diverged, dur)
+            return SimResult(scenario=sc.name, controller=controller, rate_hz=rate, duration_s=dur, arrays=arrays,
+                             weights_within_bounds=within, diverged_at_s=diverged, wall_s=wall, actuators=actuators,
+                             engine="fast")
     sub = sc.plant_substeps
     hdt = dt / sub
     pending: list[np.ndarray] = []

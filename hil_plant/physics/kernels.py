@@ -625,3 +625,19 @@ def bank_state(bank: ThrusterBank) -> np.ndarray:
     bs[2 * n] = math.nan
     return bs
 
+
+
+def _refresh_cache() -> None:
+    """The plant's period inlines the rigid body of :mod:`auv.kernels`: flush this module's caches when that
+    file changed (:mod:`auv.kernel_cache`)."""
+    from pathlib import Path
+
+    import auv.kernels
+    from auv.kernel_cache import refresh
+    from numba.core.registry import CPUDispatcher
+
+    here = [v for v in globals().values() if isinstance(v, CPUDispatcher) and v.py_func.__module__ == __name__]
+    refresh(here, [Path(__file__), Path(auv.kernels.__file__)])
+
+
+_refresh_cache()
