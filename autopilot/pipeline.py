@@ -74,6 +74,9 @@ REENGAGE_SPEED_MPS = 0.35
 """The blend's added speed on a re-engage when the scenario has no approach guidance (m/s)."""
 REENGAGE_ACCEL_MPS2 = 0.1
 """The order of the acceleration a re-engage's blend adds (m/s²): it starts with the vehicle's velocity."""
+ENGINES = ("reference", "fast")
+"""How :class:`ControlPipeline` computes: the readable reference classes, or their compiled kernels (the law, the
+filter, the allocation; ``fast``: :meth:`ControlPipeline._compile_parts`)."""
 SATURATION_TOL = 1e-6
 """Unallocated wrench (N or N·m, any component) above which a period counts as saturated."""
 
@@ -105,6 +108,14 @@ def _all_finite(*arrays) -> bool:
     return True
 
 
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``np.cross`` of two 3-vectors, the same products and differences (so the same numbers) without its
+    axis handling (30 µs of the 60 a period spent in expected_accel_ned)."""
+    a0, a1, a2 = a.tolist()
+    b0, b1, b2 = b.tolist()
+    return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
+
+
 def _max_abs(values: list) -> float:
     """``max |v|``; NaN if an entry is NaN (as numpy's max)."""
     m = 0.0
@@ -124,7 +135,8 @@ class ControlPipeline:
                  actuators: str = "thrusters", thrust_scale: float = 1.0, lag_compensation: bool = True,
                  anti_windup: str = "compensate", loop_delay_s: float = 0.0, loop_delay_spread_s: float = 0.0,
                  horizon_s: float | None = None, check_gains: bool = False, reference: str = "scenario",
-                 loiter: tuple[float, float] = (LOITER_RADIUS_M, LOITER_SPEED_MPS), guidance=None):
+                 loiter: tuple[float, float] = (LOITER_RADIUS_M, LOITER_SPEED_MPS), guidance=None,
+                 engine: str = "reference"):
         if anti_windup not in ("compensate", "freeze", "none"):
             raise ValueError(f"anti_windup must be compensate, freeze or none (got {anti_windup!r})")
         self.anti_windup = anti_windup
@@ -159,6 +171,11 @@ class ControlPipeline:
         passive_rows = [PASSIVE_ROW[d] for d in vehicle.passive_dofs]  # no thrust on a passive axis
         self.allocator = (Allocator(vehicle.thrusters, limit_scale=thrust_scale, passive=passive_rows)
                           if actuators == "thrusters" else None)
+        if engine not in ENGINES:
+            raise ValueError(f"engine must be one of {', '.join(ENGINES)} (got {engine!r})")
+        self.engine = engine
+        if engine == "fast":
+            self._compile_parts()
         self.saturated_prev = False
         self.wrench_error_prev = np.zeros(5)
         self.n_thrusters = len(vehicle.thrusters)
@@ -198,6 +215,38 @@ class ControlPipeline:
             self.schedule_result = res
             if self.schedule_mode == "auto":
                 self.set_gain_target(res.k2, res.k3, ramp=False)
+
+    def _compile_parts(self) -> None:
+        """``engine = "fast"``: the law, the filter and the allocation on their compiled kernels (the same numbers
+        to ~1e-12 relative: tests/test_fast_law.py, test_fast_filter.py, test_fast_allocation.py), each built from
+        the reference object just made; a part the kernels do not cover stays the reference (``compiled`` says
+        which are). numba is imported here only."""
+        from autopilot.core.law import NNBacksteppingLaw
+
+        self.compiled: list[str] = []
+        if isinstance(self.law, NNBacksteppingLaw):
+            from autopilot.core.fast_law import FastNNLaw
+
+            name = getattr(self.law, "name", None)
+            self.law = FastNNLaw.from_reference(self.law)
+            if name is not None:
+                self.law.name = name
+            self.compiled.append("law")
+        from autopilot.core.kernels.filter import unsupported as filter_unsupported
+
+        if filter_unsupported(self.filter.cfg) is None:
+            from autopilot.core.fast_filter import FastStateFilter
+
+            self.filter = FastStateFilter.from_reference(self.filter)
+            self.compiled.append("filter")
+        if self.allocator is not None:
+            from mixers.kernels import unsupported as alloc_unsupported
+
+            if alloc_unsupported(self.allocator) is None:
+                from mixers.fast_allocation import FastAllocator
+
+                self.allocator = FastAllocator.from_allocator(self.allocator)
+                self.compiled.append("allocation")
 
     # ------------------------------------------------------------------ timing and gains
 
@@ -397,7 +446,7 @@ class ControlPipeline:
         the vehicle and its disturbances; bounded by the projection and the σ-leakage, so they cannot be
         what runs away) and the gain schedule's state.
         """
-        self.filter = StateFilter(self.filter.cfg, self.dt)
+        self.filter = type(self.filter)(self.filter.cfg, self.dt)  # the reference's or the compiled one, new
         reset = getattr(self.law, "reset_signals", None)
         if reset is not None:
             reset()
@@ -418,8 +467,8 @@ class ControlPipeline:
         v2 = np.asarray(v2, float)
         F = np.array([self._force_prev[0], 0.0, self._force_prev[1]]) + self._W * R[2]
         F -= (self._d_lin + self._d_quad * np.abs(v1)) * v1
-        v1dot = (F - np.cross(v2, self._M * v1)) / self._M
-        return R @ (v1dot + np.cross(v2, v1))
+        v1dot = (F - _cross(v2, self._M * v1)) / self._M
+        return R @ (v1dot + _cross(v2, v1))
 
     def _neutral_output(self, ref, fault, est=None, diag=None) -> PipelineOutput:
         z = np.zeros(5)

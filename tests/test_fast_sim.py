@@ -161,3 +161,40 @@ def test_quaternion_kernels_are_the_frames_functions():
         assert K.rot_from_quat(qq, R)
         assert np.max(np.abs(R - rot_from_quat(qq))) <= 4e-16 * 4
     assert not K.rot_from_quat(np.zeros(4), R)
+
+
+def test_the_pipelines_cross_product_is_numpys_bit_for_bit():
+    """``autopilot.pipeline._cross`` (the model-propagated velocity's, on floats) against ``np.cross``: equal to the
+    last bit over magnitudes 1e-5..1e5 (the reference runs and their replays depend on it)."""
+    from autopilot.pipeline import _cross
+
+    rng = np.random.default_rng(0)
+    for _ in range(20000):
+        a = rng.normal(size=3) * 10.0 ** rng.uniform(-5, 5)
+        b = rng.normal(size=3) * 10.0 ** rng.uniform(-5, 5)
+        assert np.array_equal(np.cross(a, b), _cross(a, b))
+
+
+def test_a_pipeline_on_the_compiled_parts_commands_what_the_reference_commands():
+    """``ControlPipeline(engine="fast")`` (the live loop's option: law, filter and allocation compiled) against the
+    reference pipeline on the same measurements from a bluerov-helix run: thrust within 1e-10 N (measured
+    6.3e-12 N over 10 s), the same saturation flags; a re-engage rebuilds the compiled filter."""
+    from auv.config import load_scenario, load_vehicle
+    from autopilot.pipeline import ControlPipeline
+    from hil_plant.physics.build import initial_state
+    from hil_plant.physics.dynamics import unpack
+
+    sc = load_scenario("bluerov-helix")
+    veh = load_vehicle(sc.vehicle)
+    a = simulate(sc, "mlnn", duration_s=10.0, record=True, actuators="thrusters").arrays
+    pipes = [ControlPipeline(veh, sc, "mlnn", 0.01, actuators="thrusters", engine=e) for e in ("reference", "fast")]
+    assert pipes[1].compiled == ["law", "filter", "allocation"] and pipes[1].law.name == "mlnn"
+    _, R0, _, _ = unpack(initial_state(sc, pipes[0].ref))
+    for k in range(len(a["t"])):
+        if k == 500:
+            for p in pipes:
+                p.reengage()
+            assert type(pipes[1].filter).__name__ == "FastStateFilter"
+        outs = [p.step(float(a["t"][k]), a["eta1_meas"][k], R0, a["v1_meas"][k], a["v2_meas"][k]) for p in pipes]
+        assert np.max(np.abs(outs[0].thrust_N - outs[1].thrust_N)) <= 1e-10, k
+        assert np.array_equal(outs[0].saturated, outs[1].saturated), k
