@@ -198,3 +198,22 @@ def test_a_pipeline_on_the_compiled_parts_commands_what_the_reference_commands()
         outs = [p.step(float(a["t"][k]), a["eta1_meas"][k], R0, a["v1_meas"][k], a["v2_meas"][k]) for p in pipes]
         assert np.max(np.abs(outs[0].thrust_N - outs[1].thrust_N)) <= 1e-10, k
         assert np.array_equal(outs[0].saturated, outs[1].saturated), k
+
+
+def test_a_demo_on_the_compiled_pipeline_records_it_and_replays_bit_for_bit(tmp_path):
+    """``autopilot demo --engine fast``: config.json says so, and replay (which builds the pipeline from it) gives
+    the same commands bit for bit; the run tracks as the reference demo does (the same metric to 1e-9)."""
+    import json
+
+    from autopilot.replay.run import replay_run
+    from autopilot.sim.demo import Demo, DemoOptions
+
+    s = {}
+    for engine in ("reference", "fast"):
+        d = tmp_path / engine
+        s[engine] = Demo(DemoOptions(scenario="paper-helix", duration_s=5.0, run_dir=str(d), engine=engine)).run()
+        assert json.loads((d / "config.json").read_text())["pipeline"]["engine"] == engine
+    r = replay_run(tmp_path / "fast").result
+    assert r["first_divergence"] is None and r["identical"] == r["compared"] >= 490, r
+    a, b = s["reference"]["max_pos_err_last_half_m"], s["fast"]["max_pos_err_last_half_m"]
+    assert math.isclose(a, b, rel_tol=1e-9), (a, b)

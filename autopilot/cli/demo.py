@@ -17,7 +17,7 @@ def demo_main(ap, args) -> int:
                        run_dir=args.run_dir, output=args.output, can=args.can,
                        delay_compensation_s=getattr(args, "delay_compensation", "scenario"),
                        gain_schedule=args.gain_schedule, log_rate=args.log_rate,
-                       mission=args.mission, home=args.home)
+                       mission=args.mission, home=args.home, engine=args.engine)
     prog = Progress(f"{Path(args.scenario).stem}/{args.controller}", True)
     demo = Demo(opts, console=stderr, progress=prog)
     install_signals(demo.request_stop)

@@ -30,6 +30,10 @@ def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--rate", type=float, default=None, metavar="HZ", help="control rate (default: the scenario's)")
     p.add_argument("--duration", type=float, default=None, metavar="S")
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+    p.add_argument("--engine", default="reference", choices=("reference", "fast"),
+                   help="the controller's code: 'reference' (the readable classes, the default) or 'fast' (the law, "
+                        "filter and allocation compiled with numba: the same commands to ~1e-12 relative, ~10x less "
+                        "CPU a period; the first run compiles for about a minute, later runs load the cache)")
     p.add_argument("--rt-priority", type=int, default=None, metavar="N",
                    help="run under SCHED_FIFO priority N (1-99; needs CAP_SYS_NICE; the demo's plant inherits it)")
 

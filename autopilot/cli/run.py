@@ -71,7 +71,7 @@ class _Session:
         a = self.args
         return ControlPipeline(self.veh, self.sc, a.controller, 1.0 / self.rate, actuators="thrusters",
                                thrust_scale=a.thrust_scale, check_gains=True, reference=reference,
-                               **initial_timing(cfg, self.sc))
+                               engine=getattr(a, "engine", "reference"), **initial_timing(cfg, self.sc))
 
 
 def run_main(ap, args) -> int:

@@ -44,7 +44,8 @@ def write_cli_config(rec: RunRecorder, args, scenario, vehicle, runner_config, i
                 "thrust_scale": getattr(args, "thrust_scale", 1.0), "lag_compensation": True,
                 "anti_windup": "compensate",
                 "delay_compensation_s": None if scenario.delay_compensation_auto else scenario.delay_compensation_s,
-                "gain_schedule": scenario.gain_schedule, "reference": getattr(args, "reference", None) or "scenario"}
+                "gain_schedule": scenario.gain_schedule, "reference": getattr(args, "reference", None) or "scenario",
+                "engine": getattr(args, "engine", "reference")}
     return rec.write_config(run_config(
         "run", options=dict(vars(args)), scenario=scenario, vehicle=vehicle, pipeline=pipeline,
         runner_config=runner_config, initial_thrust_N=initial_thrust_N,

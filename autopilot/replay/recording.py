@@ -111,7 +111,7 @@ class _Recording:
                                lag_compensation=p.get("lag_compensation", True),
                                anti_windup=p.get("anti_windup", "compensate"),
                                check_gains="gain_schedule" in p, reference=p.get("reference", "scenario"),
-                               **initial_timing(self.runner_config, sc))
+                               engine=p.get("engine", "reference"), **initial_timing(self.runner_config, sc))
 
 
 GCS_NOT_COMPARED = frozenset(getattr(mavlink2, f"MAVLINK_MSG_ID_{k}") for k in

@@ -86,6 +86,7 @@ class DemoOptions:
     can: str | None = None  # --output can: CAN channel (None: a loopback hub started for the demo)
     delay_compensation_s: float | str | None = "scenario"  # "scenario", None (auto: measured) or seconds
     gain_schedule: str | None = None  # "auto" / "off"; None: the scenario's
+    engine: str = "reference"  # the pipeline's (autopilot.pipeline.ENGINES)
     frame_timeout_s: float = 2.0
     terminate_timeout_s: float = 3.0
     log_rate: object = None  # cycle and truth log rows after the head: None/"default", "full", rows a second, a LogRate
@@ -136,12 +137,12 @@ class Demo:
         pipe_args = {"controller": o.controller, "dt": 1.0 / rate, "actuators": "thrusters", "thrust_scale": 1.0,
                      "lag_compensation": sc.lag_compensation, "anti_windup": "compensate",
                      "delay_compensation_s": None if sc.delay_compensation_auto else sc.delay_compensation_s,
-                     "gain_schedule": sc.gain_schedule}
+                     "gain_schedule": sc.gain_schedule, "engine": o.engine}
         cfg = RunnerConfig(rate_hz=rate, lockstep=not o.realtime, duration_s=o.duration_s,
                            diverge_limit_m=DIVERGE_POS_ERR_M, stop_on_fault=True, exit_on_peer_loss=True,
                            frame_timeout_s=o.frame_timeout_s, arm=plan.route.arms)
         pipe = ControlPipeline(veh, sc, pipe_args["controller"], pipe_args["dt"], actuators=pipe_args["actuators"],
-                               check_gains=True, **initial_timing(cfg, sc))
+                               check_gains=True, engine=o.engine, **initial_timing(cfg, sc))
         link = MavlinkLink("udpin:127.0.0.1:0", peer_system=1)
         port = link.local_address[1]
         plant_duration = o.duration_s if not o.realtime else o.duration_s + 2.0
