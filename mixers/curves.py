@@ -52,6 +52,28 @@ All conversions accept a scalar (returning a Python ``float``/``int``) or an arr
 
 The shipped tables are found through :func:`table_path` (the plant's ESC emulation
 reads their rpm and current columns from there too).
+
+Curves a vehicle file names (``[curves.NAME]``, docs/thrust-curves.md) are tables too, so
+every consumer (the mixer's wire conversion, the plant's thrusters, a compiled plant that
+reads :attr:`TableCurve.fit_pwm_us` / :attr:`TableCurve.fit_thrust_N`) treats them as it
+treats the T200: a :class:`CurvePoints` record (PWM and thrust points, hashable, no file
+behind it) travels in the thruster's record and :func:`curve_of` builds the
+:class:`TableCurve` from it.
+
+* a measured table: :func:`csv_points` reads a CSV of ``pwm_us``, ``thrust_n`` with the
+  reader :meth:`TableCurve.from_csv` uses (:func:`read_thrust_csv`); the monotone fit and
+  the dead band are the ones above, and :func:`check_table_points` refuses what they
+  should not paper over (fewer than :data:`MIN_TABLE_ROWS` rows, PWM outside 1100–1900 µs,
+  a dip the fit moves by more than :data:`MONOTONE_TOLERANCE` of the largest thrust);
+* a parametric curve ``T = k u |u|`` outside a dead band (:func:`quadratic_thrust_N`, ``u``
+  the normalised command, ``k`` = ``k_forward_N`` for u > 0 and ``k_reverse_N`` for u < 0,
+  0 for ``|pwm_us − 1500| <= deadband_us``): :func:`quadratic_points` tabulates it every
+  :data:`TABULATION_STEP_US` µs from 1100 to 1900 µs plus both dead-band edges, each
+  edge twice, :data:`EDGE_STEP_US` apart (0 N, then the formula's ``k u_db²``: the formula
+  jumps there as the T200 does), so linear interpolation is within
+  ``k h² / 640000`` N of the formula everywhere but within :data:`EDGE_STEP_US` of an edge
+  (``T'' = 2k / 400²`` per µs², a cell of ``h`` µs: ``h² T'' / 8``; 8e-5 N for k = 51.4 N at
+  h = 1 µs), :func:`quadratic_tabulation_error_N`.
 """
 
 from __future__ import annotations
@@ -60,6 +82,7 @@ import csv
 import math
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Iterable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, NamedTuple
 
@@ -69,6 +92,10 @@ from numpy.typing import ArrayLike
 __all__ = [
     "CURVE_NAMES",
     "DRONECAN_RAW_MAX",
+    "EDGE_STEP_US",
+    "MIN_TABLE_ROWS",
+    "MONOTONE_TOLERANCE",
+    "TABULATION_STEP_US",
     "LIMIT_SLACK_N",
     "POOLED_SLOPE_N",
     "PWM_HALF_RANGE_US",
@@ -78,9 +105,12 @@ __all__ = [
     "TABLE_CURVE_NAMES",
     "CurveError",
     "CurveGroup",
+    "CurvePoints",
     "LinearCurve",
     "TableCurve",
     "ThrustCurve",
+    "check_table_points",
+    "csv_points",
     "curve_groups",
     "curve_of",
     "dronecan_raw_to_normalised",
@@ -88,6 +118,10 @@ __all__ = [
     "normalised_to_dronecan_raw",
     "normalised_to_pwm_us",
     "pwm_us_to_normalised",
+    "quadratic_points",
+    "quadratic_tabulation_error_N",
+    "quadratic_thrust_N",
+    "read_thrust_csv",
     "rounded_pwm_us",
     "table_path",
 ]
@@ -114,6 +148,36 @@ _TABLE_FILES: dict[str, str] = {"t200_12v": "t200_12V.csv", "t200_16v": "t200_16
 TABLE_CURVE_NAMES: tuple[str, ...] = tuple(_TABLE_FILES)
 #: Every name :func:`get_curve` knows.
 CURVE_NAMES: tuple[str, ...] = ("linear", *TABLE_CURVE_NAMES)
+
+#: PWM step of a tabulated parametric curve, µs (the wire's resolution).
+TABULATION_STEP_US: float = 1.0
+#: Width of the step a tabulated curve makes at a dead-band edge where its formula jumps, µs.
+EDGE_STEP_US: float = 1e-3
+#: Fewest rows of a vehicle file's table: the 1500 µs row and two on each side of it.
+MIN_TABLE_ROWS: int = 5
+#: Largest move of a measured point by the monotone fit, as a fraction of the table's largest
+#: |thrust|, that a vehicle file's table may need (the T200 12 V table needs 0.2 %: 0.07 N of 36 N).
+MONOTONE_TOLERANCE: float = 0.01
+
+
+@dataclass(frozen=True)
+class CurvePoints:
+    """A curve a vehicle file names, as the points of a :class:`TableCurve` (hashable, no file behind it).
+
+    Attributes
+    ----------
+    pwm_us, thrust_N : tuple of float, length m
+        Strictly increasing PWM, µs, and the thrust there, N (as measured, or the formula's).
+    source : str
+        Where it came from, for messages (e.g. ``"vehicle.toml: curves.my (my.csv)"``).
+    tabulation_error_N : float
+        For a parametric curve, the bound of ``|table − formula|`` between the points (0 for a measured one).
+    """
+
+    pwm_us: tuple[float, ...]
+    thrust_N: tuple[float, ...]
+    source: str = ""
+    tabulation_error_N: float = 0.0
 
 
 class CurveError(ValueError):
@@ -343,14 +407,148 @@ class TableCurve(ThrustCurve):
     @classmethod
     def from_csv(cls, name: str, path: Path, **limits: float | None) -> TableCurve:
         """Load a table with columns ``pwm_us`` and ``thrust_n`` (see ``mixers/data/README.md``)."""
+        pwm, thrust = read_thrust_csv(path)
+        return cls(name, pwm, thrust, **limits)
+
+    @classmethod
+    def from_points(cls, name: str, points: CurvePoints, **limits: float | None) -> TableCurve:
+        """The table of a vehicle file's curve (:class:`CurvePoints`)."""
+        return cls(name, points.pwm_us, points.thrust_N, **limits)
+
+
+def read_thrust_csv(path: Path | str) -> tuple[list[float], list[float]]:
+    """The ``pwm_us`` and ``thrust_n`` columns of a thrust table (other columns ignored), in file order.
+
+    Raises
+    ------
+    CurveError
+        The file cannot be read, a column is missing or a value is not a number (naming the file and the row).
+    """
+    try:
         with open(path, newline="", encoding="utf-8") as handle:
             rows = list(csv.DictReader(handle))
+    except OSError as exc:
+        raise CurveError(f"{path}: cannot read the thrust table: {exc.strerror or exc}") from None
+    except (UnicodeDecodeError, csv.Error) as exc:
+        raise CurveError(f"{path}: not a CSV text file ({exc})") from None
+    pwm: list[float] = []
+    thrust: list[float] = []
+    for line, row in enumerate(rows, start=2):  # line 1 is the header
         try:
-            pwm = [float(row["pwm_us"]) for row in rows]
-            thrust = [float(row["thrust_n"]) for row in rows]
+            pwm.append(float(row["pwm_us"]))
+            thrust.append(float(row["thrust_n"]))
         except (KeyError, TypeError, ValueError) as exc:
-            raise CurveError(f"{path}: expected numeric columns pwm_us and thrust_n ({exc})") from None
-        return cls(name, pwm, thrust, **limits)
+            raise CurveError(f"{path}: line {line}: expected numeric columns pwm_us and thrust_n ({exc!r}); "
+                             "the header must name them, e.g. pwm_us,thrust_n") from None
+    return pwm, thrust
+
+
+def check_table_points(pwm_us: ArrayLike, thrust_N: ArrayLike, where: str) -> None:
+    """Refuse a vehicle file's table that the monotone fit would silently change the meaning of.
+
+    ``where`` names the table in messages. A table must have at least :data:`MIN_TABLE_ROWS` rows, PWM within
+    1100–1900 µs, strictly increasing, a row at 1500 µs with zero thrust, negative thrust below the dead band
+    and positive above it (:class:`TableCurve`'s own checks), and be monotone but for dips the fit moves no
+    point of by more than :data:`MONOTONE_TOLERANCE` of its largest |thrust|.
+
+    Raises
+    ------
+    CurveError
+        Naming ``where``, the offending row's PWM and what to change.
+    """
+    pwm = np.asarray(pwm_us, dtype=float)
+    thrust = np.asarray(thrust_N, dtype=float)
+    if pwm.size < MIN_TABLE_ROWS:
+        raise CurveError(f"{where}: {pwm.size} rows, too short: a table needs at least {MIN_TABLE_ROWS} "
+                         "(a row at 1500 µs with 0 N and two on each side of it)")
+    if not (np.all(np.isfinite(pwm)) and np.all(np.isfinite(thrust))):
+        raise CurveError(f"{where}: every value must be a finite number")
+    outside = pwm[(pwm < PWM_MIN_US) | (pwm > PWM_MAX_US)]
+    if outside.size:
+        raise CurveError(f"{where}: PWM {outside[0]:g} µs is outside {PWM_MIN_US:g}–{PWM_MAX_US:g} µs, which is "
+                         "all a PWM output carries: drop the rows outside it")
+    order = np.flatnonzero(np.diff(pwm) <= 0)
+    if order.size:
+        i = int(order[0])
+        raise CurveError(f"{where}: PWM must increase from row to row ({pwm[i]:g} µs is followed by "
+                         f"{pwm[i + 1]:g} µs): sort the table by pwm_us and merge repeated rows")
+    try:
+        curve = TableCurve(where, pwm, thrust)
+    except CurveError as exc:
+        raise CurveError(f"{exc}: the table must read 0 N at 1500 µs (the dead band), thrust < 0 below it and "
+                         "> 0 above it, forward thrust for PWM above 1500 µs") from None
+    moved = np.abs(curve.fit_thrust_N - thrust)
+    allowed = MONOTONE_TOLERANCE * float(np.max(np.abs(thrust)))
+    if float(moved.max()) > allowed:
+        i = int(np.argmax(moved))
+        raise CurveError(f"{where}: not monotone: thrust falls as PWM rises around {pwm[i]:g} µs (the monotone fit "
+                         f"moves it by {moved[i]:.3g} N, more than the {allowed:.3g} N allowed, "
+                         f"{MONOTONE_TOLERANCE:.0%} of the largest thrust): check the sign and the order of the rows")
+
+
+def csv_points(path: Path | str, source: str = "") -> CurvePoints:
+    """A vehicle file's measured curve: the table at ``path`` (:func:`read_thrust_csv`), checked
+    (:func:`check_table_points`). ``source`` names it in messages (default the path)."""
+    pwm, thrust = read_thrust_csv(path)
+    where = source or str(path)
+    check_table_points(pwm, thrust, where)
+    return CurvePoints(tuple(pwm), tuple(thrust), where, 0.0)
+
+
+def quadratic_thrust_N(pwm_us: ArrayLike, k_forward_N: float, k_reverse_N: float, deadband_us: float) -> Any:
+    """The parametric curve: ``T = k u |u|`` with ``u = (pwm_us − 1500) / 400`` clamped to [-1, 1],
+    ``k = k_forward_N`` for u > 0, ``k_reverse_N`` for u < 0, and 0 N for ``|pwm_us − 1500| <= deadband_us``
+    (N; a scalar gives a float)."""
+    value = np.asarray(pwm_us, dtype=float)
+    u = np.clip((value - PWM_NEUTRAL_US) / PWM_HALF_RANGE_US, -1.0, 1.0)
+    k = np.where(u > 0.0, float(k_forward_N), float(k_reverse_N))
+    thrust = np.where(np.abs(value - PWM_NEUTRAL_US) <= deadband_us, 0.0, k * u * np.abs(u))
+    return _shape_like(thrust, value.ndim == 0)
+
+
+def quadratic_tabulation_error_N(k_forward_N: float, k_reverse_N: float,
+                                 step_us: float = TABULATION_STEP_US) -> float:
+    """Bound of ``|table − formula|`` of :func:`quadratic_points` between its points, N: linear interpolation of
+    ``k u²`` over ``h`` µs, ``h² T'' / 8`` with ``T'' = 2 k / 400²`` per µs² (not within :data:`EDGE_STEP_US`
+    of a dead-band edge, where the formula jumps)."""
+    return max(k_forward_N, k_reverse_N) * step_us ** 2 / (4.0 * PWM_HALF_RANGE_US ** 2)
+
+
+def quadratic_points(k_forward_N: float, k_reverse_N: float, deadband_us: float, source: str = "quadratic",
+                     step_us: float = TABULATION_STEP_US) -> CurvePoints:
+    """The parametric curve (:func:`quadratic_thrust_N`) tabulated every ``step_us`` from 1100 to 1900 µs and at
+    both dead-band edges: at ``1500 ± deadband_us`` (0 N) and :data:`EDGE_STEP_US` beyond (the formula's value
+    there), so the table's dead band is the formula's.
+
+    Raises
+    ------
+    CurveError
+        ``k_forward_N`` or ``k_reverse_N`` not a finite number > 0 (the reverse one is a magnitude), or
+        ``deadband_us`` outside [0, 200] µs; the message names the parameter and the fix.
+    """
+    for field, k in (("k_forward_N", k_forward_N), ("k_reverse_N", k_reverse_N)):
+        if isinstance(k, bool) or not isinstance(k, (int, float)) or not math.isfinite(k) or k <= 0:
+            hint = " (the thrust at full reverse as a magnitude: drop the minus sign)" if (
+                field == "k_reverse_N" and isinstance(k, (int, float)) and k < 0) else ""
+            raise CurveError(f"{source}: {field} = {k!r}: must be a finite number > 0, the thrust (N) at "
+                             f"{'full forward' if field == 'k_forward_N' else 'full reverse'}{hint}")
+    half = PWM_HALF_RANGE_US / 2.0
+    if isinstance(deadband_us, bool) or not isinstance(deadband_us, (int, float)) or not (
+            math.isfinite(deadband_us) and 0.0 <= deadband_us <= half):
+        raise CurveError(f"{source}: deadband_us = {deadband_us!r}: must be within [0, {half:g}] µs, the half-width "
+                         "of the band around 1500 µs that gives no thrust (the T200's is 28–36 µs)")
+    if not (isinstance(step_us, (int, float)) and 0.0 < step_us <= PWM_HALF_RANGE_US):
+        raise CurveError(f"{source}: tabulation step {step_us!r} µs must be in (0, {PWM_HALF_RANGE_US:g}]")
+    n = int(round((PWM_MAX_US - PWM_MIN_US) / step_us))
+    grid = PWM_MIN_US + step_us * np.arange(n + 1)
+    grid[-1] = PWM_MAX_US
+    edges = [PWM_NEUTRAL_US - deadband_us, PWM_NEUTRAL_US + deadband_us]
+    if deadband_us > 0.0:
+        edges += [PWM_NEUTRAL_US - deadband_us - EDGE_STEP_US, PWM_NEUTRAL_US + deadband_us + EDGE_STEP_US]
+    pwm = np.unique(np.concatenate([grid, edges, [PWM_NEUTRAL_US]]))
+    thrust = np.asarray(quadratic_thrust_N(pwm, k_forward_N, k_reverse_N, deadband_us), dtype=float)
+    return CurvePoints(tuple(pwm.tolist()), tuple(thrust.tolist()), source,
+                       quadratic_tabulation_error_N(float(k_forward_N), float(k_reverse_N), step_us))
 
 
 def _check_limits(name: str, max_forward_N: Any, max_reverse_N: Any) -> None:
@@ -443,7 +641,12 @@ def get_curve(name: str, *, max_forward_N: float | None = None,
 
 
 def curve_of(thruster: Any) -> ThrustCurve:
-    """The curve of one thruster record (:class:`mixers.geometry.Thruster`: its ``curve`` name and limits)."""
+    """The curve of one thruster record (:class:`mixers.geometry.Thruster`: its ``curve`` name and limits, and
+    the points of a vehicle file's curve, ``curve_points``, when it names one)."""
+    points = getattr(thruster, "curve_points", None)
+    if points is not None:
+        return TableCurve.from_points(thruster.curve, points, max_forward_N=thruster.max_forward_N,
+                                      max_reverse_N=thruster.max_reverse_N)
     return get_curve(thruster.curve, max_forward_N=thruster.max_forward_N, max_reverse_N=thruster.max_reverse_N)
 
 
@@ -469,7 +672,7 @@ def curve_groups(thrusters: Iterable[Any]) -> list[CurveGroup]:
     groups: dict[tuple, list[int]] = {}
     first: dict[tuple, Any] = {}
     for i, t in enumerate(thrusters):
-        key = (t.curve, t.max_forward_N, t.max_reverse_N)
+        key = (t.curve, getattr(t, "curve_points", None), t.max_forward_N, t.max_reverse_N)
         groups.setdefault(key, []).append(i)
         first.setdefault(key, t)
     return [CurveGroup(curve_of(first[key]), np.array(index)) for key, index in groups.items()]
