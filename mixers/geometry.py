@@ -11,6 +11,12 @@ x, y, z). It is derived from geometry only::
     column j = [ a_j ; r_j × a_j ]          (force per newton, moment per newton)
 
 so nothing in it is typed by hand (docs/design.md §7 habit 5).
+
+A thruster's ``curve`` is a built-in name (:data:`mixers.curves.CURVE_NAMES`) or the name of one of the
+vehicle file's ``[curves.NAME]`` tables, passed to :func:`parse_thrusters` as :class:`mixers.curves.CurvePoints`
+(docs/thrust-curves.md); the record then carries the points (``curve_points``). With a table curve (a T200 or
+the file's) the limits ``max_forward_N`` and ``max_reverse_N`` may be left out: they default to what the curve
+produces at 1900 and 1100 µs.
 """
 
 from __future__ import annotations
@@ -22,7 +28,7 @@ from typing import Any
 
 import numpy as np
 
-from mixers.curves import CURVE_NAMES, CurveError, get_curve
+from mixers.curves import CURVE_NAMES, CurveError, CurvePoints, TableCurve, get_curve
 
 __all__ = [
     "AXIS_UNIT_TOLERANCE",
@@ -58,6 +64,9 @@ RANK_RTOL: float = 1e-9
 #: An axis whose Euclidean norm is within this of 1 is normalised; anything else is
 #: rejected as a typo (an axis of [1, 0, 1] is not a unit vector and is not guessed at).
 AXIS_UNIT_TOLERANCE: float = 1e-6
+
+#: Fields of a ``[[thrusters]]`` table that may be left out when the curve is a table (they default from it).
+_OPTIONAL_WITH_TABLE: tuple[str, ...] = ("max_forward_N", "max_reverse_N")
 
 _FIELDS: tuple[str, ...] = (
     "name",
@@ -117,9 +126,11 @@ class Thruster:
     esc_index : int
         0-based DroneCAN ESC index (>= 0).
     curve : str
-        Thrust-curve name, one of :data:`mixers.curves.CURVE_NAMES`.
+        Thrust-curve name: one of :data:`mixers.curves.CURVE_NAMES`, or a vehicle file's ``[curves.NAME]``.
     time_constant_s : float
         First-order thrust lag time constant, s (>= 0; 0 = instantaneous).
+    curve_points : mixers.curves.CurvePoints or None
+        The points of a vehicle file's curve (``curve`` is then its name); None for a built-in curve.
     """
 
     name: str
@@ -131,6 +142,7 @@ class Thruster:
     esc_index: int
     curve: str
     time_constant_s: float
+    curve_points: CurvePoints | None = None
 
     def __post_init__(self) -> None:
         # Own read-only float copies, so a record cannot drift after validation.
@@ -143,7 +155,7 @@ class Thruster:
 
     def _key(self) -> tuple:
         return (self.name, tuple(self.position_m.tolist()), tuple(self.axis.tolist()), self.max_forward_N,
-                self.max_reverse_N, self.channel, self.esc_index, self.curve, self.time_constant_s)
+                self.max_reverse_N, self.channel, self.esc_index, self.curve, self.time_constant_s, self.curve_points)
 
     def __eq__(self, other: object) -> bool:
         if not isinstance(other, Thruster):
@@ -190,7 +202,7 @@ def _integer(source: str, field: str, value: Any, minimum: int) -> int:
     return value
 
 
-def _parse_one(table: Any, index: int, source: str) -> Thruster:
+def _parse_one(table: Any, index: int, source: str, curves: Mapping[str, CurvePoints]) -> Thruster:
     where = f"thrusters[{index}]"
     if not isinstance(table, Mapping):
         raise _fail(source, where, table, "expected a table with fields " + ", ".join(_FIELDS))
@@ -198,9 +210,21 @@ def _parse_one(table: Any, index: int, source: str) -> Thruster:
     if unknown:
         raise _fail(source, f"{where}.{unknown[0]}", table[unknown[0]],
                     "unknown field; allowed fields are " + ", ".join(_FIELDS))
-    missing = [k for k in _FIELDS if k not in table]
+    if "curve" not in table:
+        raise _fail(source, f"{where}.curve", None, "missing required field")
+    curve_name = table["curve"]
+    known = (*CURVE_NAMES, *sorted(curves))
+    if not isinstance(curve_name, str) or curve_name not in known:
+        own = f"; this file's [curves] tables: {', '.join(sorted(curves))}" if curves else \
+            "; or define it in a [curves.NAME] table of this file (docs/thrust-curves.md)"
+        raise _fail(source, f"{where}.curve", curve_name,
+                    "unknown curve; built-in curves are " + ", ".join(CURVE_NAMES) + own)
+    points = curves.get(curve_name)
+    table_curve = curve_name != "linear"  # a T200 table or the file's: the limits default from it
+    missing = [k for k in _FIELDS if k not in table and not (table_curve and k in _OPTIONAL_WITH_TABLE)]
     if missing:
-        raise _fail(source, f"{where}.{missing[0]}", None, "missing required field")
+        why = " (the linear curve has no limits of its own)" if missing[0] in _OPTIONAL_WITH_TABLE else ""
+        raise _fail(source, f"{where}.{missing[0]}", None, "missing required field" + why)
 
     name = table["name"]
     if not isinstance(name, str) or not name.strip():
@@ -216,37 +240,45 @@ def _parse_one(table: Any, index: int, source: str) -> Thruster:
     axis = raw_axis / norm
     axis.flags.writeable = False
 
-    max_forward = _positive(source, f"{where}.max_forward_N", table["max_forward_N"])
-    max_reverse = _positive(source, f"{where}.max_reverse_N", table["max_reverse_N"])
+    max_forward = _positive(source, f"{where}.max_forward_N", table["max_forward_N"]) if "max_forward_N" in table \
+        else None
+    max_reverse = _positive(source, f"{where}.max_reverse_N", table["max_reverse_N"]) if "max_reverse_N" in table \
+        else None
     channel = _integer(source, f"{where}.channel", table["channel"], 1)
     esc_index = _integer(source, f"{where}.esc_index", table["esc_index"], 0)
     time_constant = _positive(source, f"{where}.time_constant_s", table["time_constant_s"], allow_zero=True)
 
-    curve_name = table["curve"]
-    if curve_name not in CURVE_NAMES:
-        raise _fail(source, f"{where}.curve", curve_name, "unknown curve; known curves are " + ", ".join(CURVE_NAMES))
     try:
-        # A measured curve must be able to produce the configured limits.
-        get_curve(curve_name, max_forward_N=max_forward, max_reverse_N=max_reverse)
+        # A measured curve must be able to produce the configured limits; left out, they are its own.
+        if points is not None:
+            curve = TableCurve.from_points(curve_name, points, max_forward_N=max_forward, max_reverse_N=max_reverse)
+        else:
+            curve = get_curve(curve_name, max_forward_N=max_forward, max_reverse_N=max_reverse)
     except CurveError as exc:
         raise _fail(source, f"{where}.max_forward_N/max_reverse_N",
                     [max_forward, max_reverse], str(exc)) from None
 
-    return Thruster(name=name, position_m=position, axis=axis, max_forward_N=max_forward,
-                    max_reverse_N=max_reverse, channel=channel, esc_index=esc_index,
-                    curve=curve_name, time_constant_s=time_constant)
+    # A limit given is kept as written (the curve clamps at its capability); one left out is the curve's.
+    return Thruster(name=name, position_m=position, axis=axis,
+                    max_forward_N=float(curve.max_forward_N) if max_forward is None else max_forward,
+                    max_reverse_N=float(curve.max_reverse_N) if max_reverse is None else max_reverse, channel=channel, esc_index=esc_index,
+                    curve=curve_name, time_constant_s=time_constant, curve_points=points)
 
 
-def parse_thrusters(tables: Any, source: str) -> tuple[Thruster, ...]:
+def parse_thrusters(tables: Any, source: str,
+                    curves: Mapping[str, CurvePoints] | None = None) -> tuple[Thruster, ...]:
     """Validate the ``[[thrusters]]`` tables of a vehicle file.
 
     Parameters
     ----------
     tables : list of dict
         ``data["thrusters"]`` as read by :mod:`tomllib`: one mapping per thruster with
-        exactly the fields of :class:`Thruster` (lists for the 3-vectors).
+        the fields of :class:`Thruster` but ``curve_points`` (lists for the 3-vectors;
+        the limits may be left out with a table curve).
     source : str
         Name of the file (or other origin) the tables came from, for error messages.
+    curves : mapping of str to CurvePoints, optional
+        The file's own curves (``[curves.NAME]``), by name; a thruster may name one.
 
     Returns
     -------
@@ -262,7 +294,8 @@ def parse_thrusters(tables: Any, source: str) -> tuple[Thruster, ...]:
     """
     if not isinstance(tables, Sequence) or isinstance(tables, (str, bytes)) or not tables:
         raise _fail(source, "thrusters", tables, "expected a non-empty array of [[thrusters]] tables")
-    thrusters = tuple(_parse_one(t, i, source) for i, t in enumerate(tables))
+    own = dict(curves or {})
+    thrusters = tuple(_parse_one(t, i, source, own) for i, t in enumerate(tables))
     for attribute in ("name", "channel", "esc_index"):
         seen: dict[Any, int] = {}
         for i, thruster in enumerate(thrusters):

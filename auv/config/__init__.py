@@ -23,6 +23,7 @@ SCENARIO_DIR = HERE / "scenarios"
 __all__ = [
     "ConfigError", "Vehicle", "DepthEnvelope", "Scenario", "load_vehicle", "load_scenario",
     "builtin_vehicles", "builtin_scenarios", "resolve", "PASSIVE_DOFS", "MAX_DEPTH_LIMIT_M", "GuidanceLimits",
+    "CURVE_KINDS",
 ]
 
 
@@ -149,6 +150,11 @@ class Vehicle:
     envelope: DepthEnvelope | None = None
     # [guidance]: what the guidance may ask of the vehicle (GuidanceLimits; its defaults without the table).
     guidance: GuidanceLimits = GuidanceLimits()
+    # [curves.NAME]: the file's own thrust curves, (name, mixers.curves.CurvePoints) in file order; a thruster's
+    # `curve` may name one (docs/thrust-curves.md). curve_files: the CSV files they were read from (absolute
+    # paths), which a copy of the vehicle file needs beside it (their paths are relative to the file).
+    curves: tuple = ()
+    curve_files: tuple[str, ...] = ()
 
     @property
     def M(self) -> tuple[float, float, float]:
@@ -177,13 +183,14 @@ def load_vehicle(name_or_path: str) -> Vehicle:
     thr_tables = root.raw("thrusters", [])
     env = _envelope(root.sub("envelope")) if root.has("envelope") else None
     guid = _guidance(root.sub("guidance"))
+    curves, curve_files = _curves(root.sub("curves"), path) if root.has("curves") else ({}, ())
     root.check_unknown()
     thrusters: tuple = ()
     if thr_tables:
         from mixers.geometry import ThrusterConfigError, parse_thrusters
 
         try:
-            thrusters = parse_thrusters(thr_tables, source=src)
+            thrusters = parse_thrusters(thr_tables, source=src, curves=curves)
         except ThrusterConfigError as exc:
             raise ConfigError(str(exc)) from None
     veh = Vehicle(
@@ -203,10 +210,57 @@ def load_vehicle(name_or_path: str) -> Vehicle:
         passive_dofs=_passive_dofs(v),
         envelope=env,
         guidance=guid,
+        curves=tuple(curves.items()),
+        curve_files=curve_files,
     )
     v.check_unknown()
     _check_passive(veh, v)
     return veh
+
+
+CURVE_KINDS = ("table", "quadratic")
+"""``[curves.NAME] kind``: a measured table (``csv = "file.csv"``, PWM µs → thrust N, the path relative to the
+vehicle file) or the parametric ``T = k u |u|`` outside a dead band (``k_forward_N``, ``k_reverse_N``,
+``deadband_us``), tabulated (mixers.curves.quadratic_points). docs/thrust-curves.md."""
+
+
+def _curves(t: Table, vehicle_path: Path) -> tuple[dict[str, Any], tuple[str, ...]]:
+    """``[curves.NAME]`` tables → {NAME: mixers.curves.CurvePoints}, and the CSV files read (absolute paths)."""
+    from mixers.curves import CURVE_NAMES, CurveError, csv_points, quadratic_points
+
+    out: dict[str, Any] = {}
+    files: list[str] = []
+    for name in list(t.data):
+        if name in CURVE_NAMES:
+            raise t.error(name, f"{name!r} is a built-in curve ({', '.join(CURVE_NAMES)}): give the file's own curve "
+                                "another name, e.g. [curves.my_thruster]")
+        c = t.sub(name)
+        if c.has("kind"):
+            kind = c.str("kind", choices=CURVE_KINDS)
+        elif c.has("csv"):
+            kind = "table"
+        else:
+            raise c.error("csv", 'missing: give csv = "my_thruster.csv" (columns pwm_us, thrust_n; the path relative '
+                                 'to this file) or kind = "quadratic" with k_forward_N, k_reverse_N, deadband_us')
+        try:
+            if kind == "table":
+                rel = c.str("csv")
+                csv_path = (vehicle_path.parent / rel).resolve()
+                if not csv_path.is_file():
+                    raise c.error("csv", f"{rel!r}: no such file ({csv_path}); the path is relative to this file: put "
+                                         "the CSV beside it or correct the path")
+                out[name] = csv_points(csv_path, source=f"{t.source}: {c.prefix}.csv ({csv_path})")
+                files.append(str(csv_path))
+            else:
+                k_f = c.float("k_forward_N")
+                k_r = c.float("k_reverse_N")
+                db = c.float("deadband_us", 0.0)
+                out[name] = quadratic_points(k_f, k_r, db, source=f"{t.source}: {c.prefix}")
+        except CurveError as exc:
+            raise ConfigError(str(exc)) from None
+        c.check_unknown()
+    t.check_unknown()
+    return out, tuple(files)
 
 
 def _envelope(t: Table) -> DepthEnvelope:
