@@ -479,11 +479,15 @@ def check_table_points(pwm_us: ArrayLike, thrust_N: ArrayLike, where: str) -> No
                          "> 0 above it, forward thrust for PWM above 1500 µs") from None
     moved = np.abs(curve.fit_thrust_N - thrust)
     allowed = MONOTONE_TOLERANCE * float(np.max(np.abs(thrust)))
-    if float(moved.max()) > allowed:
-        i = int(np.argmax(moved))
-        raise CurveError(f"{where}: not monotone: thrust falls as PWM rises around {pwm[i]:g} µs (the monotone fit "
-                         f"moves it by {moved[i]:.3g} N, more than the {allowed:.3g} N allowed, "
-                         f"{MONOTONE_TOLERANCE:.0%} of the largest thrust): check the sign and the order of the rows")
+    bad = moved > allowed
+    if bad.any():
+        falls = np.flatnonzero((np.diff(thrust) < 0) & (bad[:-1] | bad[1:]))
+        j = int(falls[0]) if falls.size else int(np.argmax(moved))
+        k = min(j + 1, pwm.size - 1)
+        raise CurveError(f"{where}: not monotone: thrust falls from {thrust[j]:g} N at {pwm[j]:g} µs to "
+                         f"{thrust[k]:g} N at {pwm[k]:g} µs (the monotone fit would move a point by "
+                         f"{float(moved.max()):.3g} N, more than the {allowed:.3g} N allowed, {MONOTONE_TOLERANCE:.0%} "
+                         "of the largest thrust): check the sign and the order of the rows")
 
 
 def csv_points(path: Path | str, source: str = "") -> CurvePoints:
