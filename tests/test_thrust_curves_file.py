@@ -11,7 +11,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from auv.config import ConfigError, load_vehicle
+from auv.config import load_vehicle
+from auv.config.validate import ConfigError
 from mixers.curves import (
     EDGE_STEP_US,
     MONOTONE_TOLERANCE,
