@@ -171,6 +171,14 @@ class ControlPipeline:
         passive_rows = [PASSIVE_ROW[d] for d in vehicle.passive_dofs]  # no thrust on a passive axis
         self.allocator = (Allocator(vehicle.thrusters, limit_scale=thrust_scale, passive=passive_rows)
                           if actuators == "thrusters" else None)
+        if self.allocator is not None and hasattr(self.law, "set_authority"):  # the PID's limits from the thrusters
+            from autopilot.core.pid import wrench_authority
+
+            th = vehicle.thrusters
+            lo = -thrust_scale * np.array([t.max_reverse_N for t in th])
+            up = thrust_scale * np.array([t.max_forward_N for t in th])
+            trim = np.clip(self.allocator.P @ np.array([0.0, -vehicle.net_weight_N, 0.0, 0.0, 0.0]), lo, up)
+            self.law.set_authority(wrench_authority(self.allocator.P, lo, up, trim))
         if engine not in ENGINES:
             raise ValueError(f"engine must be one of {', '.join(ENGINES)} (got {engine!r})")
         self.engine = engine
