@@ -165,6 +165,27 @@ def test_a_vehicle_with_its_own_curves_flies(tmp_path):
     assert max(res["max_abs_thrust_N"][:2]) <= K_F
 
 
+def test_a_demo_with_a_csv_curve_replays_from_its_run_directory(tmp_path):
+    """The run directory holds the vehicle file's CSV beside its copy (at the path the file names), so replay,
+    which loads the copy, reads the same curve: bit for bit, with the original CSV gone."""
+    import json
+
+    from autopilot.replay.run import replay_run
+    from autopilot.sim.demo import Demo, DemoOptions
+
+    t200 = get_curve("t200_16v")
+    (tmp_path / "curves").mkdir()
+    _write_csv(tmp_path / "curves" / "meas.csv", t200.measured_pwm_us, t200.measured_thrust_N)
+    path = _vehicle(tmp_path, '[curves.meas]\ncsv = "curves/meas.csv"\n', surge_curve="meas")
+    run = tmp_path / "run"
+    Demo(DemoOptions(scenario="bluerov-helix", vehicle=str(path), duration_s=2.0, run_dir=str(run))).run()
+    assert (run / "curves" / "meas.csv").read_bytes() == (tmp_path / "curves" / "meas.csv").read_bytes()
+    assert json.loads((run / "config.json").read_text())["vehicle_curve_files"] == ["curves/meas.csv"]
+    (tmp_path / "curves" / "meas.csv").unlink()
+    r = replay_run(run).result
+    assert r["first_divergence"] is None and r["identical"] == r["compared"] >= 190, r
+
+
 # ------------------------------------------------------------------------------ errors
 
 def _error(path: Path) -> str:

@@ -256,6 +256,8 @@ class RunRecorder:
                 text = Path(src).read_text()
                 (self.dir / name).write_text(text)
                 cfg.setdefault(key, text)
+        if vehicle_source is not None:
+            cfg["vehicle_curve_files"] = self._copy_curve_files(Path(vehicle_source))
         cfg["recording"] = {"tlog": TLOG_NAME, "tlog_epoch_offset_us": self.epoch_offset_us,
                             "tlog_stamps": "wall-clock arrival (lockstep)" if self.lockstep
                             else "loop clock the loop stamped each message with",
@@ -267,6 +269,32 @@ class RunRecorder:
                             "python": sys.version.split()[0], "argv": list(sys.argv)}
         write_json_atomic(self.dir / CONFIG_NAME, cfg)
         return cfg
+
+    def _copy_curve_files(self, vehicle_path: Path) -> list[str]:
+        """The CSV thrust curves a vehicle file names (``[curves.NAME] csv``, relative to the file;
+        docs/thrust-curves.md), copied beside its copy at the same relative paths, so that replay (which loads
+        the copy) reads the same curves. A path that would leave the run directory (``../x.csv``) is not copied:
+        replay then names the missing file. Returns the relative paths copied."""
+        import shutil
+        import tomllib
+
+        try:
+            curves = tomllib.loads(vehicle_path.read_text()).get("curves", {})
+        except (OSError, tomllib.TOMLDecodeError):
+            return []
+        copied = []
+        for table in curves.values() if isinstance(curves, dict) else ():
+            rel = table.get("csv") if isinstance(table, dict) else None
+            if not isinstance(rel, str):
+                continue
+            src = (vehicle_path.parent / rel).resolve()
+            dst = (self.dir / rel).resolve()
+            if not src.is_file() or self.dir.resolve() not in dst.parents:
+                continue
+            dst.parent.mkdir(parents=True, exist_ok=True)
+            shutil.copyfile(src, dst)
+            copied.append(rel)
+        return copied
 
     def attach(self, runner) -> None:
         """Journal the runner's per-cycle log from now on (``cycles.npy``, ``cycle_times.npy``) and bound it to a

@@ -182,19 +182,19 @@ _NN = [  # per network n = 1, 2; adaptation gains and leakage act on the weights
     ("V_MAX", "v_max", "", 1.0, 1.0e5, "V_m: projection bound on tr(V̂ᵀV̂); not below the weights now"),
 ]
 _PID = [
-    ("PID_POS_P", "kp_pos", "1/s²", 0.0, 10.0, "horizontal position P (force = M kp e)"),
-    ("PID_POS_D", "kd_pos", "1/s", 0.0, 20.0, "horizontal position D"),
-    ("PID_POS_I", "ki_pos", "1/s³", 0.0, 5.0, "horizontal position I"),
-    ("PID_STEER_F", "min_steer_force_N", "N", 0.0, 1000.0, "horizontal force below which the heading follows the path"),
+    ("PID_POS_P", "kp_pos", "1/s", 0.0, 10.0, "horizontal position P: velocity set-point per metre"),
+    ("PID_POS_D", "kd_pos", "1/s", 0.0, 20.0, "horizontal velocity P: acceleration per m/s of error"),
+    ("PID_POS_I", "ki_pos", "1/s²", 0.0, 5.0, "horizontal velocity I"),
+    ("PID_STEER_F", "min_steer_force_N", "N", 0.0, 1000.0, "horizontal force below which the heading holds"),
     ("PID_DEP_P", "kp_depth", "1/s", 0.0, 20.0, "depth P: vertical speed demand per metre"),
-    ("PID_DEP_V", "kv_depth", "1/s", 0.0, 50.0, "vertical speed P (force = M kv Δw)"),
-    ("PID_DEP_I", "ki_depth", "1/s", 0.0, 20.0, "vertical speed I"),
+    ("PID_DEP_V", "kv_depth", "1/s", 0.0, 50.0, "vertical velocity P: acceleration per m/s of error"),
+    ("PID_DEP_I", "ki_depth", "1/s²", 0.0, 20.0, "vertical velocity I"),
     ("PID_ATT_P", "kp_att", "1/s", 0.0, 50.0, "attitude P: rate demand per radian"),
     ("PID_RATE_P", "kp_rate", "1/s", 0.0, 500.0, "rate P (moment = I kp Δω)"),
-    ("PID_RATE_I", "ki_rate", "1/s", 0.0, 100.0, "rate I"),
+    ("PID_RATE_I", "ki_rate", "1/s²", 0.0, 1000.0, "rate I"),
     ("PID_RATE_D", "kd_rate", "", 0.0, 10.0, "rate D"),
-    ("PID_RATE_MAX", "max_rate_radps", "rad/s", 0.01, 10.0, "rate demand limit"),
-    ("PID_I_MAX", "i_limit", "N", 0.0, 1.0e4, "integrator clamp (N or N·m)"),
+    ("PID_RATE_MAX", "max_rate_radps", "rad/s", 0.01, 10.0, "upper bound of the rate limits the thrusters allow"),
+    ("PID_I_MAX", "i_limit", "N", 0.0, 1.0e4, "upper bound of the integrator clamps the thrusters allow (N or N·m)"),
 ]
 # (name, field, index, unit, min, max, off, kind, change, description)
 _FS = [
