@@ -10,11 +10,13 @@ import json
 import sys
 from pathlib import Path
 
-__all__ = ["add_arguments", "main", "DESCRIPTION", "EPILOG", "EXIT_OK", "EXIT_NONE_FLEW", "EXIT_BAD_INPUT"]
+__all__ = ["add_arguments", "main", "DESCRIPTION", "EPILOG", "EXIT_OK", "EXIT_NONE_FLEW", "EXIT_BAD_INPUT",
+           "EXIT_BACKEND"]
 
 EXIT_OK = 0
 EXIT_NONE_FLEW = 1
 EXIT_BAD_INPUT = 2
+EXIT_BACKEND = 3
 
 DESCRIPTION = """\
 Gains for your vehicle: a first design from its model (the rate loop at the sampled-loop margin for the rate,
@@ -39,7 +41,8 @@ trials.csv (every candidate), tune.json, campaign.toml (the campaign the gains w
 (report.md, report.json, boxplots.png), cases/ (every candidate's rows: a re-run with the same DIR reads them back).
 
 Exit status: 0 done, 1 no candidate flew the campaign without diverging (nothing written but the trial log),
-2 bad input (a file, an option, or optuna missing: pip install -e '.[tune]')."""
+2 bad input (a file, an option, or optuna missing: pip install -e '.[tune]'), 3 the back end failed (Ray missing
+or unreachable, a worker process died), 130 interrupted (the same command reads the cases flown back)."""
 
 
 def _nonneg_float(text: str) -> float:
@@ -143,6 +146,8 @@ def main(args: argparse.Namespace) -> int:
     from autopilot.tune.gains import GainsError
     from autopilot.tune.run import TuneRequest, default_scenario, prepare, run_tune
     from autopilot.tune.search import MissingExtra, import_optuna
+    from concurrent.futures.process import BrokenProcessPool
+    from autopilot.campaign.backends import RayUnavailable
 
     try:
         import_optuna()  # before anything is loaded or flown
@@ -182,6 +187,9 @@ def main(args: argparse.Namespace) -> int:
     except KeyboardInterrupt:
         _err(f"interrupted: the cases flown so far are in {out / 'cases'}; the same command reads them back")
         return 130
+    except (BrokenProcessPool, RayUnavailable) as exc:
+        _err(f"the back end failed: {exc}")
+        return EXIT_BACKEND
     summary = outcome.summary()
     best = outcome.result.best
     if args.json:

@@ -6,29 +6,34 @@ bandwidth the pole the design gives it (docs/design.md §8.2: ``λ3/I``, ``λ2/M
 1. **Rate loops** (λ3): the sampled rate loop ``I ω̇ = f`` behind the thrusters' lag, its deadbeat compensation
    and ``n`` whole periods of delay the predictor does not cancel, has the characteristic polynomial
    ``z^{n+2} − z^{n+1} + g (z + 1)/2`` in ``g = λ3 dt / I`` (``z^{n+1} − z^n + g`` without a lag; the closed form
-   :mod:`autopilot.core.stability` is checked against). Its critical gain ``g*(n)`` (2 at n = 0, 0.83 at n = 1,
-   :func:`critical_gain`) divided by the margin (the schedule's 2, ``MIN_GAIN_MARGIN``) and a slack for what the
-   closed form leaves out (the filters, the attitude feedback, the damping; ×1.25) gives
-   ``ω3 = g*(n) / (2.5 dt)`` and ``λ3 = ω3 · min I`` over the closed rate loops. ``n`` counts the delay the
-   predictor misses: the spread, plus the delay itself when the scenario's predictor horizon is fixed elsewhere.
+   :mod:`autopilot.core.stability` is checked against). Its critical gain ``g*(n)`` (2 at n = 0, 0.83 at n = 1:
+   :func:`critical_gain`) over a design gain margin of 5 gives ``ω3 = g*(n) / (5 dt)`` and ``λ3 = ω3 · min I``
+   over the closed rate loops. 5 is the schedule's 2 (``MIN_GAIN_MARGIN``, which every candidate must keep)
+   times 2.5 for what the linear model leaves out: the deadbeat inverse saturating, the yaw moment's share of
+   the surge thrusters, the sensor noise λ3 passes to the thrusters. Measured on bluerov-helix (60 s): at a
+   margin of 2.5 (λ3 = 22.4) the thrusters saturated 67 % of the time and the vehicle left the path (1.45 m); at
+   5 (λ3 = 11.2) it flew at 0.063 m. ``n`` counts the delay the predictor misses: the spread, plus the delay
+   itself when the scenario's predictor horizon is fixed elsewhere.
 2. **Velocity loops** (λ2): a cascade's inner loop a ``separation`` (5) faster than the loop it serves. The
    sway velocity is flown through the yaw rate (the underactuated axis, design.md §4.3), and surge and heave
    through the thrusters, whose lag ``τ`` sets a bandwidth ``1/τ`` the deadbeat inverse holds only while nothing
    saturates: ``ω2 = min(ω3, 1/τ) / 5``, ``λ2 = ω2 · M_y²`` (the sway axis, the one behind the rate loop).
-   The closed form of step 1 with the translation loop's velocity gain ``(λ1 + λ2/M)/M`` caps it again (never
-   binding at a separation of 5).
-3. **Position loop** (λ1): at the velocity loop's bandwidth, ``λ1 = ω2 · M_y`` (``position_ratio`` = 1). The
-   backstepping cancels the e1–e2 coupling in its Lyapunov function (design.md §4.2), so the two need no
-   separation; and with ρ1 set by step 4 the floor is ``M_x ρ1/λ1 ∝ (ω2/ω1)``: a position loop slower than the
-   velocity loop multiplies the floor.
+   The closed form of step 1 with the translation loops' velocity gain ``(λ1 + λ2/M)/M`` caps it again (never
+   binding at these separations).
+3. **Position loop** (λ1): ``ω1 = ω2 / 2`` (``position_ratio`` 0.5), ``λ1 = ω1 · M_y``. The backstepping cancels
+   the e1–e2 coupling in its Lyapunov function (design.md §4.2), but not the underactuated axis' path-following
+   dynamics, which no loop of the analysis models: on paper-helix (60 s) ``ω1 = ω2`` diverged at 54 s where
+   ``ω1 = ω2/2`` flew at 0.025 m. The price is the floor ``M_x ρ1/λ1``, which grows as ``ω2/ω1``: bluerov-helix
+   flies ``ω1 = ω2`` at 0.063 m and the rule's ``ω2/2`` at 0.124 m; the search (:mod:`autopilot.tune.search`) is
+   what finds how far a vehicle's position loop can go.
 4. **ρ1**, the largest of three: the yaw-rate command's noise ``K σ_v̂ ≤ 0.02 rad/s`` with
    ``K = λ2/(M_x M_y ρ1)`` the gain from a sway velocity error to the yaw-rate command near the path (design.md
    §4.3) and ``σ_v̂`` the velocity estimate's noise (the scenario's sensor noise through its filter:
    :func:`velocity_noise_std`; 0.02 rad/s is the noise of bluerov-helix's gains, 2.3 % saturated; ten times
    that saturated its thrusters all the time, the scenario's comment); ``2 (M_y − M_x) U / M_x``, which keeps
    the sway loop's ``A12 = M_y U − M_x (ρ1 + U)`` at least half of ``−M_x ρ1`` at the path speed ``U``
-   (stability.py's sway loop: A12 → 0 takes the yaw rate's authority); and 0.02 m/s, which keeps ``Θ D² Θᵀ``
-   invertible (ρ1 > 0, design.md §4.3).
+   (stability.py's sway loop: A12 → 0 takes the yaw rate's authority); and 0.05 m/s (the shipped 0.048, where
+   ``Θ D² Θᵀ`` is well conditioned: on paper-helix ρ1 = 0.02 with the shipped λ's saturated 61 % of the time).
 
 The design is then checked by the stability analysis (:func:`autopilot.tune.margins.check_margins`, every loop
 at the delay range with its gain doubled). Where the closed forms miss (no lag compensation, a slow TD filter),
@@ -36,9 +41,7 @@ the gains are lowered by the schedule's own factors (:func:`autopilot.core.sched
 :attr:`Design.backed_off` says so.
 
 Not covered, as in the analysis: saturation, the NNs' adaptation, and the slow path-following modes of the
-underactuated axis. Measured on bluerov-helix (docs/tuning.md): λ1 above about 6 rad/s × M_y left the path at
-every λ2 tried, which no loop of the analysis shows; the search (:mod:`autopilot.tune.search`) is what finds
-that edge. Pure: no clock, no I/O.
+underactuated axis (step 3). Pure: no clock, no I/O.
 """
 from __future__ import annotations
 
@@ -65,20 +68,20 @@ class DesignRules:
 
     Attributes
     ----------
-    margin : the gain margin every loop must keep (the schedule's, 2).
-    slack : the factor on ``margin`` for what the closed forms leave out.
-    separation : how much faster an inner loop is than the loop it serves (rate over velocity).
-    position_ratio : the position loop's bandwidth over the velocity loop's.
-    yaw_rate_noise_radps : the yaw-rate command noise allowed (rad/s, one standard deviation).
-    rho_min : the smallest ρ1 (m/s).
+    margin : the gain margin every loop must keep (the schedule's, 2): the gate's.
+    rate_margin : the gain margin the rate loops are designed at (step 1).
+    separation : how much faster the velocity loop's inner loops are than it (step 2).
+    position_ratio : the position loop's bandwidth over the velocity loop's (step 3).
+    yaw_rate_noise_radps : the yaw-rate command noise allowed (rad/s, one standard deviation; step 4).
+    rho_min : the smallest ρ1 (m/s; step 4).
     """
 
     margin: float = MIN_GAIN_MARGIN
-    slack: float = 1.25
+    rate_margin: float = 5.0
     separation: float = 5.0
-    position_ratio: float = 1.0
+    position_ratio: float = 0.5
     yaw_rate_noise_radps: float = 0.02
-    rho_min: float = 0.02
+    rho_min: float = 0.05
 
 
 @dataclass(frozen=True)
@@ -228,12 +231,12 @@ def first_design(ctx: LoopContext, noise: NoiseLevels, rules: DesignRules = Desi
     lagged = t.lag_s > 0.0
     n = residual_periods(ctx)
     g_star = critical_gain(n, lagged)
-    g_design = g_star / (rules.margin * rules.slack)
+    g_design = g_star / rules.rate_margin
     notes = []
     # 1. rate
     w3 = g_design / t.dt
     lam3 = w3 * I_min
-    notes.append(f"rate: g*({n}) = {g_star:.3f}, ω3 = g*/({rules.margin:g}·{rules.slack:g}·dt) = {w3:.3g} rad/s, "
+    notes.append(f"rate: g*({n}) = {g_star:.3f}, ω3 = g*/({rules.rate_margin:g}·dt) = {w3:.3g} rad/s, "
                  f"λ3 = ω3·min I = {lam3:.4g}")
     # 2. velocity
     w_act = 1.0 / t.lag_s if lagged else math.inf
@@ -251,7 +254,7 @@ def first_design(ctx: LoopContext, noise: NoiseLevels, rules: DesignRules = Desi
         lam1, lam2 = lam1 * k, lam2 * k
         w1, w2 = w1 * k, w2 * k
         notes.append(f"velocity: capped ×{k:.3g} by the translation loops' sampled gain")
-    notes.append(f"position: ω1 = {rules.position_ratio:g}·ω2 = {w1:.3g} rad/s, λ1 = ω1·M_y = {lam1:.4g}, "
+    notes.append(f"position: ω1 = {rules.position_ratio:g}·ω2 = {w1:.3g} rad/s, λ1 = ω1·M_y = {lam1:.4g}; "
                  f"λ2 = ω2·M_y² = {lam2:.4g}")
     # 4. rho
     sv = velocity_noise_std(ctx.filter, noise, t.dt)
@@ -263,8 +266,11 @@ def first_design(ctx: LoopContext, noise: NoiseLevels, rules: DesignRules = Desi
     which = max(terms, key=terms.get)
     notes.append(f"rho: max(noise {terms['noise']:.3g}, speed {terms['speed']:.3g}, min {terms['min']:.3g}) = "
                  f"{rho1:.3g} m/s ({which}; σ_v̂ = {sv:.3g} m/s)")
-    g = Gains(lambda1=lam1, lambda2=lam2, lambda3=lam3, rho1=rho1, rho_rest=(0.0, 0.0))
+    g = Gains(lambda1=lam1, lambda2=lam2, lambda3=lam3, rho1=rho1, rho_rest=(0.0, 0.0)).rounded(3)
     g, backed, why, ok = inside_margin(ctx, g, rules.margin)
+    if backed is not None:
+        g = g.rounded(3)
+        ok = check_margins(ctx, g, rules.margin).ok
     if backed is not None:
         notes.append(f"backed off: {why}; the schedule's k2 = {backed[0]:.3g}, k3 = {backed[1]:.3g}")
     return Design(gains=g, bandwidth_radps={"rate": w3, "velocity": w2, "position": w1}, residual_periods=n,

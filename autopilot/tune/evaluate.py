@@ -89,19 +89,23 @@ def ray_session(address: str | None, workers: int | None) -> Iterator[None]:
     if address is None:
         yield
         return
+    from autopilot.campaign.backends import RayUnavailable, default_workers
+
     try:
         import ray
     except ImportError:
-        raise RuntimeError("--ray needs Ray (the 'cluster' extra): pip install -e '.[cluster]'") from None
+        raise RayUnavailable("--ray needs Ray (the 'cluster' extra): pip install -e '.[cluster]'") from None
     started = False
     if not ray.is_initialized():
-        if address == "local":
-            from autopilot.campaign.backends import default_workers
-
-            ray.init(num_cpus=workers or default_workers(), include_dashboard=False, _node_ip_address="127.0.0.1",
-                     log_to_driver=False)
-        else:
-            ray.init(address=address, log_to_driver=False)
+        try:
+            if address == "local":
+                ray.init(num_cpus=workers or default_workers(), include_dashboard=False,
+                         _node_ip_address="127.0.0.1", log_to_driver=False)
+            else:
+                ray.init(address=address, log_to_driver=False)
+        except (ConnectionError, RuntimeError, ValueError) as exc:
+            what = "start a local Ray" if address == "local" else f"join the Ray cluster at {address!r}"
+            raise RayUnavailable(f"cannot {what}: {exc}") from None
         started = True
     try:
         yield

@@ -9,10 +9,15 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-__all__ = ["Gains", "PARAMS", "gains_of_overrides", "GainsError"]
+__all__ = ["Gains", "PARAMS", "gains_of_overrides", "GainsError", "round_sig"]
 
 PARAMS = ("lambda1", "lambda2", "lambda3", "rho1")
 """The searched gains, in order: λ1 (position), λ2 (velocity), λ3 (rate), ρ1 (m/s, the first entry of ρ)."""
+
+
+def round_sig(x: float, digits: int = 4) -> float:
+    """``x`` to ``digits`` significant digits (the precision gains are written and flown with)."""
+    return float(f"{float(x):.{digits}g}")
 
 
 class GainsError(ValueError):
@@ -58,6 +63,10 @@ class Gains:
     def replace(self, **values: float) -> "Gains":
         d = {**self.as_dict(), **values}
         return Gains(rho_rest=self.rho_rest, **d)
+
+    def rounded(self, digits: int = 4) -> "Gains":
+        """The same gains to ``digits`` significant digits."""
+        return Gains(rho_rest=self.rho_rest, **{k: round_sig(v, digits) for k, v in self.as_dict().items()})
 
 
 def gains_of_overrides(over: dict, base: "Gains", where: str) -> Gains:

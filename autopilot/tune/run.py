@@ -296,8 +296,9 @@ def run_tune(prep: Prepared, out_dir: Path | None, evaluator: Callable[[Gains, i
                 from autopilot.campaign.spec import load_spec
 
                 spec_best = load_spec(spec_path)
-                files.update(write_report(spec_best, best.rows, out_dir, ran=0, resumed=len(best.rows),
-                                          wall_s=time.perf_counter() - t0))
+                written = write_report(spec_best, best.rows, out_dir, ran=0, resumed=len(best.rows),
+                                       wall_s=time.perf_counter() - t0)
+                files.update({f"report_{k}": v for k, v in written.items() if isinstance(v, Path)})
         outcome.wall_s = time.perf_counter() - t0
         files["json"] = out_dir / "tune.json"
         write_json(out_dir / "tune.json", outcome.summary())

@@ -182,7 +182,10 @@ def search(evaluate: Callable[[Gains, int], list[dict]], ctx: LoopContext, start
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             trial = study.ask(dists)
-        g = Gains(rho_rest=start.rho_rest, **{p: float(trial.params[p]) for p in PARAMS})
+        # flown (and written) to 4 significant digits; the sampler keeps its own values
+        g = Gains(rho_rest=start.rho_rest, **{p: float(trial.params[p]) for p in PARAMS}).rounded(4)
+        if trial.number == 0:
+            g = start  # the start exactly as given
         check = check_margins(ctx, g, margin)
         if not check.ok:
             study.tell(trial, state=TrialState.PRUNED)
