@@ -21,7 +21,7 @@ from autopilot.core.stability import GAIN_OF, analyse, loop_radius
 from autopilot.tune.context import LoopContext
 from autopilot.tune.gains import Gains
 
-__all__ = ["MarginCheck", "check_margins", "loop_margins", "MIN_GAIN_MARGIN"]
+__all__ = ["MarginCheck", "check_margins", "loop_margins"]
 
 
 @dataclass(frozen=True)

@@ -18,12 +18,13 @@ from typing import Callable
 
 from auv.config import Scenario, Vehicle, builtin_scenarios, load_scenario, load_vehicle
 from auv.config.validate import ConfigError
+from autopilot.core.schedule import MIN_GAIN_MARGIN
 from autopilot.tune.context import LoopContext, loop_context
 from autopilot.tune.cost import CostWeights, robust_cost
 from autopilot.tune.design import Design, DesignRules, first_design, inside_margin
 from autopilot.tune.evaluate import TUNE_CONTROLLERS, CampaignEvaluator, campaign_data, ray_session
 from autopilot.tune.gains import Gains, GainsError, gains_of_overrides
-from autopilot.tune.margins import MIN_GAIN_MARGIN, loop_margins
+from autopilot.tune.margins import loop_margins
 from autopilot.tune.search import TrialRecord, TuneResult, search
 
 __all__ = ["TuneRequest", "Prepared", "TuneOutcome", "prepare", "run_tune", "default_scenario", "START_CHOICES",

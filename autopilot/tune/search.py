@@ -27,10 +27,11 @@ import warnings
 from dataclasses import dataclass, field
 from typing import Callable
 
+from autopilot.core.schedule import MIN_GAIN_MARGIN
 from autopilot.tune.context import LoopContext
 from autopilot.tune.cost import Cost, CostWeights, robust_cost
 from autopilot.tune.gains import PARAMS, Gains
-from autopilot.tune.margins import MIN_GAIN_MARGIN, check_margins
+from autopilot.tune.margins import check_margins
 
 __all__ = ["MissingExtra", "TrialRecord", "TuneResult", "search", "import_optuna", "lambda3_edge", "search_box",
            "INSTALL_HINT"]
