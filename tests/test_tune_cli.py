@@ -156,3 +156,26 @@ def test_without_optuna_a_clear_error(monkeypatch, tmp_path, capsys):
     err = capsys.readouterr().err
     assert "optuna" in err and "pip install -e '.[tune]'" in err
     assert not (tmp_path / "x").exists()
+
+
+def test_delay_off_the_control_periods_exits_2(tmp_path, capsys):
+    pytest.importorskip("optuna")
+    assert main(_parse(["--vehicle", "bluerov", "--delay", "0.015", "--quiet", "--out", str(tmp_path / "x")])) == 2
+    err = capsys.readouterr().err
+    assert "--delay 0.015" in err and "whole control periods" in err
+
+
+def test_a_campaign_spec_gives_the_axes_and_the_scenario(tmp_path):
+    # docs/campaigns/bluerov-grid-small.toml: its axes (plant mass, a dead heave thruster) drawn as a Monte-Carlo of
+    # the tune's cases, its scenario (no --scenario), the tune's controller, duration and seed.
+    pytest.importorskip("optuna")
+    spec = Path(__file__).resolve().parents[1] / "docs" / "campaigns" / "bluerov-grid-small.toml"
+    out = tmp_path / "c"
+    argv = ["--vehicle", "bluerov", "--campaign", str(spec), "--budget", "1", "--cases", "2", "--duration", "1",
+            "--workers", "1", "--quiet", "--no-baseline", "--out", str(out)]
+    assert main(_parse(argv)) == 0
+    written = tomllib.loads((out / "campaign.toml").read_text())
+    assert set(written["axes"]) == {"mass", "thruster", "thruster_gain"}
+    c = written["campaign"]
+    assert (c["scenario"], c["controllers"], c["cases"], c["duration_s"], c["mode"]) == \
+        ("bluerov-helix", ["mlnn"], 2, 1.0, "montecarlo")

@@ -109,3 +109,12 @@ def test_same_seed_same_result(bluerov):
     a, b, c = run(11), run(11), run(12)
     assert a == b
     assert a != c
+
+
+def test_at_box_edge_names_the_gains_on_an_end(bluerov):
+    ctx, start = bluerov
+    res = search(FakeCampaign(), ctx, start, budget=1, seed=0, capacity_N=300.0)
+    assert res.at_box_edge() == []  # the start is the box's centre
+    lo1, hi1 = res.box["lambda1"]
+    res.best.gains = start.replace(lambda1=hi1, rho1=res.box["rho1"][0] * 1.01)
+    assert res.at_box_edge() == ["lambda1 high", "rho1 low"]

@@ -58,8 +58,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--vehicle", required=True, metavar="FILE",
                    help="the vehicle to tune: a built-in name (paper, bluerov, bluerov2, bluerov2-heavy) or a TOML path")
     p.add_argument("--scenario", default=None, metavar="S",
-                   help="the scenario the campaign flies (built-in name or path; default: a built-in one flying a "
-                        "vehicle of this name, <name>-helix first, else bluerov-helix with this vehicle)")
+                   help="the scenario the campaign flies, at its control rate (built-in name or path; default: "
+                        "--campaign's, else a built-in one flying a vehicle of this name, <name>-helix first, else "
+                        "bluerov-helix with this vehicle)")
     p.add_argument("--controller", default="mlnn", choices=("mlnn", "slnn-s", "slnn-l"),
                    help="the NN law whose gains to tune (default mlnn)")
     p.add_argument("--delay", type=_nonneg_float, default=None, metavar="S",
@@ -67,9 +68,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "command delay (whole periods; default: the scenario's)")
     p.add_argument("--delay-spread", type=_nonneg_float, default=0.0, metavar="S",
                    help="the margins must hold over delay ± this (s; default 0: the simulator knows the delay)")
-    p.add_argument("--rate", type=_nonneg_float, default=None, metavar="HZ",
-                   help="the control rate the first design is for (default: the scenario's; the campaign flies "
-                        "the scenario's)")
     p.add_argument("--budget", type=int, default=30, metavar="N",
                    help="campaigns to fly (candidates simulated, the start included; pruned ones are free; default 30)")
     p.add_argument("--cases", type=int, default=8, metavar="N", help="Monte-Carlo cases per campaign (default 8)")
@@ -144,21 +142,26 @@ def main(args: argparse.Namespace) -> int:
     from auv.config.validate import ConfigError
     from autopilot.tune.cost import CostWeights
     from autopilot.tune.gains import GainsError
-    from autopilot.tune.run import TuneRequest, default_scenario, prepare, run_tune
+    from autopilot.tune.run import TuneRequest, default_scenario, prepare, run_tune, scenario_of_spec
     from autopilot.tune.search import MissingExtra, import_optuna
     from concurrent.futures.process import BrokenProcessPool
     from autopilot.campaign.backends import RayUnavailable
 
     try:
         import_optuna()  # before anything is loaded or flown
-        scenario, note = (args.scenario, "") if args.scenario else default_scenario(args.vehicle)
+        if args.scenario:
+            scenario, note = args.scenario, ""
+        elif args.campaign:
+            scenario, note = scenario_of_spec(args.campaign), ""
+        else:
+            scenario, note = default_scenario(args.vehicle)
         if note and not args.quiet:
             print(f"tune: {note}", file=sys.stderr, flush=True)
         w = CostWeights()
         weights = CostWeights(quantile=w.quantile,
                               saturation_m=w.saturation_m if args.w_saturation is None else args.w_saturation,
                               energy_m=w.energy_m if args.w_energy is None else args.w_energy)
-        req = TuneRequest(scenario=scenario, vehicle=args.vehicle, controller=args.controller, rate_hz=args.rate,
+        req = TuneRequest(scenario=scenario, vehicle=args.vehicle, controller=args.controller,
                           delay_s=args.delay, spread_s=args.delay_spread, budget=args.budget, cases=args.cases,
                           duration_s=args.duration, seed=args.seed, start=args.start, campaign=args.campaign,
                           box=args.box, weights=weights, baseline=not args.no_baseline)
@@ -206,4 +209,8 @@ def main(args: argparse.Namespace) -> int:
     if best is None:
         _err("no candidate flew the campaign without diverging (trials.csv says why each failed)")
         return EXIT_NONE_FLEW
+    edge = outcome.result.at_box_edge()
+    if edge and not args.quiet:
+        print(f"tune: the best is at the edge of the search box ({', '.join(edge)}): go on with --start "
+              f"{outcome.files.get('gains', out / 'gains.toml')}", file=sys.stderr, flush=True)
     return EXIT_OK

@@ -68,8 +68,9 @@ def campaign_data(name: str, scenario: str, vehicle: str | None, controller: str
         ``[campaign]`` keys overridden by the arguments (a Monte-Carlo of ``cases`` draws); None: the default
         axes (:func:`default_axes`).
     """
-    data = copy.deepcopy(base) if base is not None else {"axes": default_axes(sc, delay_s)}
-    camp = dict(data.get("campaign", {}))
+    src = copy.deepcopy(base) if base is not None else {"axes": default_axes(sc, delay_s)}
+    data = {"campaign": src.pop("campaign", {}), **src}  # [campaign] first when written out
+    camp = dict(data["campaign"])
     camp.update({"name": name, "scenario": scenario, "duration_s": float(duration_s), "controllers": [controller],
                  "actuators": actuators, "mode": "montecarlo", "cases": int(cases), "seed": int(seed)})
     camp.setdefault("description", f"autopilot tune: {controller} on {scenario}")

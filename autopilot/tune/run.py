@@ -28,7 +28,7 @@ from autopilot.tune.margins import loop_margins
 from autopilot.tune.search import TrialRecord, TuneResult, search
 
 __all__ = ["TuneRequest", "Prepared", "TuneOutcome", "prepare", "run_tune", "default_scenario", "START_CHOICES",
-           "load_start"]
+           "load_start", "scenario_of_spec"]
 
 START_CHOICES = ("design", "scenario")
 """``--start``: the first design, the scenario's gains, or else a path to a gains file."""
@@ -42,7 +42,6 @@ class TuneRequest:
     ----------
     scenario : a built-in scenario or a path; vehicle : a built-in vehicle or a path (None: the scenario's).
     controller : an NN law (:data:`autopilot.tune.evaluate.TUNE_CONTROLLERS`).
-    rate_hz : None (the scenario's rate; the campaign flies the scenario's, so only the design may differ).
     delay_s : the loop delay the design and the gate are for and the campaign's command delay (None: the
         scenario's); spread_s : the delay range's half-width the margins must hold over.
     budget : campaigns to run (the start included); cases : Monte-Carlo draws per campaign; duration_s : each case's.
@@ -57,7 +56,6 @@ class TuneRequest:
     scenario: str
     vehicle: str | None = None
     controller: str = "mlnn"
-    rate_hz: float | None = None
     delay_s: float | None = None
     spread_s: float = 0.0
     budget: int = 30
@@ -119,6 +117,7 @@ class TuneOutcome:
             "trials": [t.as_dict() for t in r.trials],
             "files": {k: str(v) for k, v in self.files.items()}, "wall_s": self.wall_s,
         }
+        out["best_at_box_edge"] = r.at_box_edge()
         if best is not None:
             out["best_margins"] = loop_margins(p.ctx, best.gains)
             out["best_floor_m"] = best.gains.floor_m(float(p.ctx.base.M[0]))
@@ -140,17 +139,34 @@ def default_scenario(vehicle: str | None) -> tuple[str, str]:
                              "noise (give --scenario for your own)")
 
 
+def _read_toml(path: str, what: str) -> dict:
+    p = Path(path)
+    try:
+        with open(p, "rb") as f:
+            return tomllib.load(f)
+    except OSError as exc:
+        raise ConfigError(f"{p}: cannot read {what}: {exc.strerror}") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{p}: not valid TOML: {exc}") from None
+
+
+def scenario_of_spec(path: str) -> str:
+    """A campaign spec file's ``[campaign] scenario`` (a path made absolute from the spec's folder)."""
+    camp = _read_toml(path, "the campaign spec").get("campaign", {})
+    sc = camp.get("scenario") if isinstance(camp, dict) else None
+    if not isinstance(sc, str):
+        raise ConfigError(f"{path}: campaign.scenario: missing (a built-in scenario or a path), or give --scenario")
+    if sc.endswith(".toml") or "/" in sc:
+        p = Path(sc).expanduser()
+        return str(p if p.is_absolute() else (Path(path).resolve().parent / p).resolve())
+    return sc
+
+
 def load_start(path: str, base: Gains) -> Gains:
     """The gains of a file's ``[controller.all]`` (a ``gains.toml`` of an earlier tune, or a scenario) on top of
     ``base``."""
     p = Path(path)
-    try:
-        with open(p, "rb") as f:
-            data = tomllib.load(f)
-    except OSError as exc:
-        raise ConfigError(f"{p}: cannot read the starting gains: {exc.strerror}") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{p}: not valid TOML: {exc}") from None
+    data = _read_toml(path, "the starting gains")
     ctrl = data.get("controller")
     if not isinstance(ctrl, dict) or not isinstance(ctrl.get("all"), dict):
         raise ConfigError(f"{p}: no [controller.all] table (the gains to start from: lambda1, lambda2, lambda3, rho)")
@@ -169,10 +185,8 @@ def _check_request(req: TuneRequest) -> None:
               ("--delay-spread", req.spread_s, math.isfinite(req.spread_s) and 0.0 <= req.spread_s <= 1.0)]
     if req.delay_s is not None:
         checks.append(("--delay", req.delay_s, math.isfinite(req.delay_s) and 0.0 <= req.delay_s <= 2.0))
-    if req.rate_hz is not None:
-        checks.append(("--rate", req.rate_hz, math.isfinite(req.rate_hz) and 1.0 <= req.rate_hz <= 10000.0))
     allowed = {"--budget": "an integer >= 1", "--cases": "an integer >= 1", "--duration": "seconds > 0",
-               "--box": "a factor > 1", "--delay-spread": "0-1 s", "--delay": "0-2 s", "--rate": "1-10000 Hz"}
+               "--box": "a factor > 1", "--delay-spread": "0-1 s", "--delay": "0-2 s"}
     for name, value, ok in checks:
         if not ok:
             raise ConfigError(f"{name} {value!r}: expected {allowed[name]}")
@@ -188,7 +202,13 @@ def prepare(req: TuneRequest, build_spec: bool = True) -> Prepared:
     veh = load_vehicle(req.vehicle or sc.vehicle)
     if req.actuators == "thrusters" and not veh.thrusters:
         raise ConfigError(f"{veh.source}: no [[thrusters]]: a tune flies the vehicle through its thrusters")
-    ctx = loop_context(sc, veh, req.controller, rate_hz=req.rate_hz, delay_s=req.delay_s, spread_s=req.spread_s,
+    if req.delay_s is not None:  # as the offline simulator flies a command delay: whole control periods
+        periods = round(req.delay_s * sc.rate_hz)
+        if abs(periods - req.delay_s * sc.rate_hz) > 1e-6:
+            raise ConfigError(f"--delay {req.delay_s:g}: the campaign flies whole control periods of "
+                              f"{1e3 / sc.rate_hz:g} ms ({sc.name} at {sc.rate_hz:g} Hz): give "
+                              f"{periods / sc.rate_hz:g}, and --delay-spread for the rest")
+    ctx = loop_context(sc, veh, req.controller, delay_s=req.delay_s, spread_s=req.spread_s,
                        actuators=req.actuators)
     design = first_design(ctx, sc.noise, req.rules)
     note = ""
@@ -209,16 +229,7 @@ def prepare(req: TuneRequest, build_spec: bool = True) -> Prepared:
     if not ok:
         raise ConfigError(f"the starting gains ({note}) keep no gain margin of {req.rules.margin:g} even lowered by "
                           "the gain schedule: start from the first design (--start design)")
-    base = None
-    if req.campaign is not None:
-        p = Path(req.campaign)
-        try:
-            with open(p, "rb") as f:
-                base = tomllib.load(f)
-        except OSError as exc:
-            raise ConfigError(f"{p}: cannot read the campaign spec: {exc.strerror}") from None
-        except tomllib.TOMLDecodeError as exc:
-            raise ConfigError(f"{p}: not valid TOML: {exc}") from None
+    base = _read_toml(req.campaign, "the campaign spec") if req.campaign is not None else None
     name = f"tune-{veh.name}-{sc.name}"
     data = campaign_data(name, req.scenario, req.vehicle, req.controller, req.duration_s, req.cases, req.seed,
                          req.delay_s, sc, req.actuators, base)
@@ -226,7 +237,8 @@ def prepare(req: TuneRequest, build_spec: bool = True) -> Prepared:
     if build_spec:
         from autopilot.campaign.spec import parse_spec
 
-        spec = parse_spec(data, req.campaign or f"autopilot tune {name}")
+        spec = parse_spec(data, req.campaign or f"autopilot tune {name}",
+                          base_dir=Path(req.campaign).resolve().parent if req.campaign else None)
     cap = sum(float(t.max_forward_N) for t in veh.thrusters) if req.actuators == "thrusters" else None
     return Prepared(req, sc, veh, ctx, design, start, note, data, spec, cap)
 
@@ -329,4 +341,8 @@ def header_of(outcome: TuneOutcome) -> str:
                          f"p90 error {b.cost.error_q_m:.4g} m")
         lines.append(f"every loop keeps a gain margin of {MIN_GAIN_MARGIN:g} (autopilot.core.stability); "
                      f"designed floor M_x rho1/lambda1 = {best.gains.floor_m(float(p.ctx.base.M[0])):.3g} m")
+        edge = r.at_box_edge()
+        if edge:
+            lines.append(f"at the edge of the search box ({', '.join(edge)}): a search from these gains "
+                         "(--start this file) may go further")
     return "\n".join(lines)

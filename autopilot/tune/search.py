@@ -102,6 +102,20 @@ class TuneResult:
     def evaluated(self) -> int:
         return sum(1 for t in self.trials if t.state != "pruned")
 
+    def at_box_edge(self, tol: float = 1.02) -> list[str]:
+        """The best's gains within ``tol`` of an end of the search box (``"lambda1 high"``…): the best may lie
+        beyond it, and a further search from it (``--start``) can go on."""
+        if self.best is None:
+            return []
+        out = []
+        for p, (lo, hi) in self.box.items():
+            v = getattr(self.best.gains, p)
+            if v >= hi / tol:
+                out.append(f"{p} high")
+            elif v <= lo * tol:
+                out.append(f"{p} low")
+        return out
+
 
 def lambda3_edge(ctx: LoopContext, g: Gains, margin: float = MIN_GAIN_MARGIN, hi_factor: float = 100.0,
                  iters: int = 30) -> float:
