@@ -120,9 +120,9 @@ def _progress_line(budget: int):
 def _table(outcome) -> str:
     p, r = outcome.prepared, outcome.result
     mx = float(p.ctx.base.M[0])
-    rows = [("start (" + p.start_note.split(",")[0] + ")", r.start)]
+    rows = [("start", r.start)]
     if outcome.baseline is not None and outcome.baseline is not r.start:
-        rows.append((f"{p.scenario.name}'s gains", outcome.baseline))
+        rows.append(("the scenario's gains", outcome.baseline))
     if r.best is not None:
         rows.append((f"tuned (#{r.best.number})", r.best))
     out = [f"{'':26s} {'lambda1':>9s} {'lambda2':>9s} {'lambda3':>9s} {'rho1':>7s} {'floor m':>8s} {'cost m':>8s} "
@@ -212,5 +212,6 @@ def main(args: argparse.Namespace) -> int:
     edge = outcome.result.at_box_edge()
     if edge and not args.quiet:
         print(f"tune: the best is at the edge of the search box ({', '.join(edge)}): go on with --start "
-              f"{outcome.files.get('gains', out / 'gains.toml')}", file=sys.stderr, flush=True)
+              f"{outcome.files.get('gains', out / 'gains.toml')} (and a smaller --box, e.g. 2)", file=sys.stderr,
+              flush=True)
     return EXIT_OK

@@ -344,5 +344,5 @@ def header_of(outcome: TuneOutcome) -> str:
         edge = r.at_box_edge()
         if edge:
             lines.append(f"at the edge of the search box ({', '.join(edge)}): a search from these gains "
-                         "(--start this file) may go further")
+                         "(--start this file, a smaller --box) may go further")
     return "\n".join(lines)
