@@ -19,10 +19,10 @@ EXIT_BAD_INPUT = 2
 EXIT_BACKEND = 3
 
 DESCRIPTION = """\
-Gains for your vehicle: a first design from its model (the rate loop at the sampled-loop margin for the rate,
-thruster lag and delay; the velocity and position loops a factor 5 below it and the thrusters' bandwidth; rho
-for the sensor noise), then a seeded search (optuna, the 'tune' extra) over lambda1, lambda2, lambda3 and rho1
-minimising a robust cost over a campaign: the 90th percentile over the cases of the true position error (max over
+Gains for your vehicle: a first design from its model (the rate loop at a fifth of its sampled-loop critical
+gain for the rate, thruster lag and delay; the velocity loop a factor 5 below it and the thrusters' bandwidth,
+the position loop at half the velocity loop's; rho for the sensor noise), then a seeded search (optuna, the
+'tune' extra) over lambda1, lambda2, lambda3 and rho1 minimising a robust cost over a campaign: the 90th percentile over the cases of the true position error (max over
 the last half), plus saturation and energy terms. A diverging candidate is rejected; one the stability analysis
 gives less than a gain margin of 2 in any loop at the delay is pruned without a simulation. The starting point
 is flown first, so the result is never worse than it on its own campaign. docs/tuning.md has the rule, the cost
@@ -45,7 +45,7 @@ Exit status: 0 done, 1 no candidate flew the campaign without diverging (nothing
 or unreachable, a worker process died), 130 interrupted (the same command reads the cases flown back)."""
 
 
-def _nonneg_float(text: str) -> float:
+def _float(text: str) -> float:  # ranges are checked with the other inputs (autopilot.tune.run)
     try:
         v = float(text)
     except ValueError:
@@ -63,15 +63,15 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "bluerov-helix with this vehicle)")
     p.add_argument("--controller", default="mlnn", choices=("mlnn", "slnn-s", "slnn-l"),
                    help="the NN law whose gains to tune (default mlnn)")
-    p.add_argument("--delay", type=_nonneg_float, default=None, metavar="S",
+    p.add_argument("--delay", type=_float, default=None, metavar="S",
                    help="the loop delay (s) the design and the stability gate are for, flown as the campaign's "
                         "command delay (whole periods; default: the scenario's)")
-    p.add_argument("--delay-spread", type=_nonneg_float, default=0.0, metavar="S",
+    p.add_argument("--delay-spread", type=_float, default=0.0, metavar="S",
                    help="the margins must hold over delay ± this (s; default 0: the simulator knows the delay)")
     p.add_argument("--budget", type=int, default=30, metavar="N",
                    help="campaigns to fly (candidates simulated, the start included; pruned ones are free; default 30)")
     p.add_argument("--cases", type=int, default=8, metavar="N", help="Monte-Carlo cases per campaign (default 8)")
-    p.add_argument("--duration", type=_nonneg_float, default=60.0, metavar="S", help="each case's length (s; default 60)")
+    p.add_argument("--duration", type=_float, default=60.0, metavar="S", help="each case's length (s; default 60)")
     p.add_argument("--seed", type=int, default=0, metavar="N",
                    help="the sampler's and the campaign's seed: the same budget and seed give the same result")
     p.add_argument("--start", default="design", metavar="design|scenario|FILE",
@@ -80,11 +80,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--campaign", default=None, metavar="SPEC.toml",
                    help="fly this campaign spec's axes instead of the default ones (its [campaign] scenario, "
                         "vehicle, controllers, cases, duration and seed are the tune's)")
-    p.add_argument("--box", type=_nonneg_float, default=4.0, metavar="F",
+    p.add_argument("--box", type=_float, default=4.0, metavar="F",
                    help="search each gain within a factor F of the start (default 4)")
-    p.add_argument("--w-saturation", type=_nonneg_float, default=None, metavar="M",
+    p.add_argument("--w-saturation", type=_float, default=None, metavar="M",
                    help="the cost's weight on the 90th percentile of the saturated fraction (m per unit; default 0.05)")
-    p.add_argument("--w-energy", type=_nonneg_float, default=None, metavar="M",
+    p.add_argument("--w-energy", type=_float, default=None, metavar="M",
                    help="the cost's weight on the mean fraction of thrust capacity used (m per unit; default 0.01)")
     p.add_argument("--no-baseline", action="store_true",
                    help="do not also fly the scenario's own gains on the campaign (for the comparison)")
