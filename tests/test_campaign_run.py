@@ -42,6 +42,26 @@ def test_serial_and_the_process_pool_give_the_same_rows():
     assert len({r["max_pos_err_last_half_m"] for r in serial.rows}) == 6  # the cases differ from each other
 
 
+def test_a_session_keeps_one_pool_for_many_campaigns():
+    """``backend_session`` (a tune's trials): the same worker processes run every campaign (they import the
+    simulator and load the compiled kernels once), the rows are the serial ones, the pool ends with the session."""
+    from autopilot.campaign.backends import backend_session
+
+    spec = mc_spec(cases=2, controllers=("mlnn",))
+    other = spec.with_overrides({"all": {"lambda1": 40.0}})
+    serial = [run_campaign(sp, workers=1) for sp in (spec, other)]
+    with backend_session(2) as session:
+        pids = None
+        for sp, ref in zip((spec, other), serial):
+            res = run_campaign(sp, workers=2, session=session)
+            now = sorted(p.pid for p in session.pool._processes.values())
+            assert pids is None or now == pids, (pids, now)
+            pids = now
+            assert [same(r) for r in res.rows] == [same(r) for r in ref.rows]
+        procs = list(session.pool._processes.values())
+    assert len(pids) == 2 and not any(p.is_alive() for p in procs)
+
+
 def test_rows_are_written_as_they_finish_and_read_back(tmp_path):
     spec = mc_spec(cases=2, controllers=("pid",))
     seen = []

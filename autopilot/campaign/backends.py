@@ -12,11 +12,13 @@ import multiprocessing
 import os
 import signal
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from contextlib import contextmanager
 from typing import Iterator
 
 from autopilot.campaign.spec import Case
 
-__all__ = ["serial_cases", "pool_cases", "ray_cases", "RayUnavailable", "default_workers"]
+__all__ = ["serial_cases", "pool_cases", "ray_cases", "RayUnavailable", "default_workers", "backend_session",
+           "ray_session"]
 
 
 class RayUnavailable(RuntimeError):
@@ -73,12 +75,18 @@ def _worker_init(parent_pid: int) -> None:
     _die_with(parent_pid)
 
 
-def pool_cases(cases: list[Case], workers: int) -> Iterator[tuple[Case, dict]]:
+def _new_pool(workers: int) -> ProcessPoolExecutor:
+    return ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"),
+                               initializer=_worker_init, initargs=(os.getpid(),))
+
+
+def pool_cases(cases: list[Case], workers: int, executor: ProcessPoolExecutor | None = None
+               ) -> Iterator[tuple[Case, dict]]:
     """The cases on ``workers`` local processes (started by ``spawn``: nothing of this process is inherited but
     its environment; each imports the simulator once). A worker that dies raises ``BrokenProcessPool``; the
-    workers end with the campaign's process, however it ends."""
-    ex = ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"),
-                             initializer=_worker_init, initargs=(os.getpid(),))
+    workers end with the campaign's process, however it ends. ``executor``: a pool kept for many campaigns
+    (:func:`backend_session`), left running when the cases finish (stopped, as ours, when they do not)."""
+    ex = executor if executor is not None else _new_pool(workers)
     finished = False
     try:
         pending = {ex.submit(_run, c.config): c for c in cases}
@@ -90,7 +98,8 @@ def pool_cases(cases: list[Case], workers: int) -> Iterator[tuple[Case, dict]]:
         finished = True
     finally:
         if finished:
-            ex.shutdown(wait=True)
+            if executor is None:
+                ex.shutdown(wait=True)
         else:
             ex.shutdown(wait=False, cancel_futures=True)
             terminate = getattr(ex, "terminate_workers", None)  # Python >= 3.14
@@ -147,3 +156,51 @@ def ray_cases(cases: list[Case], address: str, workers: int | None) -> Iterator[
             ray.cancel(ref, force=True)
         if started:
             ray.shutdown()
+
+
+class Session:
+    """What many campaigns in a row share (:func:`backend_session`): a local process pool (its workers import the
+    simulator and load the compiled kernels once, not once per campaign: a few seconds each) or a Ray session."""
+
+    def __init__(self, pool: ProcessPoolExecutor | None = None, pool_workers: int = 0):
+        self.pool = pool
+        self.pool_workers = pool_workers
+
+
+@contextmanager
+def ray_session(address: str | None, workers: int | None) -> Iterator[None]:
+    """One Ray session for many campaigns (each would otherwise start its own): ``local`` starts one on this
+    machine, loopback only (no dashboard), ``auto`` or an address joins a cluster; None: no Ray. Shut down at
+    the end if this call started it."""
+    if address is None:
+        yield
+        return
+    try:
+        import ray
+    except ImportError:
+        raise RayUnavailable("--ray needs Ray (the 'cluster' extra): pip install -e '.[cluster]'") from None
+    started = _ray_init(ray, address, workers)
+    try:
+        yield
+    finally:
+        if started:
+            ray.shutdown()
+
+
+@contextmanager
+def backend_session(workers: int | None, ray: str | None = None) -> Iterator[Session]:
+    """The back end kept for many :func:`autopilot.campaign.run.run_campaign` calls (a tune's trials): with
+    ``ray``, one Ray session; else, for more than one worker, one local process pool, ended at the exit."""
+    if ray is not None:
+        with ray_session(ray, workers):
+            yield Session()
+        return
+    n = workers or default_workers()
+    if n <= 1:
+        yield Session()
+        return
+    ex = _new_pool(n)
+    try:
+        yield Session(ex, n)
+    finally:
+        ex.shutdown(wait=True, cancel_futures=True)

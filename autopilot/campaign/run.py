@@ -82,7 +82,7 @@ class ProgressLine:
 
 def run_campaign(spec: CampaignSpec, out_dir: Path | None = None, workers: int | None = None, ray: str | None = None,
                  progress: bool | Callable = False, only: Iterable[str] | None = None,
-                 report: bool = True) -> CampaignResult:
+                 report: bool = True, session=None) -> CampaignResult:
     """Run the cases of ``spec`` that ``out_dir`` has no row for.
 
     Parameters
@@ -94,6 +94,7 @@ def run_campaign(spec: CampaignSpec, out_dir: Path | None = None, workers: int |
         ``progress(done, total, row, ran)`` after each case (``done`` counts the rows read back too).
     only : keys (or unique prefixes) of the cases to run, whatever ``out_dir`` holds; no report.
     report : write ``report.md``, ``report.json`` and ``boxplots.png`` at the end (with ``out_dir``, without ``only``).
+    session : a :func:`autopilot.campaign.backends.backend_session`'s, kept across campaigns (its process pool).
 
     Returns
     -------
@@ -121,6 +122,8 @@ def run_campaign(spec: CampaignSpec, out_dir: Path | None = None, workers: int |
             gen = ray_cases(todo, ray, workers)
         elif n <= 1:
             gen = serial_cases(todo)
+        elif session is not None and session.pool is not None:
+            gen = pool_cases(todo, session.pool_workers, session.pool)
         else:
             gen = pool_cases(todo, n)
         ran = 0

@@ -25,7 +25,6 @@ import tomllib
 import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
 
 from auv.config import Scenario, Vehicle, load_scenario, load_vehicle
 from auv.config.validate import ConfigError, Table

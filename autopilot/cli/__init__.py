@@ -19,6 +19,7 @@ Examples
     autopilot replay someone-elses.tlog              # open loop on a foreign log: what would it command?
     autopilot campaign docs/campaigns/bluerov-grid-small.toml --dry-run   # a campaign's cases (docs/campaigns.md)
     autopilot campaign docs/campaigns/bluerov-montecarlo.toml --out runs/mc   # re-run: only the missing cases
+    autopilot tune --vehicle bluerov --budget 4 --cases 2 --duration 20   # gains for a vehicle (docs/tuning.md)
 
 Exit status: 0 done, 1 the run diverged (replay: the outputs differ; demo: also
 when the plant's state diverged), 2 bad arguments/configuration, 3 the link or the
@@ -51,6 +52,9 @@ def main(argv: list[str] | None = None) -> int:
     if args.command == "campaign":  # its own options and exit status (autopilot.campaign.cli)
         from autopilot.campaign.cli import main as campaign_main
         return campaign_main(args)
+    if args.command == "tune":  # its own options and exit status (autopilot.cli.tune)
+        from autopilot.cli.tune import main as tune_main
+        return tune_main(args)
     check_args(ap, args)
     if args.rt_priority is not None:
         set_rt_priority(args.rt_priority)

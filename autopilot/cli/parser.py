@@ -181,6 +181,13 @@ def parser() -> argparse.ArgumentParser:
                               formatter_class=argparse.RawDescriptionHelpFormatter)
     add_campaign_arguments(campaign)
 
+    from autopilot.cli.tune import DESCRIPTION as TUNE_DESCRIPTION, EPILOG as TUNE_EPILOG
+    from autopilot.cli.tune import add_arguments as add_tune_arguments
+    tune = sub.add_parser("tune", help="gains for a vehicle: a model-based design, then a seeded search over a campaign",
+                          description=TUNE_DESCRIPTION, epilog=TUNE_EPILOG,
+                          formatter_class=argparse.RawDescriptionHelpFormatter)
+    add_tune_arguments(tune)
+
     from autopilot.replay.run import add_arguments as add_replay_arguments
     replay = sub.add_parser("replay", help="re-run a recorded run (or a foreign tlog) through the loop and compare")
     add_replay_arguments(replay)

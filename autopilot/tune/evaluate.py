@@ -19,14 +19,13 @@ back every candidate it has already flown.
 from __future__ import annotations
 
 import copy
-from contextlib import contextmanager
 from pathlib import Path
-from typing import Callable, Iterator
+from typing import Callable
 
 from auv.config import Scenario
 from autopilot.tune.gains import Gains
 
-__all__ = ["campaign_data", "default_axes", "CampaignEvaluator", "ray_session", "TUNE_CONTROLLERS"]
+__all__ = ["campaign_data", "default_axes", "CampaignEvaluator", "TUNE_CONTROLLERS"]
 
 TUNE_CONTROLLERS = ("mlnn", "slnn-s", "slnn-l")
 """The controllers a tune can tune: the NN laws, whose λ1, λ2, λ3 and ρ the stability analysis models."""
@@ -82,39 +81,6 @@ def campaign_data(name: str, scenario: str, vehicle: str | None, controller: str
     return data
 
 
-@contextmanager
-def ray_session(address: str | None, workers: int | None) -> Iterator[None]:
-    """One Ray session for all of a tune's campaigns (each campaign would otherwise start its own): ``local``
-    starts one on this machine, loopback only (no dashboard), ``auto`` or an address joins a cluster; None: no
-    Ray. Shut down at the end if this call started it. ``ray`` is the ``cluster`` extra, imported only here."""
-    if address is None:
-        yield
-        return
-    from autopilot.campaign.backends import RayUnavailable, default_workers
-
-    try:
-        import ray
-    except ImportError:
-        raise RayUnavailable("--ray needs Ray (the 'cluster' extra): pip install -e '.[cluster]'") from None
-    started = False
-    if not ray.is_initialized():
-        try:
-            if address == "local":
-                ray.init(num_cpus=workers or default_workers(), include_dashboard=False,
-                         _node_ip_address="127.0.0.1", log_to_driver=False)
-            else:
-                ray.init(address=address, log_to_driver=False)
-        except (ConnectionError, RuntimeError, ValueError) as exc:
-            what = "start a local Ray" if address == "local" else f"join the Ray cluster at {address!r}"
-            raise RayUnavailable(f"cannot {what}: {exc}") from None
-        started = True
-    try:
-        yield
-    finally:
-        if started:
-            ray.shutdown()
-
-
 class CampaignEvaluator:
     """``evaluator(gains, number) -> rows``: the candidate's campaign (module docstring).
 
@@ -122,13 +88,14 @@ class CampaignEvaluator:
     ----------
     spec : the tune's campaign (:class:`autopilot.campaign.spec.CampaignSpec`; the scenario's gains).
     cases_dir : the results store shared by all candidates (None: nothing written or read back).
-    workers : local processes per campaign (None: all cores); ray : a Ray address (:func:`ray_session`) or None.
+    workers : local processes per campaign (None: all cores); ray : a Ray address (:func:`autopilot.campaign.backends.ray_session`) or None.
     progress : the campaign's per-case progress (``run_campaign``'s ``progress``).
     """
 
     def __init__(self, spec, cases_dir: Path | None = None, workers: int | None = None, ray: str | None = None,
                  progress: bool | Callable = False):
         self.spec, self.cases_dir, self.workers, self.ray, self.progress = spec, cases_dir, workers, ray, progress
+        self.session = None  # a backend_session's (autopilot.campaign.backends), kept for every candidate
         self.ran = 0
         self.resumed = 0
 
@@ -140,7 +107,7 @@ class CampaignEvaluator:
         from autopilot.campaign.run import run_campaign
 
         res = run_campaign(self.spec_for(gains), out_dir=self.cases_dir, workers=self.workers, ray=self.ray,
-                           progress=self.progress, report=False)
+                           progress=self.progress, report=False, session=self.session)
         self.ran += res.ran
         self.resumed += res.resumed
         return res.rows

@@ -12,17 +12,19 @@ import dataclasses
 import math
 import time
 import tomllib
+from contextlib import nullcontext
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
 
 from auv.config import Scenario, Vehicle, builtin_scenarios, load_scenario, load_vehicle
 from auv.config.validate import ConfigError
+from autopilot.campaign.backends import backend_session
 from autopilot.core.schedule import MIN_GAIN_MARGIN
 from autopilot.tune.context import LoopContext, loop_context
 from autopilot.tune.cost import CostWeights, robust_cost
 from autopilot.tune.design import Design, DesignRules, first_design, inside_margin
-from autopilot.tune.evaluate import TUNE_CONTROLLERS, CampaignEvaluator, campaign_data, ray_session
+from autopilot.tune.evaluate import TUNE_CONTROLLERS, CampaignEvaluator, campaign_data
 from autopilot.tune.gains import Gains, GainsError, gains_of_overrides
 from autopilot.tune.margins import loop_margins
 from autopilot.tune.search import TrialRecord, TuneResult, search
@@ -269,7 +271,9 @@ def run_tune(prep: Prepared, out_dir: Path | None, evaluator: Callable[[Gains, i
         campaign_eval = CampaignEvaluator(prep.spec, out_dir / "cases" if out_dir is not None else None,
                                           workers=workers, ray=ray, progress=case_progress)
         evaluator = campaign_eval
-    with ray_session(ray if campaign_eval is not None else None, workers):
+    with backend_session(workers, ray) if campaign_eval is not None else nullcontext() as session:
+        if campaign_eval is not None:
+            campaign_eval.session = session  # one pool (or Ray session) for every trial's campaign
         result = search(evaluator, prep.ctx, prep.start, req.budget, seed=req.seed, weights=req.weights,
                         capacity_N=prep.capacity_N, box=req.box, margin=req.rules.margin, progress=progress)
         baseline = None
