@@ -57,7 +57,8 @@ CASES = [  # scenario, actuators, controller, options, bound
 @pytest.mark.parametrize("scenario,actuators,controller,options,bound", CASES,
                          ids=[f"{c[0]}-{c[1]}-{c[2]}{'-' + '-'.join(c[3]) if c[3] else ''}" for c in CASES])
 def test_fast_engine_logs_what_the_reference_logs(scenario, actuators, controller, options, bound):
-    ref = simulate(scenario, controller, duration_s=10.0, record=True, actuators=actuators, **options)
+    ref = simulate(scenario, controller, duration_s=10.0, record=True, actuators=actuators, engine="reference",
+                   **options)
     fast = simulate(scenario, controller, duration_s=10.0, record=True, actuators=actuators, engine="fast",
                     **options)
     assert ref.engine == "reference" and fast.engine == "fast"
@@ -85,7 +86,7 @@ def test_a_diverging_run_diverges_at_the_same_period():
 
     sc = load_scenario("bluerov-helix")
     sc = dataclasses.replace(sc, controller={"all": {**sc.controller.get("all", {}), "lambda3": 1e5}})
-    ref = simulate(sc, "mlnn", duration_s=2.0, record=True)
+    ref = simulate(sc, "mlnn", duration_s=2.0, record=True, engine="reference")
     fast = simulate(sc, "mlnn", duration_s=2.0, record=True, engine="fast")
     assert ref.diverged_at_s is not None and ref.diverged_at_s < 1.0
     assert fast.diverged_at_s == ref.diverged_at_s
@@ -94,18 +95,18 @@ def test_a_diverging_run_diverges_at_the_same_period():
 
 def test_longer_run_agrees_on_the_metrics():
     """120 s of paper-helix through the thrusters: the summary metrics agree to the tracking bound."""
-    ref = simulate("paper-helix", "mlnn", duration_s=120.0, record=False, actuators="thrusters")
+    ref = simulate("paper-helix", "mlnn", duration_s=120.0, record=False, actuators="thrusters", engine="reference")
     fast = simulate("paper-helix", "mlnn", duration_s=120.0, record=False, actuators="thrusters", engine="fast")
     _same_metrics(ref.summary(), fast.summary(), RTOL_LONG)
 
 
 def test_what_the_fast_engine_does_not_cover():
-    """The PID and a guidance object or hook are the reference's: ``fast`` says why, ``auto`` runs the reference."""
-    with pytest.raises(ValueError, match="only the NN laws"):
-        simulate("paper-helix", "pid", duration_s=0.1, engine="fast")
-    assert simulate("paper-helix", "pid", duration_s=0.1, engine="auto").engine == "reference"
+    """A guidance object or hook is the reference's: ``fast`` says why, ``auto`` runs the reference. (Every named
+    controller is compiled: the PID in tests/test_fast_pid.py.)"""
     with pytest.raises(ValueError, match="hook"):
         simulate("paper-helix", "mlnn", duration_s=0.1, engine="fast", hook=lambda t, x, p: None)
+    hooked = simulate("paper-helix", "pid", duration_s=0.1, engine="auto", hook=lambda t, x, p: None)
+    assert hooked.engine == "reference"
     assert simulate("paper-helix", "mlnn", duration_s=0.1, engine="auto").engine == "fast"
     with pytest.raises(ValueError, match="engine must be"):
         simulate("paper-helix", "mlnn", duration_s=0.1, engine="numba")
