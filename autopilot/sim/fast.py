@@ -10,11 +10,12 @@ blend), the path for the true error, and the sensors' standard normals, drawn fr
 block (the same numbers as the reference draws per period: numpy's Generator, checked in the tests).
 
 What the fast engine covers (:func:`unsupported` says why not, and ``engine="auto"`` then runs the reference):
-the NN laws (mlnn, slnn-s, slnn-l) with every option of their configuration, the filters (TD, Kalman, none; the
+the NN laws (mlnn, slnn-s, slnn-l) with every option of their configuration, the cascaded PID (pid:
+:mod:`autopilot.core.kernels.pid`, its limits from the authority the pipeline set), the filters (TD, Kalman, none; the
 model-propagated velocity), ideal actuators or thrusters through the allocation with limits (up to 12 thrusters)
 with or without lag compensation, the three anti-windup modes, the delay predictor, the command delay, the
-scenario's path with or without the approach blend, the gain schedule (fixed for the run, as offline). Not: the
-PID, a guidance object or a hook (a ground station's commands), ``record`` of anything but the simulator's logs.
+scenario's path with or without the approach blend, the gain schedule (fixed for the run, as offline). Not: a
+guidance object or a hook (a ground station's commands), ``record`` of anything but the simulator's logs.
 
 Agreement with the reference (measured, ``tests/test_fast_sim.py``): the kernels differ from the reference by
 summation order only (numpy's BLAS against loops in index order), about 1e-12 relative per step; over a closed
@@ -28,6 +29,7 @@ import time
 import numpy as np
 
 from autopilot.core.law import NNBacksteppingLaw
+from autopilot.core.pid import CascadedPID
 
 ENGINES = ("auto", "reference", "fast")
 
@@ -36,8 +38,11 @@ def unsupported(pipe, guidance=None, hook=None, actuators: str = "ideal", plant=
     """Why the fast engine cannot run this pipeline and plant (None when it can)."""
     if guidance is not None or hook is not None:
         return "a guidance object or a hook (Python called every period): the reference engine"
-    if not isinstance(pipe.law, NNBacksteppingLaw):
-        return f"controller {getattr(pipe.law, 'name', type(pipe.law).__name__)!r}: only the NN laws are compiled"
+    if not isinstance(pipe.law, (NNBacksteppingLaw, CascadedPID)):
+        return (f"controller {getattr(pipe.law, 'name', type(pipe.law).__name__)!r}: only the NN laws and the "
+                "cascaded PID are compiled")
+    if isinstance(pipe.law, CascadedPID) and pipe.anti_windup == "compensate":  # the pipeline makes it "freeze"
+        return "the PID with anti-windup 'compensate' (it takes no wrench error)"
     if pipe.reference != "scenario":
         return f"reference {pipe.reference!r}: only the scenario's path is precomputed"
     from autopilot.core.kernels.filter import unsupported as filter_unsupported
@@ -86,13 +91,12 @@ def _reference_arrays(pipe, n: int, dt: float, eta1_0: np.ndarray, R0: np.ndarra
 def run_fast(pipe, plant, sc, n_steps: int, dt: float, lag: int, record: bool, diverge_m: float):
     """The run on the kernels: ``(arrays, diverged_at_s, weights_within_bounds, wall_s)`` as the reference
     loop of :func:`autopilot.sim.offline.simulate` would give them."""
-    from autopilot.core.fast_law import FastNNLaw
     from autopilot.core.kernels.actuator import lag_params
     from autopilot.core.kernels.filter import accel_params, filter_params, filter_state
     from autopilot.core.kernels.predictor import predictor_arrays
-    from autopilot.sim.fast_loop import (AW_COMPENSATE, AW_FREEZE, AW_NONE, C_AW, C_DIST, C_IDEAL, C_LAG, C_N,
-                                         C_NOISE, C_PARTIAL, C_PRED, C_PROP, C_RECORD, C_SIZE, C_SUB, REC_FIELDS,
-                                         REC_OFF, REC_SIZE, run_loop)
+    from autopilot.sim.fast_loop import (AW_COMPENSATE, AW_FREEZE, AW_NONE, C_AW, C_CTRL, C_DIST, C_IDEAL, C_LAG,
+                                         C_N, C_NOISE, C_PARTIAL, C_PRED, C_PROP, C_RECORD, C_SIZE, C_SUB, CTRL_LAW,
+                                         CTRL_PID, REC_FIELDS, REC_OFF, REC_SIZE, run_loop)
     from hil_plant.physics.fast import FastPlant
     from hil_plant.physics.kernels import MEAS_SIZE, measure
     from mixers.kernels import allocator_params
@@ -107,7 +111,16 @@ def run_fast(pipe, plant, sc, n_steps: int, dt: float, lag: int, record: bool, d
         ref, path = _reference_arrays(pipe, n_steps, dt, meas[0:3].copy(), meas[3:12].reshape(3, 3).copy())
     else:  # the first measurement already fails: the loop stops at once
         ref, path = np.zeros((n_steps, 3, 3)), np.zeros((n_steps, 3))
-    law = FastNNLaw.from_reference(pipe.law)
+    if isinstance(pipe.law, CascadedPID):  # its limits are set (set_authority in the pipeline's constructor)
+        from autopilot.core.kernels.pid import pack_params, pack_state
+
+        ctrl, law_p, law_s = CTRL_PID, pack_params(pipe.law), pack_state(pipe.law)
+        within = pipe.law.weights_within_bounds  # the PID has no weights: True, as the reference reports
+    else:
+        from autopilot.core.fast_law import FastNNLaw
+
+        law = FastNNLaw.from_reference(pipe.law)
+        ctrl, law_p, law_s, within = CTRL_LAW, law.params, law.state, law.weights_within_bounds
     ideal = pipe.allocator is None
     nth = 0 if ideal else pipe.n_thrusters
     cfg = np.zeros(C_SIZE, np.int64)
@@ -122,6 +135,7 @@ def run_fast(pipe, plant, sc, n_steps: int, dt: float, lag: int, record: bool, d
     cfg[C_NOISE] = int(noisy)
     cfg[C_RECORD] = int(record)
     cfg[C_DIST] = int(record and plant.dist is not None)
+    cfg[C_CTRL] = ctrl
     one = np.zeros(max(nth, 1))
     alp = allocator_params(pipe.allocator) if not ideal else np.zeros(1)
     lp = lag_params(pipe.lag) if pipe.lag is not None else np.zeros((4, max(nth, 1)))
@@ -148,7 +162,7 @@ def run_fast(pipe, plant, sc, n_steps: int, dt: float, lag: int, record: bool, d
     filled, div_k, _reason = run_loop(
         cfg, float(dt), float(diverge_m), x, z, ref, path,
         fpl.noise, fpl.rb, fpl.dist, fpl.trig, fpl.bp, fpl.bs, fpl.work, ring, np.zeros(2),
-        fp, fs, ap, law.params, law.state, alp, lp, f_hat, m_full, m_tail, m_period,
+        fp, fs, ap, law_p, law_s, alp, lp, f_hat, m_full, m_tail, m_period,
         pred_rb, pred_steps, pred_queue, pred_head,
         e_norms, pos_err, wrench_log, thrust_log, sat_log, rec)
     wall = time.perf_counter() - t0
@@ -163,7 +177,7 @@ def run_fast(pipe, plant, sc, n_steps: int, dt: float, lag: int, record: bool, d
         for name, w in REC_FIELDS:
             o = REC_OFF[name]
             arrays[name] = rec[:n, o:o + w]
-    return arrays, diverged, law.weights_within_bounds(), wall
+    return arrays, diverged, within(), wall
 
 
 def warm_up() -> float:

@@ -12,7 +12,11 @@ Integer settings ``cfg`` (int64): :data:`C_N` periods, :data:`C_SUB` plant subst
 actuators, :data:`C_LAG` 1 with lag compensation, :data:`C_AW` anti-windup (0 compensate, 1 freeze, 2 none),
 :data:`C_PROP` 1 for the model-propagated velocity, :data:`C_PRED` 1 with the predictor, :data:`C_PARTIAL` 1 when
 its delay has a fraction of a period, :data:`C_NOISE` 1 when the sensors draw noise, :data:`C_RECORD` 1 to fill
-the full logs, :data:`C_DIST` 1 to log the disturbance.
+the full logs, :data:`C_DIST` 1 to log the disturbance, :data:`C_CTRL` the controller: :data:`CTRL_LAW` the NN law
+(``P``, ``S`` of :mod:`autopilot.core.kernels.law`, :func:`law_step`) or :data:`CTRL_PID` the cascaded PID (``P``,
+``S`` of :mod:`autopilot.core.kernels.pid`, :func:`pid_step`; as the pipeline calls it: no wrench error, ``adapt``
+False after a saturated period unless the anti-windup is ``none``; its diagnostics have no NN fields, so the logs'
+``f1_hat``, ``f2_hat`` and ``norms`` stay 0, as the reference loop leaves them).
 
 Returns ``(filled, diverged, reason)``: the periods logged, the period at which the run diverged (−1: it did
 not), and why (:data:`REASON_*`).
@@ -27,13 +31,15 @@ from numba import njit
 from autopilot.core.kernels.actuator import lag_step
 from autopilot.core.kernels.filter import OUT_ETA1, OUT_V1, OUT_V2, expected_accel_ned, filter_step
 from autopilot.core.kernels.law import D_E1, D_E2, D_E3, D_F1, D_F2, D_V1N, D_V2N, D_W1N, D_W2N, law_step
+from autopilot.core.kernels.pid import PD_E1, PD_SIZE, pid_step
 from autopilot.core.kernels.predictor import predict, predictor_push
 from hil_plant.physics.kernels import measure, plant_period, plant_period_delayed, table2_forces, PERIOD_IDEAL
 from mixers.kernels import AL_OFF_B, allocate
 
-C_N, C_SUB, C_IDEAL, C_LAG, C_AW, C_PROP, C_PRED, C_PARTIAL, C_NOISE, C_RECORD, C_DIST = range(11)
-C_SIZE = 11
+C_N, C_SUB, C_IDEAL, C_LAG, C_AW, C_PROP, C_PRED, C_PARTIAL, C_NOISE, C_RECORD, C_DIST, C_CTRL = range(12)
+C_SIZE = 12
 AW_COMPENSATE, AW_FREEZE, AW_NONE = 0, 1, 2
+CTRL_LAW, CTRL_PID = 0, 1
 REASON_NONE, REASON_SENSOR, REASON_FAULT, REASON_POSITION, REASON_PREDICTOR = 0, 1, 2, 3, 4
 
 # Rows of the full log ``rec`` (n, REC_SIZE), in the simulator's names (autopilot.sim.offline).
@@ -89,6 +95,7 @@ def run_loop(cfg, dt, diverge_m, x, z, ref, path,
     noisy = cfg[C_NOISE] == 1
     record = cfg[C_RECORD] == 1
     log_dist = cfg[C_DIST] == 1
+    pid = cfg[C_CTRL] == CTRL_PID
     hdt = dt / sub
     nth = 0 if ideal else int(alp[0])
     meas = np.zeros(18)
@@ -109,7 +116,8 @@ def run_loop(cfg, dt, diverge_m, x, z, ref, path,
     p_d6 = np.zeros(6)
     p_q = np.zeros(4)
     wrench = np.zeros(5)
-    diag = np.zeros(36)
+    diag = np.zeros(36)  # the NN law's (D_*); the PID writes e1, e2, e3 there only
+    pdiag = np.zeros(PD_SIZE)
     werr = np.zeros(5)
     achieved = np.zeros(5)
     aout = np.zeros(nth + 10)
@@ -151,7 +159,12 @@ def run_loop(cfg, dt, diverge_m, x, z, ref, path,
             if not predict(pred_rb, pred_steps, pred_queue, pred_head, partial, e_eta1, R, e_v1, e_v2, p_s, p_w6,
                            p_d6, work, p_q, e_eta1, e_R, e_v1, e_v2):
                 return k, k, REASON_PREDICTOR
-        if aw == AW_COMPENSATE:
+        if pid:  # ControlPipeline.step: the PID's anti-windup is never "compensate" (no command filter)
+            adapt = aw == AW_NONE or not sat_prev
+            pid_step(P, S, e_eta1, e_R, e_v1, e_v2, ref[k, 0], ref[k, 1], ref[k, 2], adapt, wrench, pdiag)
+            for i in range(9):
+                diag[D_E1 + i] = pdiag[PD_E1 + i]  # e1, e2, e3 (the same order in both layouts)
+        elif aw == AW_COMPENSATE:
             adapt = True
             law_step(P, S, e_eta1, e_R, e_v1, e_v2, ref[k, 0], ref[k, 1], ref[k, 2], werr, True, True, wrench, diag)
         else:
@@ -267,7 +280,7 @@ def run_loop(cfg, dt, diverge_m, x, z, ref, path,
 
 
 def _refresh_cache() -> None:
-    """The loop inlines the kernels of six other files: flush its cache when one of them changed
+    """The loop inlines the kernels of eight other files: flush its cache when one of them changed
     (:mod:`auv.kernel_cache`)."""
     from pathlib import Path
 
@@ -275,13 +288,14 @@ def _refresh_cache() -> None:
     import autopilot.core.kernels.actuator
     import autopilot.core.kernels.filter
     import autopilot.core.kernels.law
+    import autopilot.core.kernels.pid
     import autopilot.core.kernels.predictor
     import hil_plant.physics.kernels
     import mixers.kernels
     from auv.kernel_cache import refresh
 
     mods = (auv.kernels, autopilot.core.kernels.actuator, autopilot.core.kernels.filter, autopilot.core.kernels.law,
-            autopilot.core.kernels.predictor, hil_plant.physics.kernels, mixers.kernels)
+            autopilot.core.kernels.pid, autopilot.core.kernels.predictor, hil_plant.physics.kernels, mixers.kernels)
     refresh([run_loop, _finite, _matvec_b], [Path(__file__)] + [Path(m.__file__) for m in mods])
 
 
