@@ -255,6 +255,22 @@ class ControlPipeline:
 
                 self.allocator = FastAllocator.from_allocator(self.allocator)
                 self.compiled.append("allocation")
+        self._warm_compiled()
+
+    def _warm_compiled(self) -> None:
+        """One call of each compiled part on throwaway copies, now: numba loads its cache (or compiles) on a
+        kernel's first call, 0.5-1 s in a fresh process, which must not be the live loop's first period (measured:
+        a 163 ms first-cycle delay made the schedule cut λ2 to 27 % until the measurement converged)."""
+        import copy
+
+        est = StateEstimate(eta1=np.zeros(3), R=np.eye(3), v1=np.zeros(3), v2=np.zeros(3))
+        if "law" in self.compiled:
+            copy.deepcopy(self.law).step(est, RefSample(np.zeros(3), np.zeros(3), np.zeros(3)), adapt=True,
+                                         wrench_error=np.zeros(5))
+        if "filter" in self.compiled:
+            copy.deepcopy(self.filter).step(est.eta1, est.R, est.v1, est.v2, accel_ned=None)
+        if "allocation" in self.compiled:
+            self.allocator.allocate(np.zeros(5))  # stateless
 
     # ------------------------------------------------------------------ timing and gains
 
