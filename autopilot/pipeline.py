@@ -182,6 +182,7 @@ class ControlPipeline:
         if engine not in ENGINES:
             raise ValueError(f"engine must be one of {', '.join(ENGINES)} (got {engine!r})")
         self.engine = engine
+        self.compiled: list[str] = []  # the parts on their compiled kernels (engine "fast")
         if engine == "fast":
             self._compile_parts()
         self.saturated_prev = False
@@ -231,7 +232,6 @@ class ControlPipeline:
         which are). numba is imported here only."""
         from autopilot.core.law import NNBacksteppingLaw
 
-        self.compiled: list[str] = []
         if isinstance(self.law, NNBacksteppingLaw):
             from autopilot.core.fast_law import FastNNLaw
 

@@ -30,12 +30,15 @@ def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--rate", type=float, default=None, metavar="HZ", help="control rate (default: the scenario's)")
     p.add_argument("--duration", type=float, default=None, metavar="S")
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+    p.add_argument("--rt-priority", type=int, default=None, metavar="N",
+                   help="run under SCHED_FIFO priority N (1-99; needs CAP_SYS_NICE; the demo's plant inherits it)")
+
+
+def _engine(p: argparse.ArgumentParser) -> None:
     p.add_argument("--engine", default="reference", choices=("reference", "fast"),
                    help="the controller's code: 'reference' (the readable classes, the default) or 'fast' (the law, "
                         "filter and allocation compiled with numba: the same commands to ~1e-12 relative, ~10x less "
                         "CPU a period; the first run compiles for about a minute, later runs load the cache)")
-    p.add_argument("--rt-priority", type=int, default=None, metavar="N",
-                   help="run under SCHED_FIFO priority N (1-99; needs CAP_SYS_NICE; the demo's plant inherits it)")
 
 
 def _delay_arg(text: str) -> float | None:
@@ -89,6 +92,7 @@ def parser() -> argparse.ArgumentParser:
 
     run = sub.add_parser("run", help="fly a vehicle (or the HIL plant) over MAVLink", epilog=exit_status_help())
     _common(run)
+    _engine(run)
     _delay_compensation(run)
     run.add_argument("--connect", required=True, metavar="URL",
                      help="pymavlink connection string: udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT, /dev/tty…[,BAUD]")
@@ -160,6 +164,7 @@ def parser() -> argparse.ArgumentParser:
 
     demo = sub.add_parser("demo", help="HIL plant child process + autopilot over UDP loopback", epilog=exit_status_help())
     _common(demo)
+    _engine(demo)
     _delay_compensation(demo)
     demo.add_argument("--realtime", action="store_true", help="wall-clock pacing (default: lockstep)")
     demo.add_argument("--run-dir", default=None, help="default runs/<UTC timestamp>-<scenario>-<controller>/")
