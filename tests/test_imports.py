@@ -19,6 +19,7 @@ Each checker is also run on a small graph that breaks it, so the test can fail.
 from __future__ import annotations
 
 import ast
+import functools
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -38,12 +39,19 @@ def _files(*tops: str):
 
 def _imports(path: Path):
     """(module imported, names imported from it or None, line) for every absolute import in ``path``."""
+    return _parsed_imports(Path(path))
+
+
+@functools.lru_cache(maxsize=None)
+def _parsed_imports(path: Path) -> tuple:
+    """Each file is parsed once per session: the re-export check looks at a module once per import of it."""
+    out = []
     for node in ast.walk(ast.parse(path.read_text(), filename=str(path))):
         if isinstance(node, ast.Import):
-            for a in node.names:
-                yield a.name, None, node.lineno
+            out.extend((a.name, None, node.lineno) for a in node.names)
         elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
-            yield node.module, [a.name for a in node.names], node.lineno
+            out.append((node.module, [a.name for a in node.names], node.lineno))
+    return tuple(out)
 
 
 def unit(mod: str) -> str | None:
@@ -163,7 +171,8 @@ def test_the_direction_rules_reject_what_they_forbid():
 # ----------------------------------------------------------------- re-exports
 
 
-def _defined_names(path: Path) -> set[str]:
+@functools.lru_cache(maxsize=None)
+def _defined_names(path: Path) -> frozenset[str]:
     """Top-level names a module defines itself (functions, classes, assignments)."""
     names: set[str] = set()
     for node in ast.parse(path.read_text()).body:
@@ -172,7 +181,7 @@ def _defined_names(path: Path) -> set[str]:
         elif isinstance(node, (ast.Assign, ast.AnnAssign)):
             for t in node.targets if isinstance(node, ast.Assign) else [node.target]:
                 names.update(n.id for n in ast.walk(t) if isinstance(n, ast.Name))
-    return names
+    return frozenset(names)
 
 
 def _path_of(mod: str) -> Path | None:
