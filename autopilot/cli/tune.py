@@ -25,8 +25,10 @@ the position loop at half the velocity loop's; rho for the sensor noise), then a
 'tune' extra) over lambda1, lambda2, lambda3 and rho1 minimising a robust cost over a campaign: the 90th percentile over the cases of the true position error (max over
 the last half), plus saturation and energy terms. A diverging candidate is rejected; one the stability analysis
 gives less than a gain margin of 2 in any loop at the delay is pruned without a simulation. The starting point
-is flown first, so the result is never worse than it on its own campaign. docs/tuning.md has the rule, the cost
-and the output."""
+is flown first, so the result is never worse than it on its own campaign. --controller pid searches the PID
+baseline's four loop gains the same way (kp_pos, kd_pos, kp_att, kp_rate; its integrators and vertical loops
+by its rule), from its rule, gated by its rate loop's margin. docs/tuning.md has the rule, the cost and the
+output."""
 
 EPILOG = """\
 examples:
@@ -35,8 +37,10 @@ examples:
   autopilot tune --vehicle bluerov --budget 4 --cases 2 --duration 20 --json          # a quick look
   autopilot tune --vehicle bluerov --start runs/tune-bluerov/gains.toml --seed 1       # go on from a result
   autopilot tune --vehicle bluerov --campaign docs/campaigns/bluerov-montecarlo.toml --cases 16 --ray local
+  autopilot tune --vehicle bluerov --controller pid --budget 8 --cases 4 --duration 60      # the PID baseline
 
-output (--out DIR, default runs/tune-<vehicle>-<scenario>/): gains.toml ([controller.all], also printed),
+output (--out DIR, default runs/tune-<vehicle>-<scenario>/): gains.toml ([controller.all], the PID's
+[controller.pid]; also printed),
 trials.csv (every candidate), tune.json, campaign.toml (the campaign the gains were judged on) and its report
 (report.md, report.json, boxplots.png), cases/ (every candidate's rows: a re-run with the same DIR reads them back).
 
@@ -61,8 +65,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="the scenario the campaign flies, at its control rate (built-in name or path; default: "
                         "--campaign's, else a built-in one flying a vehicle of this name, <name>-helix first, else "
                         "bluerov-helix with this vehicle)")
-    p.add_argument("--controller", default="mlnn", choices=("mlnn", "slnn-s", "slnn-l"),
-                   help="the NN law whose gains to tune (default mlnn)")
+    p.add_argument("--controller", default="mlnn", choices=("mlnn", "slnn-s", "slnn-l", "pid"),
+                   help="the controller whose gains to tune (default mlnn); pid: the cascade's four loop gains "
+                        "kp_pos, kd_pos, kp_att, kp_rate, the rest by its rule, starting from the rule")
     p.add_argument("--delay", type=_float, default=None, metavar="S",
                    help="the loop delay (s) the design and the stability gate are for, flown as the campaign's "
                         "command delay (whole periods; default: the scenario's)")
@@ -76,7 +81,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="the sampler's and the campaign's seed: the same budget and seed give the same result")
     p.add_argument("--start", default="design", metavar="design|scenario|FILE",
                    help="the first candidate: the first design (default), the scenario's gains, or a file's "
-                        "[controller.all] (e.g. an earlier gains.toml)")
+                        "[controller.all] (the PID's [controller.pid]; e.g. an earlier gains.toml)")
     p.add_argument("--campaign", default=None, metavar="SPEC.toml",
                    help="fly this campaign spec's axes instead of the default ones (its [campaign] scenario, "
                         "vehicle, controllers, cases, duration and seed are the tune's)")
@@ -108,30 +113,32 @@ def _fmt(x, spec: str = ".4g", unit: str = "") -> str:
 
 def _progress_line(budget: int):
     def progress(rec, best, evaluated):
-        g = rec.gains
         what = (f"cost {rec.cost.value:.4g} m (p90 {rec.cost.error_q_m:.3g} m)" if rec.state == "complete"
                 else f"{rec.state}: {rec.reason}")
         b = f"best {best.value:.4g} m (#{best.number})" if best is not None else "best -"
-        print(f"tune: #{rec.number} [{evaluated}/{budget}] λ1 {g.lambda1:.4g} λ2 {g.lambda2:.4g} λ3 {g.lambda3:.4g} "
-              f"ρ1 {g.rho1:.3g}: {what}; {b} [{rec.wall_s:.1f} s]", file=sys.stderr, flush=True)
+        print(f"tune: #{rec.number} [{evaluated}/{budget}] {rec.gains.label()}: {what}; {b} [{rec.wall_s:.1f} s]",
+              file=sys.stderr, flush=True)
     return progress
 
 
 def _table(outcome) -> str:
     p, r = outcome.prepared, outcome.result
+    params = p.start.PARAMS
+    nn = hasattr(p.start, "floor_m")
     mx = float(p.ctx.base.M[0])
     rows = [("start", r.start)]
     if outcome.baseline is not None and outcome.baseline is not r.start:
         rows.append(("the scenario's gains", outcome.baseline))
     if r.best is not None:
         rows.append((f"tuned (#{r.best.number})", r.best))
-    out = [f"{'':26s} {'lambda1':>9s} {'lambda2':>9s} {'lambda3':>9s} {'rho1':>7s} {'floor m':>8s} {'cost m':>8s} "
-           f"{'p90 err m':>9s} {'p90 sat':>8s}"]
+    out = [f"{'':26s} " + " ".join(f"{name:>9s}" for name in params) + (f" {'floor m':>8s}" if nn else "")
+           + f" {'cost m':>8s} {'p90 err m':>9s} {'p90 sat':>8s}"]
     for label, t in rows:
         g, c = t.gains, t.cost
         ok = c is not None and t.state == "complete"
-        out.append(f"{label[:26]:26s} {g.lambda1:9.4g} {g.lambda2:9.4g} {g.lambda3:9.4g} {g.rho1:7.3g} "
-                   f"{g.floor_m(mx):8.3g} {(_fmt(c.value) if ok else t.state):>8s} "
+        out.append(f"{label[:26]:26s} " + " ".join(f"{getattr(g, name):9.4g}" for name in params)
+                   + (f" {g.floor_m(mx):8.3g}" if nn else "")
+                   + f" {(_fmt(c.value) if ok else t.state):>8s} "
                    f"{(_fmt(c.error_q_m) if ok else '-'):>9s} "
                    f"{(_fmt(None if c.saturation_q is None else 100 * c.saturation_q, '.3g', ' %') if ok else '-'):>8s}")
     return "\n".join(out)
@@ -180,7 +187,7 @@ def main(args: argparse.Namespace) -> int:
         print(f"tune: {req.controller} on {prep.vehicle.name}, scenario {prep.scenario.name}, "
               f"{1.0 / prep.ctx.dt:g} Hz, delay {1e3 * prep.ctx.timing.delay_s:g} ms, lag {1e3 * prep.ctx.timing.lag_s:g} ms; "
               f"{req.budget} campaigns of {req.cases} x {req.duration_s:g} s -> {out}", file=sys.stderr, flush=True)
-        for n in d.notes:
+        for n in (d.notes if d is not None else ()):
             print(f"tune: design: {n}", file=sys.stderr, flush=True)
         print(f"tune: start: {prep.start_note}", file=sys.stderr, flush=True)
     progress = None if args.quiet else _progress_line(req.budget)

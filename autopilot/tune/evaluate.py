@@ -27,8 +27,9 @@ from autopilot.tune.gains import Gains
 
 __all__ = ["campaign_data", "default_axes", "CampaignEvaluator", "TUNE_CONTROLLERS"]
 
-TUNE_CONTROLLERS = ("mlnn", "slnn-s", "slnn-l")
-"""The controllers a tune can tune: the NN laws, whose λ1, λ2, λ3 and ρ the stability analysis models."""
+TUNE_CONTROLLERS = ("mlnn", "slnn-s", "slnn-l", "pid")
+"""The controllers a tune can tune: the NN laws (λ1, λ2, λ3 and ρ1, gated by the stability analysis) and the PID
+baseline (its four loop gains: :mod:`autopilot.tune.pid_gains`)."""
 
 
 def default_axes(sc: Scenario, delay_s: float | None) -> dict:
@@ -100,7 +101,8 @@ class CampaignEvaluator:
         self.resumed = 0
 
     def spec_for(self, gains: Gains):
-        """The campaign of ``gains`` (the spec with their ``[controller.all]`` on top)."""
+        """The campaign of ``gains`` (the spec with their ``[controller.all]``, or the PID's ``[controller.pid]``,
+        on top)."""
         return self.spec.with_overrides(gains.overrides())
 
     def __call__(self, gains: Gains, number: int) -> list[dict]:

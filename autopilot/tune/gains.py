@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import ClassVar
 
 __all__ = ["Gains", "PARAMS", "gains_of_overrides", "GainsError", "round_sig"]
 
@@ -39,6 +40,8 @@ class Gains:
     lambda3: float
     rho1: float
     rho_rest: tuple[float, float] = (0.0, 0.0)
+    PARAMS: ClassVar[tuple[str, ...]] = PARAMS
+    controller_key: ClassVar[str] = "all"  #: the [controller.*] table the gains are written in
 
     def __post_init__(self):
         for name in PARAMS:
@@ -59,6 +62,13 @@ class Gains:
     def floor_m(self, Mx: float) -> float:
         """The law's designed position-error floor ``M_x ρ1/λ1`` (m; docs/design.md §4.8)."""
         return Mx * self.rho1 / self.lambda1
+
+    def from_values(self, values: dict[str, float]) -> "Gains":
+        """Gains of the same kind with the searched ``values`` (ρ2, ρ3 kept)."""
+        return Gains(rho_rest=self.rho_rest, **{p: float(values[p]) for p in PARAMS})
+
+    def label(self) -> str:
+        return f"λ1 {self.lambda1:.4g} λ2 {self.lambda2:.4g} λ3 {self.lambda3:.4g} ρ1 {self.rho1:.3g}"
 
     def replace(self, **values: float) -> "Gains":
         d = {**self.as_dict(), **values}

@@ -21,10 +21,16 @@ from pathlib import Path
 
 from autopilot.tune.gains import PARAMS, Gains
 
-__all__ = ["toml_text", "gains_section", "write_trials_csv", "TRIAL_COLUMNS", "write_json"]
+__all__ = ["toml_text", "gains_section", "write_trials_csv", "TRIAL_COLUMNS", "trial_columns", "write_json"]
 
-TRIAL_COLUMNS = ("number", "state", *PARAMS, "cost_m", "error_q_m", "saturation_q", "energy_use", "n", "diverged",
-                 "reason", "wall_s")
+
+def trial_columns(params: tuple[str, ...] = PARAMS) -> tuple[str, ...]:
+    """The trial log's columns for a family's searched gains (the NN laws' by default, the PID's)."""
+    return ("number", "state", *params, "cost_m", "error_q_m", "saturation_q", "energy_use", "n", "diverged",
+            "reason", "wall_s")
+
+
+TRIAL_COLUMNS = trial_columns()
 
 
 def _value(v) -> str:
@@ -70,17 +76,18 @@ def toml_text(data: dict, header: str = "") -> str:
 
 
 def gains_section(g: Gains, header: str = "") -> str:
-    """The ``[controller.all]`` section of ``g`` (with ``header`` as comments)."""
+    """The ``[controller.all]`` section of ``g`` (the PID's ``[controller.pid]``), with ``header`` as comments."""
     return toml_text({"controller": g.overrides()}, header)
 
 
-def write_trials_csv(path: Path, trials: list[dict]) -> None:
-    """The trial log: :data:`TRIAL_COLUMNS`, one row per candidate (``TrialRecord.as_dict``)."""
+def write_trials_csv(path: Path, trials: list[dict], params: tuple[str, ...] = PARAMS) -> None:
+    """The trial log: :func:`trial_columns` of ``params``, one row per candidate (``TrialRecord.as_dict``)."""
+    cols = trial_columns(params)
     with open(path, "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=list(TRIAL_COLUMNS), extrasaction="ignore")
+        w = csv.DictWriter(f, fieldnames=list(cols), extrasaction="ignore")
         w.writeheader()
         for t in trials:
-            w.writerow({k: ("" if t.get(k) is None else t.get(k)) for k in TRIAL_COLUMNS})
+            w.writerow({k: ("" if t.get(k) is None else t.get(k)) for k in cols})
 
 
 def write_json(path: Path, obj: dict) -> None:

@@ -20,6 +20,7 @@ from typing import Callable
 from auv.config import Scenario, Vehicle, builtin_scenarios, load_scenario, load_vehicle
 from auv.config.validate import ConfigError
 from autopilot.campaign.backends import backend_session
+from autopilot.core.pid import PIDConfig
 from autopilot.core.schedule import MIN_GAIN_MARGIN
 from autopilot.tune.context import LoopContext, loop_context
 from autopilot.tune.cost import CostWeights, robust_cost
@@ -27,6 +28,7 @@ from autopilot.tune.design import Design, DesignRules, first_design, inside_marg
 from autopilot.tune.evaluate import TUNE_CONTROLLERS, CampaignEvaluator, campaign_data
 from autopilot.tune.gains import Gains, GainsError, gains_of_overrides
 from autopilot.tune.margins import loop_margins
+from autopilot.tune.pid_gains import PidGains, pid_gate, pid_gains_of_config, pid_gains_of_overrides, pid_search_box
 from autopilot.tune.search import TrialRecord, TuneResult, search
 
 __all__ = ["TuneRequest", "Prepared", "TuneOutcome", "prepare", "run_tune", "default_scenario", "START_CHOICES",
@@ -43,12 +45,12 @@ class TuneRequest:
     Attributes
     ----------
     scenario : a built-in scenario or a path; vehicle : a built-in vehicle or a path (None: the scenario's).
-    controller : an NN law (:data:`autopilot.tune.evaluate.TUNE_CONTROLLERS`).
+    controller : an NN law or the PID (:data:`autopilot.tune.evaluate.TUNE_CONTROLLERS`).
     delay_s : the loop delay the design and the gate are for and the campaign's command delay (None: the
         scenario's); spread_s : the delay range's half-width the margins must hold over.
     budget : campaigns to run (the start included); cases : Monte-Carlo draws per campaign; duration_s : each case's.
     seed : the sampler's and the campaign's draws' seed.
-    start : ``design``, ``scenario`` or a gains file (``[controller.all]``).
+    start : ``design``, ``scenario`` or a gains file (``[controller.all]``; the PID's ``[controller.pid]``).
     campaign : a campaign spec file whose axes to fly instead of the default ones (None).
     box : the search range's factor about the start.
     weights : the cost's.
@@ -81,8 +83,8 @@ class Prepared:
     scenario: Scenario
     vehicle: Vehicle
     ctx: LoopContext
-    design: Design
-    start: Gains
+    design: Design | None  #: None for the PID (its rule is the start)
+    start: Gains | PidGains
     start_note: str
     spec_data: dict
     spec: object | None
@@ -111,7 +113,8 @@ class TuneOutcome:
             "spread_s": p.ctx.spread_s, "lag_s": p.ctx.timing.lag_s, "budget": req.budget, "seed": req.seed,
             "cases": req.cases, "duration_s": req.duration_s, "box": req.box,
             "weights": dataclasses.asdict(req.weights), "margin": MIN_GAIN_MARGIN,
-            "design": p.design.as_dict(), "start": r.start.as_dict(), "start_note": p.start_note,
+            "design": p.design.as_dict() if p.design is not None else None, "gains_searched": list(p.start.PARAMS),
+            "start": r.start.as_dict(), "start_note": p.start_note,
             "best": best.as_dict() if best is not None else None,
             "baseline": self.baseline.as_dict() if self.baseline is not None else None,
             "search_box": {k: list(v) for k, v in r.box.items()},
@@ -120,9 +123,11 @@ class TuneOutcome:
             "files": {k: str(v) for k, v in self.files.items()}, "wall_s": self.wall_s,
         }
         out["best_at_box_edge"] = r.at_box_edge()
-        if best is not None:
+        if best is not None and isinstance(best.gains, Gains):
             out["best_margins"] = loop_margins(p.ctx, best.gains)
             out["best_floor_m"] = best.gains.floor_m(float(p.ctx.base.M[0]))
+        elif best is not None:
+            out["best_config"] = best.gains.config_values()
         return out
 
 
@@ -180,7 +185,7 @@ def load_start(path: str, base: Gains) -> Gains:
 
 def _check_request(req: TuneRequest) -> None:
     if req.controller not in TUNE_CONTROLLERS:
-        raise ConfigError(f"--controller {req.controller}: a tune tunes the NN laws' gains ({', '.join(TUNE_CONTROLLERS)})")
+        raise ConfigError(f"--controller {req.controller}: a tune tunes {', '.join(TUNE_CONTROLLERS)}")
     checks = [("--budget", req.budget, req.budget >= 1), ("--cases", req.cases, req.cases >= 1),
               ("--duration", req.duration_s, math.isfinite(req.duration_s) and req.duration_s > 0.0),
               ("--box", req.box, math.isfinite(req.box) and req.box > 1.0),
@@ -194,22 +199,9 @@ def _check_request(req: TuneRequest) -> None:
             raise ConfigError(f"{name} {value!r}: expected {allowed[name]}")
 
 
-def prepare(req: TuneRequest, build_spec: bool = True) -> Prepared:
-    """Load and check everything a tune needs (:class:`ConfigError` naming the file or option on bad input).
 
-    ``build_spec`` False skips the campaign spec (an injected evaluator flies the candidates itself).
-    """
-    _check_request(req)
-    sc = load_scenario(req.scenario)
-    veh = load_vehicle(req.vehicle or sc.vehicle)
-    if req.actuators == "thrusters" and not veh.thrusters:
-        raise ConfigError(f"{veh.source}: no [[thrusters]]: a tune flies the vehicle through its thrusters")
-    if req.delay_s is not None:  # as the offline simulator flies a command delay: whole control periods
-        periods = round(req.delay_s * sc.rate_hz)
-        if abs(periods - req.delay_s * sc.rate_hz) > 1e-6:
-            raise ConfigError(f"--delay {req.delay_s:g}: the campaign flies whole control periods of "
-                              f"{1e3 / sc.rate_hz:g} ms ({sc.name} at {sc.rate_hz:g} Hz): give "
-                              f"{periods / sc.rate_hz:g}, and --delay-spread for the rest")
+def _prepare_nn(req: TuneRequest, sc: Scenario, veh: Vehicle):
+    """The NN laws' loops, first design and start (inside the margin)."""
     ctx = loop_context(sc, veh, req.controller, delay_s=req.delay_s, spread_s=req.spread_s,
                        actuators=req.actuators)
     design = first_design(ctx, sc.noise, req.rules)
@@ -231,6 +223,53 @@ def prepare(req: TuneRequest, build_spec: bool = True) -> Prepared:
     if not ok:
         raise ConfigError(f"the starting gains ({note}) keep no gain margin of {req.rules.margin:g} even lowered by "
                           "the gain schedule: start from the first design (--start design)")
+    return ctx, design, start, note
+
+
+def _prepare_pid(req: TuneRequest, sc: Scenario, veh: Vehicle):
+    """The PID's start: its rule (PIDConfig's defaults, the "design"), the scenario's ``[controller.pid]`` or a
+    file's; the loops' timing is the NN law's context (the same period, delay, lag and predictor: the gate reads
+    only those). No first design beyond the rule: ``design`` is None."""
+    ctx = loop_context(sc, veh, "mlnn", delay_s=req.delay_s, spread_s=req.spread_s, actuators=req.actuators)
+    if req.start == "design":
+        start, note = pid_gains_of_config(PIDConfig()), "the PID's rule (autopilot/core/pid.py)"
+    elif req.start == "scenario":
+        start, note = _pid_start(sc.controller, f"{sc.name}"), f"{sc.name}'s PID gains"
+    else:
+        start, note = _pid_start(_read_toml(req.start, "the starting gains").get("controller", {}), req.start), \
+            f"the gains of {req.start}"
+    check = pid_gate(ctx, start, req.rules.margin)
+    if not check.ok:
+        raise ConfigError(f"the starting gains ({note}) are short of the gate: {check.reason}")
+    return ctx, None, start, note
+
+
+def _pid_start(tables, where: str) -> PidGains:
+    try:
+        return pid_gains_of_overrides(tables if isinstance(tables, dict) else {}, where)
+    except GainsError as exc:
+        raise ConfigError(str(exc)) from None
+
+def prepare(req: TuneRequest, build_spec: bool = True) -> Prepared:
+    """Load and check everything a tune needs (:class:`ConfigError` naming the file or option on bad input).
+
+    ``build_spec`` False skips the campaign spec (an injected evaluator flies the candidates itself).
+    """
+    _check_request(req)
+    sc = load_scenario(req.scenario)
+    veh = load_vehicle(req.vehicle or sc.vehicle)
+    if req.actuators == "thrusters" and not veh.thrusters:
+        raise ConfigError(f"{veh.source}: no [[thrusters]]: a tune flies the vehicle through its thrusters")
+    if req.delay_s is not None:  # as the offline simulator flies a command delay: whole control periods
+        periods = round(req.delay_s * sc.rate_hz)
+        if abs(periods - req.delay_s * sc.rate_hz) > 1e-6:
+            raise ConfigError(f"--delay {req.delay_s:g}: the campaign flies whole control periods of "
+                              f"{1e3 / sc.rate_hz:g} ms ({sc.name} at {sc.rate_hz:g} Hz): give "
+                              f"{periods / sc.rate_hz:g}, and --delay-spread for the rest")
+    if req.controller == "pid":
+        ctx, design, start, note = _prepare_pid(req, sc, veh)
+    else:
+        ctx, design, start, note = _prepare_nn(req, sc, veh)
     base = _read_toml(req.campaign, "the campaign spec") if req.campaign is not None else None
     name = f"tune-{veh.name}-{sc.name}"
     data = campaign_data(name, req.scenario, req.vehicle, req.controller, req.duration_s, req.cases, req.seed,
@@ -274,11 +313,17 @@ def run_tune(prep: Prepared, out_dir: Path | None, evaluator: Callable[[Gains, i
     with backend_session(workers, ray) if campaign_eval is not None else nullcontext() as session:
         if campaign_eval is not None:
             campaign_eval.session = session  # one pool (or Ray session) for every trial's campaign
+        extra = {}
+        if isinstance(prep.start, PidGains):
+            extra = {"gate": lambda g: pid_gate(prep.ctx, g, req.rules.margin),
+                     "bounds": pid_search_box(prep.ctx, prep.start, req.box, req.rules.margin)}
         result = search(evaluator, prep.ctx, prep.start, req.budget, seed=req.seed, weights=req.weights,
-                        capacity_N=prep.capacity_N, box=req.box, margin=req.rules.margin, progress=progress)
+                        capacity_N=prep.capacity_N, box=req.box, margin=req.rules.margin, progress=progress,
+                        **extra)
         baseline = None
         if req.baseline:
-            configured = prep.ctx.configured
+            configured = (_pid_start(prep.scenario.controller, prep.scenario.name)
+                          if isinstance(prep.start, PidGains) else prep.ctx.configured)
             same = [t for t in result.trials if t.state != "pruned" and t.gains.as_dict() == configured.as_dict()]
             if same:
                 baseline = same[0]
@@ -293,7 +338,7 @@ def run_tune(prep: Prepared, out_dir: Path | None, evaluator: Callable[[Gains, i
     if out_dir is not None:
         from autopilot.tune.output import gains_section, toml_text, write_json, write_trials_csv
 
-        write_trials_csv(out_dir / "trials.csv", [t.as_dict() for t in result.trials])
+        write_trials_csv(out_dir / "trials.csv", [t.as_dict() for t in result.trials], prep.start.PARAMS)
         files["trials"] = out_dir / "trials.csv"
         if result.best is not None:
             best = result.best
@@ -343,8 +388,12 @@ def header_of(outcome: TuneOutcome) -> str:
         if b is not None and b.cost is not None and b.state == "complete":
             lines.append(f"the scenario's gains on the same campaign: cost {b.cost.value:.4g} m, "
                          f"p90 error {b.cost.error_q_m:.4g} m")
-        lines.append(f"every loop keeps a gain margin of {MIN_GAIN_MARGIN:g} (autopilot.core.stability); "
-                     f"designed floor M_x rho1/lambda1 = {best.gains.floor_m(float(p.ctx.base.M[0])):.3g} m")
+        if isinstance(best.gains, Gains):
+            lines.append(f"every loop keeps a gain margin of {MIN_GAIN_MARGIN:g} (autopilot.core.stability); "
+                         f"designed floor M_x rho1/lambda1 = {best.gains.floor_m(float(p.ctx.base.M[0])):.3g} m")
+        else:
+            lines.append(f"the rate loop keeps a gain margin of {MIN_GAIN_MARGIN:g} (autopilot.tune.pid_gains); "
+                         "ki_* and the vertical loops by the PID's rule from these four")
         edge = r.at_box_edge()
         if edge:
             lines.append(f"at the edge of the search box ({', '.join(edge)}): a search from these gains "

@@ -17,6 +17,9 @@ among the evaluated candidates) is never worse than it on its own campaign. ``bu
 prunes entirely ends. The same start, budget, seed and campaign give the same result: the sampler is seeded,
 trials run one after the other, and a campaign's rows do not depend on where its cases ran.
 
+The PID baseline is searched the same way over its own four loop gains, with its own gate and box
+(:mod:`autopilot.tune.pid_gains`, passed as ``gate`` and ``bounds``).
+
 optuna is the ``tune`` extra: it is imported only by :func:`search` (``MissingExtra`` without it).
 """
 from __future__ import annotations
@@ -157,7 +160,7 @@ def search_box(ctx: LoopContext, start: Gains, box: float, margin: float = MIN_G
 def search(evaluate: Callable[[Gains, int], list[dict]], ctx: LoopContext, start: Gains, budget: int,
            seed: int = 0, weights: CostWeights = CostWeights(), capacity_N: float | None = None, box: float = 4.0,
            margin: float = MIN_GAIN_MARGIN, progress: Callable[[TrialRecord, "TrialRecord | None", int], None] | None = None,
-           max_asks: int | None = None) -> TuneResult:
+           max_asks: int | None = None, gate: Callable | None = None, bounds: dict | None = None) -> TuneResult:
     """Search the gains (module docstring).
 
     Parameters
@@ -172,6 +175,9 @@ def search(evaluate: Callable[[Gains, int], list[dict]], ctx: LoopContext, start
     box : the search range's factor about the start.
     progress : called after each candidate as ``progress(record, best_so_far, evaluated)``.
     max_asks : the most candidates drawn (default 20 × budget).
+    gate, bounds : another family's gate ``gate(gains) -> MarginCheck`` and search box (the PID's:
+        :mod:`autopilot.tune.pid_gains`); default the NN laws' (:func:`check_margins`, :func:`search_box`). The
+        searched names are ``start.PARAMS``.
     """
     if budget < 1:
         raise ValueError(f"budget must be >= 1 (got {budget})")
@@ -180,7 +186,11 @@ def search(evaluate: Callable[[Gains, int], list[dict]], ctx: LoopContext, start
     from optuna.trial import TrialState
 
     optuna.logging.set_verbosity(optuna.logging.WARNING)
-    bounds = search_box(ctx, start, box, margin)
+    if bounds is None:
+        bounds = search_box(ctx, start, box, margin)
+    if gate is None:
+        def gate(g):
+            return check_margins(ctx, g, margin)
     dists = {p: FloatDistribution(lo, hi, log=True) for p, (lo, hi) in bounds.items()}
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # multivariate TPE is marked experimental
@@ -198,10 +208,10 @@ def search(evaluate: Callable[[Gains, int], list[dict]], ctx: LoopContext, start
             warnings.simplefilter("ignore")
             trial = study.ask(dists)
         # flown (and written) to 4 significant digits; the sampler keeps its own values
-        g = Gains(rho_rest=start.rho_rest, **{p: float(trial.params[p]) for p in PARAMS}).rounded(4)
+        g = start.from_values(trial.params).rounded(4)
         if trial.number == 0:
             g = start  # the start exactly as given
-        check = check_margins(ctx, g, margin)
+        check = gate(g)
         if not check.ok:
             study.tell(trial, state=TrialState.PRUNED)
             rec = TrialRecord(trial.number, g, "pruned", reason=check.reason, wall_s=time.perf_counter() - t0)
