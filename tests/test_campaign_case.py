@@ -153,3 +153,29 @@ def test_an_exception_in_the_run_is_kept_in_the_row(monkeypatch):
     monkeypatch.setattr(case_mod, "simulate", boom)
     row = run_case(one_case({"mass": 1.0}))
     assert row["diverged"] and not row["success"] and row["error"] == "FloatingPointError: overflow in the integrator"
+
+
+def test_a_trimmed_mass_keeps_the_net_weight_in_the_plant(captured):
+    row = run_case(one_case({"mass_trimmed": 1.3}))
+    assert row["error"] is None and not row["diverged"]
+    (call,) = captured
+    p = plant_of(call).params
+    assert p.weight_N == pytest.approx(1.3 * MASS * G, rel=1e-12)
+    assert p.buoyancy_N == pytest.approx(BUOY + 0.3 * MASS * G, rel=1e-12)  # 106 + 33.4 N of trim
+    assert p.weight_N - p.buoyancy_N == pytest.approx(MASS * G - BUOY, rel=1e-9)  # 1.91 N, the vehicle's
+
+
+def test_a_trimmed_mass_does_not_combine_with_mass_or_buoyancy():
+    from auv.config.validate import ConfigError
+
+    for other in ("mass", "buoyancy"):
+        with pytest.raises(ConfigError, match=f"mass_trimmed.*cannot be combined with \\[axes.{other}\\]"):
+            one_case({"mass_trimmed": 1.2, other: 1.1})
+
+
+def test_a_trimmed_heavy_plant_costs_the_thrust_of_the_nominal_one():
+    """A 30 % heavier plant re-trimmed needs the nominal hover thrust: held for 2 s its energy is the nominal's
+    (measured 38.0 against 38.2 N·s; 10 % allowed), where the untrimmed one pays for 32 N more (169 N·s)."""
+    trimmed = run_case(one_case({"mass_trimmed": 1.3}, duration_s=2.0))
+    nominal = run_case(one_case({"mass": 1.0}, duration_s=2.0))
+    assert trimmed["energy_Ns"] == pytest.approx(nominal["energy_Ns"], rel=0.10)

@@ -9,6 +9,9 @@ model. An axis the spec leaves out changes nothing.
 axis                kind    allowed        what one value does
 =================== ======= ============== ==================================================================
 ``mass``            scale   [0.1, 10]      plant ``mass_kg`` × value (so its weight ``m g`` too; buoyancy kept)
+``mass_trimmed``    scale   [0.1, 10]      plant ``mass_kg`` × value with the buoyancy changed by the weight added, so the
+                                           net weight ``m g − b`` stays the vehicle's (a vehicle re-trimmed for a
+                                           payload, as a real ROV is); not with ``mass`` or ``buoyancy``
 ``buoyancy``        scale   [0.1, 10]      plant ``buoyancy_N`` × value
 ``inertia``         scale   [0.1, 10]      plant ``inertia_kgm2`` × value
 ``added_mass``      scale   [0, 10]        plant ``added_mass`` and ``added_inertia`` × value
@@ -60,6 +63,7 @@ class AxisDef:
 
 AXES: dict[str, AxisDef] = {a.name: a for a in (
     AxisDef("mass", "scale", 0.1, 10.0, "×", "plant mass (and weight) × value"),
+    AxisDef("mass_trimmed", "scale", 0.1, 10.0, "×", "plant mass × value, re-trimmed: the net weight kept"),
     AxisDef("buoyancy", "scale", 0.1, 10.0, "×", "plant buoyancy × value"),
     AxisDef("inertia", "scale", 0.1, 10.0, "×", "plant inertia × value"),
     AxisDef("added_mass", "scale", 0.0, 10.0, "×", "plant added mass and added inertia × value"),
@@ -97,6 +101,12 @@ def _plant_vehicle(pveh: Vehicle, v: dict[str, Any]) -> Vehicle:
         changes["mass_kg"] = pveh.mass_kg * v["mass"]
     if "buoyancy" in v:
         changes["buoyancy_N"] = pveh.buoyancy_N * v["buoyancy"]
+    if "mass_trimmed" in v:  # the weight added is floated off: m' g − b' = m g − b
+        changes["mass_kg"] = pveh.mass_kg * v["mass_trimmed"]
+        changes["buoyancy_N"] = pveh.buoyancy_N + (changes["mass_kg"] - pveh.mass_kg) * pveh.gravity_mps2
+        if changes["buoyancy_N"] < 0.0:
+            raise ValueError(f"mass_trimmed × {v['mass_trimmed']:g}: {pveh.name}'s net weight "
+                             f"{pveh.net_weight_N:.4g} N is more than that mass weighs: no buoyancy trims it")
     if "inertia" in v:
         changes["inertia_kgm2"] = _scaled(pveh.inertia_kgm2, v["inertia"])
     if "added_mass" in v:

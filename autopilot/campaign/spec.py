@@ -356,6 +356,10 @@ def _axis_needs(axes: dict[str, Axis], a: Table, sc: Scenario, actuators: str) -
     for name, other in pairs:
         if name in axes and other not in axes:
             raise a.error(name, f"needs [axes.{other}] too")
+    for other in ("mass", "buoyancy"):
+        if "mass_trimmed" in axes and other in axes:
+            raise a.error("mass_trimmed", f"keeps the net weight by changing the buoyancy: it cannot be combined "
+                                          f"with [axes.{other}] (use one or the other)")
     if "thruster" in axes and actuators != "thrusters":
         raise a.error("thruster", "a weak thruster needs actuators = \"thrusters\" (ideal actuators have none)")
     for name in ("damping", "cob"):
