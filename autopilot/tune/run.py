@@ -236,8 +236,11 @@ def _prepare_pid(req: TuneRequest, sc: Scenario, veh: Vehicle):
     elif req.start == "scenario":
         start, note = _pid_start(sc.controller, f"{sc.name}"), f"{sc.name}'s PID gains"
     else:
-        start, note = _pid_start(_read_toml(req.start, "the starting gains").get("controller", {}), req.start), \
-            f"the gains of {req.start}"
+        ctrl = _read_toml(req.start, "the starting gains").get("controller")
+        if not isinstance(ctrl, dict) or not isinstance(ctrl.get("pid"), dict):
+            raise ConfigError(f"{req.start}: no [controller.pid] table (the PID gains to start from: "
+                              "kp_pos, kd_pos, kp_att, kp_rate)")
+        start, note = _pid_start(ctrl, req.start), f"the gains of {req.start}"
     check = pid_gate(ctx, start, req.rules.margin)
     if not check.ok:
         raise ConfigError(f"the starting gains ({note}) are short of the gate: {check.reason}")
