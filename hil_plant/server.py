@@ -77,7 +77,6 @@ from auv.wire import mavlink as codec
 from auv.config.validate import ConfigError
 from auv.config import load_scenario, load_vehicle
 from hil_plant.physics.build import Plant, build_plant
-from hil_plant.link.can_bus import CanEscInput, CanSetupError
 from hil_plant.physics.dynamics import rk4_step
 from hil_plant.physics.sensors import measure
 from hil_plant.truth_log import TruthLog, parse_rows_hz
@@ -173,6 +172,9 @@ class PlantServer:
                 self.link.close()
                 raise ConfigError(f"--can drives the thrusters from the bus: it needs personality px4-hil "
                                   f"(got {cfg.personality})")
+            from hil_plant.link.can_bus import CanEscInput, CanSetupError  # here: python-can and dronecan take
+            # 0.4-0.7 s to import, a tenth of a 40 s lockstep run's wall time, and only --can needs them
+
             try:
                 self.esc = CanEscInput(p.veh.thrusters, cfg.can, cfg.esc_timeout_s, log=self.log)
             except CanSetupError as exc:
@@ -202,6 +204,7 @@ class PlantServer:
         self.link.clock_ns = ((lambda: round(self._plant_t * 1e9)) if cfg.mode == "lockstep"
                               else (lambda: None if self._rt_t0 is None else time.monotonic_ns() - self._rt_t0))
         self._reported: tuple | None = None
+        self._report_buf: bytes | None = None  # lockstep: the output report, sent in front of the next frame
 
     def request_stop(self) -> None:
         self._stop = True
@@ -284,6 +287,7 @@ class PlantServer:
 
     def _diverged(self, t: float, exc: BaseException) -> int:
         """The integration itself failed (the state has run away): say so and end with EXIT_DIVERGED."""
+        self._flush_report()
         self.log(f"plant state diverged at t = {t:.3f} s ({type(exc).__name__}: {exc}): stopping")
         return EXIT_DIVERGED
 
@@ -291,16 +295,39 @@ class PlantServer:
         """The truth row of the frame just sent (off the lockstep critical path)."""
         self.truth.append(*self._row, sent_ns)
 
-    def _report_outputs(self, t: float, u) -> None:
+    def _report_outputs(self, t: float, u, defer: bool = False) -> None:
         """SERVO_OUTPUT_RAW at plant time ``t`` when the thrusters take a new command (``u`` normalised; None:
         stopped, 1500 µs): what ArduSub and PX4 report of their outputs, here stamped when they change, so the
-        autopilot can measure its command-to-output delay (autopilot/timing/delays.py)."""
+        autopilot can measure its command-to-output delay (autopilot/timing/delays.py).
+
+        ``defer`` (lockstep): packed now, sent by :meth:`_send_frame` in front of the next frame in the same
+        datagram (the autopilot reads it there, before the frame's marker, as it did as a datagram of its own:
+        one wake-up and one system call a frame fewer on each side); sent at once when the link delays its
+        datagrams (``--latency-ms``: the report is not a sample)."""
         key = None if u is None else tuple(float(v) for v in u)
         if key == self._reported:
             return
         self._reported = key
         pwm = normalised_to_pwm_us(np.zeros(len(self.channels)) if u is None else np.asarray(u, float))
-        self.link.send_now(codec.servo_output_raw(t, dict(zip(self.channels, np.asarray(pwm, float).tolist()))))
+        msg = codec.servo_output_raw(t, dict(zip(self.channels, np.asarray(pwm, float).tolist())))
+        if defer and not self.link.latency_ns:
+            self._flush_report()  # (never two: each frame sends the one before)
+            self._report_buf = self.link.pack(msg)
+        else:
+            self.link.send_now(msg)
+
+    def _flush_report(self) -> None:
+        """Send a deferred output report on its own (before anything else goes out)."""
+        if self._report_buf is not None:
+            buf, self._report_buf = self._report_buf, None
+            self.link.send_bufs([buf])
+
+    def _send_frame(self, bufs: list[bytes]) -> None:
+        """Lockstep: the frame's datagram, with the deferred output report in front of it."""
+        if self._report_buf is not None and len(bufs) == 1:
+            buf, self._report_buf = self._report_buf, None
+            bufs = [buf + bufs[0]]
+        self.link.send_bufs(bufs)
 
     def _take(self, cmds) -> None:
         for _, _, rx in cmds:
@@ -316,6 +343,7 @@ class PlantServer:
         n_delay = int(round(self.cmd_delay_s / p.dt))
         for k in range(self.n_frames):
             if self._stop:
+                self._flush_report()
                 return EXIT_OK
             t = k * p.dt
             self._plant_t = t
@@ -324,12 +352,16 @@ class PlantServer:
                 # every second of plant time (as well as every wall second, in _housekeeping). A run
                 # much faster than real time would otherwise carry a single heartbeat, sent before the
                 # first frame, and an autopilot that missed it would never see the vehicle.
+                self._flush_report()  # the report first, as it was sent (the order the autopilot reads)
                 self.link.heartbeat()
+            if self.cfg.events.any:  # the failsafe triggers go out before the frame: the report before them
+                self._flush_report()
             bufs = self._frame(k, lockstep=True)
             if bufs is None:
+                self._flush_report()
                 return EXIT_DIVERGED
             sent_ns = time.monotonic_ns()
-            self.link.send_bufs(bufs)
+            self._send_frame(bufs)
             self._log_row(sent_ns)
             got = self._await_command(round(t * 1e6), bufs)
             if got is None:
@@ -344,7 +376,7 @@ class PlantServer:
             elif u is not _HOLD:
                 p.bank.set_normalised(u)
             if u is not _HOLD:
-                self._report_outputs(t, u)
+                self._report_outputs(t, u, defer=True)
             self.truth.set_command(None if u is _HOLD else u, armed)
             x = p.x
             try:
@@ -353,6 +385,7 @@ class PlantServer:
             except ARITHMETIC_FAULTS as exc:
                 return self._diverged(t, exc)
             p.x = x
+        self._flush_report()  # the last command's report (no frame follows)
         self.log(f"done: {self.n_frames} frames")
         return EXIT_OK
 

@@ -219,6 +219,37 @@ class LogRate:
         return d
 
 
+class Row:
+    """One row of a :class:`CycleLog` as a read-only mapping field → writable view (``(1,)`` for a one-wide
+    field, ``(width,)`` otherwise). A view is made when a field is looked up: a cycle fills a dozen of the
+    row's ~40 fields, and making every view up front was a tenth of the loop's own time in lockstep."""
+
+    __slots__ = ("_cols", "_k")
+
+    def __init__(self, cols: dict, k: int):
+        self._cols, self._k = cols, k
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        col, one = self._cols[name]
+        k = self._k
+        return col[k:k + 1] if one else col[k]
+
+    def __contains__(self, name) -> bool:
+        return name in self._cols
+
+    def __iter__(self):
+        return iter(self._cols)
+
+    def __len__(self) -> int:
+        return len(self._cols)
+
+    def keys(self):
+        return self._cols.keys()
+
+    def items(self):
+        return ((name, self[name]) for name in self._cols)
+
+
 class CycleLog:
     """In-memory per-cycle log (schema v1), one structured row per cycle.
 
@@ -272,7 +303,7 @@ class CycleLog:
         if self._buf is not None:
             new[: self.n] = self._buf[: self.n]
         self._buf = new
-        self._cols = [(name, new[name], self.widths[name] == 1) for name in self.dtype.names]
+        self._cols = {name: (new[name], self.widths[name] == 1) for name in self.dtype.names}
 
     def bound(self, ring_rows: int = RING_ROWS, on_full: Callable[[], None] | None = None) -> None:
         """Keep only the newest ``ring_rows`` rows from now on; ``on_full()`` is called when the oldest held row
@@ -284,12 +315,13 @@ class CycleLog:
         buf = np.repeat(self._blank, ring_rows)
         buf[: self.n] = self._buf[: self.n]
         self._buf = buf
-        self._cols = [(name, buf[name], self.widths[name] == 1) for name in self.dtype.names]
+        self._cols = {name: (buf[name], self.widths[name] == 1) for name in self.dtype.names}
         self._ring = ring_rows
         self._on_full = on_full
 
-    def row(self) -> dict[str, np.ndarray]:
-        """Views on a fresh row to fill in (NaN in the estimate fields, zero elsewhere; ``cycle`` set)."""
+    def row(self) -> Row:
+        """Views on a fresh row to fill in (NaN in the estimate fields, zero elsewhere; ``cycle`` set): a
+        :class:`Row`, read as a dict of field → view."""
         i = self.n
         if self._ring is None:
             if i == self._buf.shape[0]:
@@ -305,8 +337,7 @@ class CycleLog:
                 self._buf[k] = self._blank[0]
         self.n += 1
         self._buf["cycle"][k] = i
-        j = k + 1
-        return {name: (col[k:j] if one else col[k]) for name, col, one in self._cols}
+        return Row(self._cols, k)
 
     def _span(self, start: int, stop: int) -> np.ndarray:
         """Rows ``[start, stop)`` (held ones) as one array: a view unless the ring wraps inside."""

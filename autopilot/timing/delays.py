@@ -80,6 +80,7 @@ class CommandDelay:
         self._v: np.ndarray | None = None
         self._end = 0
         self._uniform = 0  # entries at the log's end that have the channels of the newest one
+        self._sorted = True  # every send time in the arrays at or after the one before it: the window is a slice
         self.samples: deque[float] = deque(maxlen=keep)
         self.lower: deque[float] = deque(maxlen=keep)
         self.n_sent = 0
@@ -101,11 +102,14 @@ class CommandDelay:
             self._v = np.empty((2 * cap, len(ch)))
             self._end = 0
             self._uniform = 0
+            self._sorted = True
         elif self._end == 2 * cap:  # slide the newest cap - 1 rows to the front
             keep = cap - 1
             self._t[:keep] = self._t[self._end - keep:self._end]
             self._v[:keep] = self._v[self._end - keep:self._end]
             self._end = keep
+        if self._end and self._sorted and not t_s >= self._t[self._end - 1]:
+            self._sorted = False  # a clock that went back (or NaN): the mask over the whole log from now on
         self._t[self._end] = t_s
         self._v[self._end] = vals
         self._end += 1
@@ -167,8 +171,15 @@ class CommandDelay:
         n = len(self.sent_log)
         T = self._t[self._end - n:self._end]
         V = self._v[self._end - n:self._end]
-        close = np.abs(V - rep) <= self.tol
-        hits = np.flatnonzero((T <= t_report_s) & (T >= t_report_s - self.window_s) & close.all(axis=1))
+        tol = self.tol
+        t_min = t_report_s - self.window_s
+        if self._sorted:  # the window is the slice [a, b) of the log: the rows the mask below selects, fewer of them
+            a = int(T.searchsorted(t_min, "left"))
+            b = int(T.searchsorted(t_report_s, "right"))
+            hits = a + np.flatnonzero((np.abs(V[a:b] - rep) <= tol).all(axis=1))
+        else:
+            close = np.abs(V - rep) <= tol
+            hits = np.flatnonzero((T <= t_report_s) & (T >= t_min) & close.all(axis=1))
         if hits.size != 1:
             if hits.size:
                 self.ambiguous += 1
@@ -176,8 +187,9 @@ class CommandDelay:
                 self.unmatched += 1
             return None
         i = int(hits[0])
-        for j in (i - 1, i + 1):  # a neighbour with the same outputs: the report could be either
-            if 0 <= j < n and bool((np.abs(V[j] - V[i]) <= self.tol).all()):
+        vi = V[i].tolist()
+        for j in (i - 1, i + 1):  # a neighbour with the same outputs: the report could be either (float64 as numpy)
+            if 0 <= j < n and all(abs(x - y) <= tol for x, y in zip(V[j].tolist(), vi)):
                 self.ambiguous += 1
                 return None
         d = t_report_s - float(T[i])

@@ -350,6 +350,17 @@ def _bounded(name: str, a: np.ndarray, limit: float) -> np.ndarray:
     return a
 
 
+def _checked3(name: str, x: float, y: float, z: float, limit: float) -> np.ndarray:
+    """``_bounded(name, _finite(name, (x, y, z)), limit)`` on the three Python floats before the one array is made:
+    the same checks in the same order (non-finite first, then the bound), a third of the cost (every sensor
+    message of every frame comes through here)."""
+    if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
+        raise SampleRejected("nonfinite", f"{name} = {[x, y, z]}")
+    if max(abs(float(x)), abs(float(y)), abs(float(z))) > limit:
+        raise SampleRejected("out_of_range", f"{name} = {[float(x), float(y), float(z)]} beyond ±{limit:g}")
+    return np.array((x, y, z), dtype=float)
+
+
 def _gyro_mradps(msg) -> np.ndarray:
     """Body rates (rad/s) of a RAW_IMU or SCALED_IMU* (int16 mrad/s), with the float messages' checks: finite and
     within ±:data:`MAX_RATE_RADPS`. A parsed int16 always passes both (it spans ±32.8 rad/s); a message built in
@@ -371,30 +382,32 @@ def decode_sensor(msg: mavlink2.MAVLink_message) -> Sample | None:
         n = float(np.linalg.norm(q))
         if abs(n - 1.0) > QUAT_NORM_TOL:
             raise SampleRejected("out_of_range", f"‖q‖ = {n:.4g}")
-        rate = _bounded("rate", _finite("rate", (msg.rollspeed, msg.pitchspeed, msg.yawspeed)), MAX_RATE_RADPS)
+        rate = _checked3("rate", msg.rollspeed, msg.pitchspeed, msg.yawspeed, MAX_RATE_RADPS)
         return AttitudeSample(msg.time_boot_ms * 1e-3, rot_from_quat(q), rate, kind)
     if kind == "ATTITUDE":
         roll, pitch, yaw = _finite("euler", (msg.roll, msg.pitch, msg.yaw))
         if abs(roll) > math.pi + ANGLE_TOL_RAD or abs(yaw) > math.pi + ANGLE_TOL_RAD \
                 or abs(pitch) > math.pi / 2 + ANGLE_TOL_RAD:
             raise SampleRejected("out_of_range", f"euler = {roll:.4g}, {pitch:.4g}, {yaw:.4g}")
-        rate = _bounded("rate", _finite("rate", (msg.rollspeed, msg.pitchspeed, msg.yawspeed)), MAX_RATE_RADPS)
+        rate = _checked3("rate", msg.rollspeed, msg.pitchspeed, msg.yawspeed, MAX_RATE_RADPS)
         return AttitudeSample(msg.time_boot_ms * 1e-3, rot_zyx(roll, pitch, yaw), rate, kind)
     if kind == "LOCAL_POSITION_NED":
-        pos = _bounded("pos_ned", _finite("pos_ned", (msg.x, msg.y, msg.z)), MAX_POSITION_M)
-        vel = _bounded("vel_ned", _finite("vel_ned", (msg.vx, msg.vy, msg.vz)), MAX_SPEED_MPS)
+        pos = _checked3("pos_ned", msg.x, msg.y, msg.z, MAX_POSITION_M)
+        vel = _checked3("vel_ned", msg.vx, msg.vy, msg.vz, MAX_SPEED_MPS)
         return PositionSample(msg.time_boot_ms * 1e-3, pos, vel)
     if kind == "HIGHRES_IMU":
         if (msg.fields_updated & _HIGHRES_GYRO_BITS) != _HIGHRES_GYRO_BITS:
             return None
-        rate = _bounded("gyro", _finite("gyro", (msg.xgyro, msg.ygyro, msg.zgyro)), MAX_RATE_RADPS)
+        rate = _checked3("gyro", msg.xgyro, msg.ygyro, msg.zgyro, MAX_RATE_RADPS)
         return RateSample(msg.time_usec * 1e-6, rate, kind)
     if kind == "RAW_IMU":
         return RateSample(msg.time_usec * 1e-6, _gyro_mradps(msg), kind)
     if kind in ("SCALED_IMU", "SCALED_IMU2", "SCALED_IMU3"):
         return RateSample(msg.time_boot_ms * 1e-3, _gyro_mradps(msg), kind)
     if kind in ("SCALED_PRESSURE", "SCALED_PRESSURE2", "SCALED_PRESSURE3"):  # barometer instances 0, 1, 2
-        (p,) = _finite("press_abs", (msg.press_abs,))
+        p = float(msg.press_abs)  # the float64 the array of one used to hold, without the array
+        if not math.isfinite(p):
+            raise SampleRejected("nonfinite", f"press_abs = {[msg.press_abs]}")
         if not -MAX_PRESSURE_HPA <= p <= MAX_PRESSURE_HPA:
             raise SampleRejected("out_of_range", f"press_abs = {p:.6g} hPa")
         return DepthSample(msg.time_boot_ms * 1e-3, pressure_to_depth_m(p), p)
@@ -464,13 +477,23 @@ def normalised_by_channel(controls: np.ndarray, channels: Sequence[int]) -> np.n
     return np.array([controls[ch - 1] for ch in channels], dtype=float)
 
 
+def _sanitised_list(values: Sequence[float]) -> list[float]:
+    """``_sanitise(values)[0].tolist()`` without numpy (16 values a cycle): the same floats (non-finite → 0,
+    clipped to [-1, 1]; a value inside the range, −0.0 included, is kept as it is)."""
+    out = []
+    for v in values:
+        v = float(v)
+        out.append(0.0 if not math.isfinite(v) else 1.0 if v > 1.0 else -1.0 if v < -1.0 else v)
+    return out
+
+
 def encode_actuator_controls(time_s: float, controls: Sequence[float], armed: bool,
                              lockstep: bool) -> mavlink2.MAVLink_hil_actuator_controls_message:
     """HIL_ACTUATOR_CONTROLS; non-finite entries become 0 and all are clipped to [-1, 1]."""
-    c, _ = _sanitise(list(controls) + [0.0] * (N_CONTROLS - len(controls)))
+    c = _sanitised_list(list(controls) + [0.0] * (N_CONTROLS - len(controls)))
     mode = mavlink2.MAV_MODE_FLAG_SAFETY_ARMED if armed else 0
     flags = mavlink2.HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP if lockstep else 0
-    return mavlink2.MAVLink_hil_actuator_controls_message(_time_usec(time_s), [float(v) for v in c], mode, flags)
+    return mavlink2.MAVLink_hil_actuator_controls_message(_time_usec(time_s), c, mode, flags)
 
 
 LOCKSTEP_SYNC_FLAG = 1 << 32
@@ -643,15 +666,18 @@ def servo_output_raw(time_s: float, pwm_by_channel: dict[int, float]):
     return mavlink2.MAVLink_servo_output_raw_message(round(time_s * 1e6) & 0xFFFFFFFF, 0, *raw)
 
 
+_SERVO_FIELDS = tuple(f"servo{i + 1}_raw" for i in range(SERVO_CHANNELS))
+
+
 def decode_servo_output_raw(msg) -> tuple[int, dict[int, int]]:
     """``(time_usec as sent (uint32), {channel: PWM µs})`` of a SERVO_OUTPUT_RAW (port 0 → channels 1–16, port p
     → 16p+1 …; unused outputs (0) are left out)."""
     base = 16 * int(getattr(msg, "port", 0) or 0)
     out = {}
-    for i in range(SERVO_CHANNELS):
-        v = getattr(msg, f"servo{i + 1}_raw", 0) or 0
+    for i, name in enumerate(_SERVO_FIELDS, start=1):
+        v = getattr(msg, name, 0) or 0
         if v:
-            out[base + i + 1] = int(v)
+            out[base + i] = int(v)
     return int(msg.time_usec), out
 
 

@@ -279,6 +279,10 @@ class VehicleLink:
         """Send at once, past the sensor-latency queue (``--latency-ms`` delays samples, not the link)."""
         self._sendto(codec.pack(self.mav, msg))
 
+    def pack(self, msg) -> bytes:
+        """``msg`` packed as the vehicle (our ids, the next sequence number), to be sent later by the caller."""
+        return codec.pack(self.mav, msg)
+
     def answer_timesync(self, m) -> None:
         """Answer a TIMESYNC request (``tc1 = 0``) with the vehicle's clock (:attr:`clock_ns`), at once.
 
