@@ -278,3 +278,26 @@ def test_commands_encode_their_parameters():
     hb = _roundtrip([codec.vehicle_heartbeat(True)])[0]
     assert hb.type == mavlink2.MAV_TYPE_SUBMARINE and hb.autopilot == mavlink2.MAV_AUTOPILOT_GENERIC
     assert hb.base_mode & mavlink2.MAV_MODE_FLAG_SAFETY_ARMED
+
+
+def test_actuator_sanitising_is_the_numpy_formulation():
+    """The sanitising of HIL_ACTUATOR_CONTROLS (both directions) is done on Python floats for speed; the oracle is the
+    numpy formulation it replaced: non-finite → 0, clipped to [-1, 1], the count of either, to the bit (−0.0 kept)."""
+    import math
+
+    from auv.wire.mavlink import _sanitise, _sanitised_list
+
+    def numpy_form(values):
+        a = np.array(values, dtype=float)
+        bad = ~np.isfinite(a)
+        a[bad] = 0.0
+        return np.clip(a, -1.0, 1.0), int(bad.sum() + np.count_nonzero(np.abs(a) > 1.0))
+
+    rng = np.random.default_rng(3)
+    edge = [0.0, -0.0, 1.0, -1.0, 1.0000000000000002, -1.0000000000000002, math.inf, -math.inf, math.nan, 5e-324]
+    for _ in range(500):
+        v = list(rng.choice(edge, 16)) if rng.random() < 0.5 else list(rng.normal(0.0, 1.5, 16))
+        (a, n), (b, m) = _sanitise(v), numpy_form(v)
+        assert n == m
+        assert np.array_equal(a.view(np.uint64), b.view(np.uint64))
+        assert np.array_equal(np.array(_sanitised_list(v)).view(np.uint64), b.view(np.uint64))

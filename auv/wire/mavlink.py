@@ -455,11 +455,19 @@ class ActuatorCommand:
 
 
 def _sanitise(values: Sequence[float]) -> tuple[np.ndarray, int]:
-    a = np.array(values, dtype=float)
-    bad = ~np.isfinite(a)
-    a[bad] = 0.0
-    n = int(bad.sum() + np.count_nonzero(np.abs(a) > 1.0))
-    return np.clip(a, -1.0, 1.0), n
+    """``values`` with non-finite entries → 0, clipped to [-1, 1], as float64; and how many were either."""
+    out = []
+    n = 0
+    for v in values:
+        v = float(v)
+        if not math.isfinite(v):
+            v, n = 0.0, n + 1
+        elif v > 1.0:
+            v, n = 1.0, n + 1
+        elif v < -1.0:
+            v, n = -1.0, n + 1
+        out.append(v)
+    return np.array(out, dtype=float), n
 
 
 def controls_by_channel(u: Sequence[float], channels: Sequence[int]) -> np.ndarray:
@@ -478,8 +486,7 @@ def normalised_by_channel(controls: np.ndarray, channels: Sequence[int]) -> np.n
 
 
 def _sanitised_list(values: Sequence[float]) -> list[float]:
-    """``_sanitise(values)[0].tolist()`` without numpy (16 values a cycle): the same floats (non-finite → 0,
-    clipped to [-1, 1]; a value inside the range, −0.0 included, is kept as it is)."""
+    """``_sanitise(values)[0].tolist()`` without the array (16 values a cycle)."""
     out = []
     for v in values:
         v = float(v)
