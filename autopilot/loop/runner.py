@@ -39,6 +39,7 @@ counts from the first ACTIVE cycle.
 """
 from __future__ import annotations
 
+import gc
 import math
 import time
 import traceback
@@ -183,15 +184,26 @@ class Runner:
         (checked while waiting for frames and every realtime cycle); always ends with :meth:`shutdown`.
 
         ``progress(t_ref)`` is called every 100 cycles.
+
+        Python's cyclic garbage collector is kept off what exists before the loop (``gc.freeze``, undone at the
+        end): a full collection scans every tracked object, ~160 000 of them once the pipeline (numba, pymavlink's
+        dialect) is built, and took 83-150 ms here, measured: 15 periods at 100 Hz, four times in a 40 s lockstep
+        replay (0.36 s of its 6.5 s) and, live, a stall of the loop whenever one falls due (more often under a
+        flood of datagrams, each a few objects). Frozen objects are still freed by reference counting; cycles
+        among them are collected after the run. A full collection in the loop now scans what the loop made.
         """
         self._stop_when = stop_when
+        gc.freeze()
         try:
             if self.cfg.lockstep:
                 self._run_lockstep(progress)
             else:
                 self._run_realtime(progress)
         finally:
-            self.shutdown()
+            try:
+                self.shutdown()
+            finally:
+                gc.unfreeze()
 
     def cycle(self, wake=None) -> None:
         """One realtime cycle at the clock's current time (tests drive this directly).
