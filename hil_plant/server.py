@@ -64,6 +64,7 @@ log (:mod:`hil_plant.truth_log`) gets one row per frame, and the run ends after
 """
 from __future__ import annotations
 
+import gc
 import os
 import sys
 import time
@@ -210,11 +211,16 @@ class PlantServer:
         self._stop = True
 
     def run(self) -> int:
+        """Serve the frames. The objects made before (~33 000: pymavlink's dialect, numpy, the plant) are kept off
+        the cyclic collector's scans (``gc.freeze``, as the autopilot's runner does): a full collection of them
+        took 20 ms here, measured, two frames of sensor messages held back in real time."""
         c = self.cfg
         self.log(f"{c.mode} {self.plant.sc.name} at {1 / self.plant.dt:g} Hz, {self.n_frames} frames, {c.url}")
+        gc.freeze()
         try:
             return self._lockstep() if c.mode == "lockstep" else self._realtime()
         finally:
+            gc.unfreeze()
             esc_stats = getattr(self.esc, "stats", None)
             if callable(esc_stats):
                 self.counters.update(esc_stats())

@@ -171,10 +171,15 @@ def test_short_realtime_run(tmp_path):
     assert abs(span_s - (plant["frames"] - 1) / 100.0) < 0.01 * span_s  # measured within 0.01 %
     # Nothing lost on loopback: every command the loop sent reached the plant, every sensor message but the
     # last frame's reached the loop, and none was stale, dropped or bad.
+    # The plant's messages still in flight when the loop stops: 2 on a quiet machine, 6–9 at load average 1.8
+    # (2026-12-17, this code and the session's start alike); a frame is 4–5 messages, so at most 6 frames.
     assert plant["messages_in"] == s["messages_out"]
-    assert 0 <= plant["messages_out"] - s["messages_in"] <= 5
+    assert 0 <= plant["messages_out"] - s["messages_in"] <= 30
     assert plant["stale_commands"] == plant["dropped"] == plant["bad_frames"] == 0
     lp = s["loop"]
-    assert lp["rate_hz"] == 100.0 and lp["overruns"] < 30
+    # The loop's timing is a benchmark figure (tools/bench_loop.py); here only what would break the run. Measured:
+    # overruns 0–2 quiet, 59 of 300 cycles and p99 7.9 ms at load average 1.8 (the 5 ms and 30 bounds this test
+    # had failed there on the session's starting code too); a p99 over two periods would be a stalled loop.
+    assert lp["rate_hz"] == 100.0 and lp["overruns"] < 150
     assert lp["jitter_p50_us"] < 1000  # measured 65–190 µs
-    assert lp["jitter_p99_us"] < 5000  # load-sensitive: 3.6–7.4 ms measured at load average 3–6 on 2 cores
+    assert lp["jitter_p99_us"] < 20000  # load-sensitive: 3.6–7.9 ms measured at load average 1.8–6 on 2 cores
