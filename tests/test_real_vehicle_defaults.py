@@ -239,3 +239,40 @@ def test_depth_prefers_the_external_sensor_scaled_pressure2():
     runner.hold.put("SCALED_PRESSURE2", d_out, 0.0)
     assert GROUPS["depth"][0] == "SCALED_PRESSURE2"
     assert abs(runner.hold.best("depth", 0.1).sample.depth_m - 5.0) < 0.05
+
+
+def test_a_live_run_on_the_plants_clock_ends_when_that_clock_stops():
+    """Seen by hand: the HIL plant diverged and stopped at 11.9 s of a `--duration 40` real-time run; the
+    duration was counted on the plant's clock, which no longer ran, and the run sat in FAILSAFE for ten minutes
+    until killed. Now it ends WALL_BACKSTOP_S (10 s) after the duration in wall time, and says so."""
+    from autopilot.loop.runner import WALL_BACKSTOP_S
+
+    clock = SimulatedClock(0)
+    link = FakeLink(clock=clock)
+    pipe = ControlPipeline(VEH, SC, "pid", 0.01, actuators="thrusters")
+    runner = Runner(link, pipe, VEH, RunnerConfig(duration_s=5.0), clock=clock, watchdog=clock)
+    assert runner.cfg.duration_clock == "reference" and not runner.cfg.lockstep
+    n = 0
+    while not runner._done(runner._vehicle_time(clock.now_ns() / 1e9)) and n < 10_000:
+        if n < 200:  # the plant sends for 2 s, then is gone
+            feed(link, clock.now_ns() / 1e9)
+        runner.cycle()
+        clock.advance_ns(PERIOD_NS)
+        n += 1
+    assert runner.mode is Mode.FAILSAFE  # its inputs went stale: neutral
+    assert n == pytest.approx((5.0 + WALL_BACKSTOP_S) * 100, abs=2)  # 1500 cycles, not 10 000
+    assert any("ended on wall time" in text for _, text in runner.events)
+
+
+def test_a_live_run_on_the_plants_clock_ends_on_that_clock_while_it_runs():
+    clock = SimulatedClock(0)
+    link = FakeLink(clock=clock)
+    pipe = ControlPipeline(VEH, SC, "pid", 0.01, actuators="thrusters")
+    runner = Runner(link, pipe, VEH, RunnerConfig(duration_s=2.0), clock=clock, watchdog=clock)
+    n = 0
+    while not runner._done(runner._vehicle_time(clock.now_ns() / 1e9)) and n < 1000:
+        feed(link, clock.now_ns() / 1e9)
+        runner.cycle()
+        clock.advance_ns(PERIOD_NS)
+        n += 1
+    assert 198 <= n <= 201 and not any("wall time" in text for _, text in runner.events)

@@ -72,6 +72,10 @@ from mixers.curves import curve_groups, normalised_to_pwm_us
 __all__ = ["RunnerConfig", "Runner", "GROUPS", "REQUIRED", "STREAMS", "hover_trim_N", "initial_thrust_of"]
 
 FAULT_REPEAT_NS = 10 * NS_PER_S
+WALL_BACKSTOP_S = 10.0
+"""Live, with ``--duration`` on the reference clock (the HIL plant's): the run also ends this long after the
+duration in wall time, when that clock has stopped (the plant died; seen: a run in FAILSAFE for ever after its
+plant stopped)."""
 """An internal error of the same kind in the same stage is announced at most once per 10 s (counted always)."""
 
 
@@ -396,11 +400,18 @@ class Runner:
         if self.diverged_at_s is not None:
             return True
         d = self.cfg.duration_s
-        if self.cfg.duration_clock == "wall":  # a real vehicle: wall time since the loop started
+        if d is not None and not self.cfg.lockstep:
             now = self.clock.now_ns()
             if self._started_ns is None:
                 self._started_ns = now
-            return d is not None and (now - self._started_ns) / NS_PER_S >= d
+            wall = (now - self._started_ns) / NS_PER_S
+            if self.cfg.duration_clock == "wall":  # a real vehicle: wall time since the loop started
+                return wall >= d
+            if wall >= d + WALL_BACKSTOP_S:  # the reference clock stopped: the vehicle (a HIL plant) went silent
+                self._announce(f"run ended on wall time: {wall:.1f} s since the start and the reference clock "
+                               f"short of --duration {d:g} s (no fresh rate samples: the vehicle stopped sending?)",
+                               mavlink2.MAV_SEVERITY_WARNING)
+                return True
         t = self._ref_time(t_vehicle)
         return d is not None and t >= d - 1.5 * self.dt  # the cycle at d − dt is the last (as the offline simulator's)
 
