@@ -71,9 +71,23 @@ def _fly(tmp_path, monkeypatch, scenario, duration_s, plant_args=()):
     return s, demo.runner
 
 
+@pytest.fixture(scope="module")
+def full_rate(tmp_path_factory):
+    """The full-rate flight of a scenario, flown once for the module (the 5 Hz test compares with the same one)."""
+    flown: dict = {}
+
+    def get(scenario: str, duration_s: float) -> dict:
+        if (scenario, duration_s) not in flown:
+            with pytest.MonkeyPatch.context() as mp:
+                flown[scenario, duration_s] = _fly(tmp_path_factory.mktemp("full"), mp, scenario, duration_s)[0]
+        return flown[scenario, duration_s]
+
+    return get
+
+
 @pytest.mark.parametrize("scenario, duration_s", CASES)
-def test_lockstep_at_ardusub_rates_tracks_near_full_rate(tmp_path, monkeypatch, scenario, duration_s):
-    full, _ = _fly(tmp_path, monkeypatch, scenario, duration_s)
+def test_lockstep_at_ardusub_rates_tracks_near_full_rate(tmp_path, monkeypatch, full_rate, scenario, duration_s):
+    full = full_rate(scenario, duration_s)
     slow, runner = _fly(tmp_path, monkeypatch, scenario, duration_s, STREAMS)
     for s in (full, slow):
         assert s["diverged_at_s"] is None and s["mode"] == "lockstep"
@@ -92,11 +106,11 @@ FACTOR_5HZ = 1.4
 """bluerov-helix at 5 Hz position / full rate, at most (measured 1.14: 0.0762 against 0.0669 m)."""
 
 
-def test_bluerov_at_5hz_position_flies_with_the_velocity_propagated_between_fixes(tmp_path, monkeypatch):
+def test_bluerov_at_5hz_position_flies_with_the_velocity_propagated_between_fixes(tmp_path, monkeypatch, full_rate):
     """ArduSub's rates with a slow DVL: position and velocity at 5 Hz. With the velocity held between fixes
     this left the path (1.38 m; in real time 1.63 m, 90 % saturated); propagated with the nominal model's
     acceleration and the bias learnt from the fixes (tests/test_velocity_between_fixes.py) it flies."""
-    full, _ = _fly(tmp_path, monkeypatch, "bluerov-helix", 40.0)
+    full = full_rate("bluerov-helix", 40.0)
     slow, runner = _fly(tmp_path, monkeypatch, "bluerov-helix", 40.0, STREAMS_5HZ)
     assert slow["diverged_at_s"] is None and runner.hold.interval_s("LOCAL_POSITION_NED") == pytest.approx(0.2)
     assert not any(text.startswith("FAILSAFE") for _, text in runner.events)
