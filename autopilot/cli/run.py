@@ -114,7 +114,7 @@ def run_main(ap, args) -> int:
         rc = _preflight(s, early)
         if rc is not None:
             return rc
-    return _fly(s, cfg, pipe, early)
+    return _fly(s, cfg, pipe, early, simulated=hello.simulated)
 
 
 def _check_files(s: _Session, pipe) -> int | None:
@@ -252,7 +252,12 @@ def _preflight(s: _Session, heard: list) -> int | None:
     return None
 
 
-def _fly(s: _Session, cfg, pipe, early) -> int:
+def _fly(s: _Session, cfg, pipe, early, simulated: bool = False) -> int:
+    """Fly. A simulated vehicle (the HIL plant's heartbeat) starts from the scenario's initial state, its thrusters
+    included: with ``[initial] thrusters = "trim"`` the plant holds the hover trim until the loop flies it, and the
+    loop's lag model and predictor must start from that thrust, in real time as in lockstep (measured: started from
+    0 N against the plant's -120 N per heave thruster, paper-helix's first period was a kick it did not recover
+    from; offline, 2.3 m after 20 s against 0.080 m). A real vehicle's thrusters are at neutral when we engage."""
     from autopilot.io.mavlink_link import LinkError
     from autopilot.logs.run_dir import write_cli_config
     from autopilot.loop.runner import Runner
@@ -268,7 +273,7 @@ def _fly(s: _Session, cfg, pipe, early) -> int:
     if hasattr(live.route, "log_frames"):  # --output can: every CAN frame into the run's can.blf
         live.route.log_frames(recorder.can_log)
     cfg.arm = cfg.arm and live.route.arms and not args.dry_run
-    init = initial_thrust_of(s.sc, s.veh) if args.lockstep else None
+    init = initial_thrust_of(s.sc, s.veh) if (args.lockstep or simulated) else None
     write_cli_config(recorder, args, s.sc, s.veh, cfg, init)
     runner = Runner(live.link, pipe, s.veh, cfg, console=None if args.quiet else stderr, initial_thrust_N=init,
                     route=live.route, safety=live.safety, operator=live.operator, gcs=gcs,
