@@ -18,7 +18,8 @@ Anti-windup (``anti_windup``):
 Thruster lag: with ``lag_compensation`` (default on; off with the argument or the scenario's ``[controller]
 lag_compensation = false``) the per-thruster thrust goes through
 :class:`~autopilot.core.actuator.LagCompensator` (deadbeat inverse of the first-order lag declared in the
-vehicle file) before it is sent; without it the stability analysis and the schedule take the lag as it is.
+vehicle file; ``[controller] lag_inverse`` κ < 1 a softer inverse) before it is sent; without it the stability
+analysis and the schedule take the lag as it is.
 
 Loop delay (``[controller] delay_compensation_s``: a number ``d``, or ``auto``, the default): the filtered
 state goes through :class:`~autopilot.core.predictor.StatePredictor` (the state ``d`` ahead, integrated over
@@ -196,7 +197,8 @@ class ControlPipeline:
             th = vehicle.thrusters
             self.lag = LagCompensator(np.array([t.time_constant_s for t in th]), dt,
                                       -thrust_scale * np.array([t.max_reverse_N for t in th]),
-                                      thrust_scale * np.array([t.max_forward_N for t in th]))
+                                      thrust_scale * np.array([t.max_forward_N for t in th]),
+                                      kappa=scenario.lag_inverse)
         self.scenario = scenario
         self.delay_auto = scenario.delay_compensation_auto
         self.predictor = None
@@ -318,9 +320,11 @@ class ControlPipeline:
             predictor_s = delay_s if self.delay_auto else self.scenario.delay_compensation_s
         lag = max((t.time_constant_s for t in self.vehicle.thrusters), default=0.0) if self.allocator else 0.0
         timing = LoopTiming(dt=self.dt, delay_s=float(delay_s), lag_s=lag, predictor_s=float(predictor_s),
-                            lag_compensation=self.lag is not None)
+                            lag_compensation=self.lag is not None,
+                            lag_inverse=self.lag.kappa if self.lag is not None else 1.0)
         return ScheduleRequest(self.loop_gains(), timing, self.filter.cfg, spread_s=float(spread_s),
-                               command_filter=bool(self.law.cfg.command_filter))
+                               command_filter=bool(self.law.cfg.command_filter),
+                               late_s=float(self.scenario.late_sample_s))
 
     def set_gain_target(self, k2: float, k3: float, ramp: bool = True) -> None:
         """Fly λ2·k2, λ3·k3: at once when lower (or ``ramp`` is False), else at 10 % of the gain per second."""

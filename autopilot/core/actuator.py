@@ -16,6 +16,18 @@ so the thrust reaches the desired ``f_d,k`` one period later whenever the limits
 allow it; when they do not, ``u`` sits at the limit, the thruster is reported as
 saturated and ``f̂`` follows what is really produced. A thruster with τ_a = 0 is
 passed through. Pure: explicit state ``f_hat``, ``dt`` fixed at construction.
+
+Softer inverse (``kappa`` = κ < 1, the scenario's ``[controller] lag_inverse``): the model is asked to close
+only the fraction κ of its gap each period,
+
+    u_k = clip(f̂_k + κ (f_d,k − f̂_k) / α, lower, upper)
+
+so that, within the limits, ``f̂_{k+1} = f̂_k + κ (f_d,k − f̂_k)``: the desired thrust is reached
+geometrically (1 − (1 − κ)^n after n periods) and a step of the desired thrust is multiplied by κ/α on the
+wire instead of 1/α (5.5 for τ_a = 50 ms at 100 Hz). κ = 1 is the deadbeat inverse (the same numbers as
+before κ existed), κ = α sends ``u = f_d`` (no inversion, the model only tracks the lag). Why the paper
+vehicle flies with κ < 1 in real time: docs/design.md §8.7. The stability analysis models the same update
+(:mod:`autopilot.core.stability`, ``LoopTiming.lag_inverse``).
 """
 from __future__ import annotations
 
@@ -25,10 +37,11 @@ import numpy as np
 
 
 def lag_mean_factor(lag_s: float, dt: float, h: float) -> float:
-    """Mean thrust over the last ``h`` of a period, as ``f0 + (f_d − f0)·m``, behind the deadbeat lag inverse.
+    """Mean thrust over the last ``h`` of a period, as ``f0 + (f1 − f0)·m``, behind the lag inverse.
 
-    The command ``u = f0 + (f_d − f0)/α`` held over a period moves a first-order thruster (time constant
-    ``τ``) from ``f0`` to ``f_d``; over ``[dt − h, dt]`` its mean is ``f0 + (f_d − f0)·m`` with
+    The command ``u = f0 + (f1 − f0)/α`` held over a period moves a first-order thruster (time constant
+    ``τ``) from ``f0`` to ``f1`` (the model's end value: ``f_d`` for the deadbeat inverse, ``f0 + κ (f_d − f0)``
+    for the softer one); over ``[dt − h, dt]`` its mean is ``f0 + (f1 − f0)·m`` with
     ``m = (1 − τ (e^{−(dt−h)/τ} − e^{−dt/τ}) / h) / α``. Over a whole period ``m = 1/α − τ/dt`` (about ½:
     the thrust ramps), not 1 (the end value).
     """
@@ -49,11 +62,18 @@ class LagCompensator:
         Control period (s).
     lower_N, upper_N : (n,) arrays
         Command limits (negative reverse limit, positive forward limit).
+    kappa : float
+        κ in (0, 1], the fraction of the model's gap to the desired thrust closed per period (module
+        docstring); 1 = deadbeat.
     """
 
-    def __init__(self, tau_s: np.ndarray, dt: float, lower_N: np.ndarray, upper_N: np.ndarray):
+    def __init__(self, tau_s: np.ndarray, dt: float, lower_N: np.ndarray, upper_N: np.ndarray,
+                 kappa: float = 1.0):
+        if not 0.0 < kappa <= 1.0:
+            raise ValueError(f"kappa must be in (0, 1] (got {kappa!r})")
         tau = np.asarray(tau_s, float)
         self.tau, self.dt = tau, float(dt)
+        self.kappa = float(kappa)
         self.alpha = np.array([1.0 if t <= 0.0 else 1.0 - math.exp(-dt / t) for t in tau])
         self.lower = np.asarray(lower_N, float)
         self.upper = np.asarray(upper_N, float)
@@ -71,9 +91,12 @@ class LagCompensator:
         u : (n,) array
             Thrust command (N) to send, within limits.
         limited : (n,) bool array
-            True where the deadbeat command had to be clipped.
+            True where the command had to be clipped.
         """
-        raw = self.f_hat + (np.asarray(f_desired, float) - self.f_hat) / self.alpha
+        if self.kappa == 1.0:  # deadbeat: the expression as it always was (the same floats)
+            raw = self.f_hat + (np.asarray(f_desired, float) - self.f_hat) / self.alpha
+        else:
+            raw = self.f_hat + self.kappa * (np.asarray(f_desired, float) - self.f_hat) / self.alpha
         u = np.minimum(np.maximum(raw, self.lower), self.upper)  # np.clip (same values), without its wrapper cost
         limited = np.abs(u - raw) > 1e-9
         self.f_hat = self.f_hat + self.alpha * (u - self.f_hat)

@@ -57,6 +57,9 @@ class ScheduleRequest:
     min_gain_margin : required gain margin of every loop at every delay of the range.
     min_factor : the smallest factor tried.
     command_filter : the law's command-filtered form is on.
+    late_s : a timing kick the margin must also hold through (s; 0: none): the loop delay now and then this
+        much above the top of the measured range, the predictor not knowing (a sample one period old because
+        its frame came after the cycle's deadline, a late cycle; ``[controller] late_sample_s``).
     """
 
     gains: LoopGains
@@ -66,10 +69,14 @@ class ScheduleRequest:
     min_gain_margin: float = MIN_GAIN_MARGIN
     min_factor: float = 0.02
     command_filter: bool = True
+    late_s: float = 0.0
 
     def delays(self) -> tuple[float, ...]:
         d, s = self.timing.delay_s, max(0.0, self.spread_s)
-        return tuple(sorted({max(0.0, d - s), d, d + s}))
+        out = {max(0.0, d - s), d, d + s}
+        if self.late_s > 0.0:
+            out.add(d + s + self.late_s)
+        return tuple(sorted(out))
 
 
 @dataclass

@@ -82,7 +82,10 @@ class LoopTiming:
         command leaving to the thrusters taking it (0 in lockstep: the plant steps on each answer).
     lag_s : thruster first-order time constant (0: none).
     predictor_s : horizon of the state predictor (0: off).
-    lag_compensation : the deadbeat inverse of the lag is on (the pipeline's default).
+    lag_compensation : the inverse of the lag is on (the pipeline's default).
+    lag_inverse : κ, the fraction of the gap between the lag model's thrust and the desired one the inverse
+        closes per period (:class:`autopilot.core.actuator.LagCompensator`): 1 the deadbeat inverse, smaller a
+        softer one (the thrust reaches the desired value over several periods).
     predict_impulse : the predictor integrates the thrust the lag model says each command in flight delivers
         over each step (its ramp, :func:`lag_mean_factor`), not the end value held (the form before
         2026-12; lockstep hid the difference: see hil_plant/physics/thrusters.py).
@@ -94,6 +97,7 @@ class LoopTiming:
     predictor_s: float = 0.0
     lag_compensation: bool = True
     predict_impulse: bool = True
+    lag_inverse: float = 1.0
 
 
 @dataclass(frozen=True)
@@ -303,6 +307,7 @@ class _Loop:
         self.Ap, self.Bp = _plant_with_lag(A, B, timing.lag_s)  # the thrusters lag, compensated or not
         self.np_ = self.Ap.shape[0]
         self.alpha = _alpha(timing.lag_s, dt) if timing.lag_compensation else 1.0
+        self.kappa = float(timing.lag_inverse)
         self.has_lag_state = timing.lag_s > 0.0
         self.n_delay, self.delta = _split(timing.delay_s, dt)
         # plant over the two segments of a period (inputs: the older and the newer command in flight)
@@ -352,10 +357,15 @@ class _Loop:
                 s = Phi @ s + Gam @ f[None, :]
             est = dict(est, **{k: s[i] for i, k in enumerate(self.pred_keys)})
         f_des = self.law(est)
-        if "fhat" in X:  # deadbeat inverse: u = f̂ + (f_d − f̂)/α, then f̂ = f_d
+        f_end = f_des  # the lag model's thrust at the end of the period
+        if "fhat" in X:  # the inverse: f̂⁺ = f̂ + κ (f_d − f̂), u = f̂ + (f̂⁺ − f̂)/α (deadbeat at κ = 1: f̂⁺ = f_d)
             f0 = X["fhat"][0]
-            u = f0 + (f_des - f0) / self.alpha
-            X["fhat"] = f_des[None, :]
+            if self.kappa == 1.0:
+                u = f0 + (f_des - f0) / self.alpha
+            else:
+                f_end = f0 + self.kappa * (f_des - f0)
+                u = f0 + (f_end - f0) / self.alpha
+            X["fhat"] = f_end[None, :]
         else:
             u = f_des
             f0 = f_des
@@ -370,7 +380,7 @@ class _Loop:
         X["plant"] = x
         X["fifo"] = fifo[1:]
         if self.pred:
-            X["pfifo"] = np.vstack([X["pfifo"][1:], f_des[None, :]])
+            X["pfifo"] = np.vstack([X["pfifo"][1:], f_end[None, :]])
             if "pf0" in X:
                 X["pf0"] = np.vstack([X["pf0"][1:], f0[None, :]])
         return self.state.stack(X)

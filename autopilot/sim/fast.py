@@ -91,7 +91,7 @@ def _reference_arrays(pipe, n: int, dt: float, eta1_0: np.ndarray, R0: np.ndarra
 def run_fast(pipe, plant, sc, n_steps: int, dt: float, lag: int, record: bool, diverge_m: float):
     """The run on the kernels: ``(arrays, diverged_at_s, weights_within_bounds, wall_s)`` as the reference
     loop of :func:`autopilot.sim.offline.simulate` would give them."""
-    from autopilot.core.kernels.actuator import lag_params
+    from autopilot.core.kernels.actuator import LP_ROWS, lag_params
     from autopilot.core.kernels.filter import accel_params, filter_params, filter_state
     from autopilot.core.kernels.predictor import predictor_arrays
     from autopilot.sim.fast_loop import (AW_COMPENSATE, AW_FREEZE, AW_NONE, C_AW, C_CTRL, C_DIST, C_IDEAL, C_LAG,
@@ -138,7 +138,7 @@ def run_fast(pipe, plant, sc, n_steps: int, dt: float, lag: int, record: bool, d
     cfg[C_CTRL] = ctrl
     one = np.zeros(max(nth, 1))
     alp = allocator_params(pipe.allocator) if not ideal else np.zeros(1)
-    lp = lag_params(pipe.lag) if pipe.lag is not None else np.zeros((4, max(nth, 1)))
+    lp = lag_params(pipe.lag) if pipe.lag is not None else np.zeros((LP_ROWS, max(nth, 1)))
     f_hat = np.array(pipe.lag.f_hat, float) if pipe.lag is not None else one.copy()
     if pipe.lag is not None:
         m_period = np.asarray(pipe.lag.mean_factors(dt), float)

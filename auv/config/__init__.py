@@ -407,6 +407,16 @@ class Scenario:
     # default) or not. Without it the gain schedule allows for the lag instead (measured in real time on the
     # paper vehicle: README, "Real time").
     lag_compensation: bool = True
+    # [controller] lag_inverse: κ, the fraction of the gap between the modelled and the desired thrust the
+    # lag compensation closes per period (autopilot.core.actuator.LagCompensator): 1 (the default) the deadbeat
+    # inverse, smaller a softer one that reaches the desired thrust over several periods and multiplies a
+    # change of the desired thrust by κ/α instead of 1/α (α = 1 − e^{−dt/τ}). The stability analysis and the
+    # gain schedule model it (autopilot.core.stability, LoopTiming.lag_inverse). Thrusters only.
+    lag_inverse: float = 1.0
+    # [controller] late_sample_s: the gain schedule keeps its margin also at this much more loop delay than the
+    # top of the measured range, which the predictor does not know of (a sample one period old, a late cycle:
+    # what a real-time link does now and then; autopilot.core.schedule, ScheduleRequest.late_s). 0 = none.
+    late_sample_s: float = 0.0
 
     def with_delay_compensation(self, delay_s: float | None) -> "Scenario":
         """This scenario with a fixed predictor horizon (s; 0 = off), or ``None``: measured (auto)."""
@@ -436,7 +446,7 @@ def _gains(t: Table) -> dict[str, float]:
     return out
 
 
-_CONTROLLER_SCALARS = ("delay_compensation_s", "gain_schedule", "lag_compensation")
+_CONTROLLER_SCALARS = ("delay_compensation_s", "gain_schedule", "lag_compensation", "lag_inverse", "late_sample_s")
 """Plain settings of ``[controller]``; every other key is a ``[controller.NAME]`` table of gains."""
 
 _CONTROLLER_SECTIONS = ("all", "mlnn", "slnn-s", "slnn-l", "pid")
@@ -509,6 +519,8 @@ def load_scenario(name_or_path: str) -> Scenario:
     delay_comp = Scenario.delay_compensation_s if delay_auto else c.float("delay_compensation_s", lo=0.0, hi=2.0)
     schedule = c.str("gain_schedule", Scenario.gain_schedule, choices=("auto", "off"))
     lag_comp = c.bool("lag_compensation", Scenario.lag_compensation)
+    lag_inverse = c.float("lag_inverse", Scenario.lag_inverse, lo=0.0, lo_open=True, hi=1.0)
+    late_sample = c.float("late_sample_s", Scenario.late_sample_s, lo=0.0, hi=1.0)
     ctrl: dict[str, dict[str, Any]] = {}
     for cname in [k for k in c.data if k not in _CONTROLLER_SCALARS]:
         if cname not in _CONTROLLER_SECTIONS:
@@ -549,6 +561,8 @@ def load_scenario(name_or_path: str) -> Scenario:
         delay_compensation_auto=delay_auto,
         gain_schedule=schedule,
         lag_compensation=lag_comp,
+        lag_inverse=lag_inverse,
+        late_sample_s=late_sample,
         approach=g.bool("approach", Scenario.approach),
         approach_speed_mps=g.float("approach_speed_mps", Scenario.approach_speed_mps, lo=0.01, hi=10.0),
         approach_min_m=g.float("approach_min_m", Scenario.approach_min_m, lo=0.0, hi=1e4),
