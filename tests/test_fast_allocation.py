@@ -171,10 +171,7 @@ def test_closed_loop_lag_compensation(runs, run):
         assert np.array_equal(u, u_ref) and np.array_equal(limited, limited_ref)
         assert np.array_equal(f_hat, f_hat_ref)
         clipped += bool(limited.any())
-    if run == "paper-helix":  # its softer inverse (κ = 0.3, lag_inverse) clips none of the 1000 periods (measured)
-        assert lag.kappa < 1.0
-    else:
-        assert clipped > 0  # the clipping flags are exercised
+    assert clipped > 0  # the clipping flags are exercised
 
 
 @pytest.mark.parametrize("scenario", ["paper-helix", "bluerov-helix"])
@@ -197,7 +194,7 @@ def test_lag_mean_factors_and_mean_thrust(runs, scenario):
 @pytest.mark.parametrize("kappa", [1.0, 0.3])
 def test_lag_kernel_on_random_and_non_finite_desired_thrust(kappa):
     """Random desired thrusts far over the limits, no lag on some thrusters, NaN and ±inf entries; the deadbeat
-    inverse and a softer one (κ = 0.3)."""
+    inverse and a softer one (κ = 0.3, ``[controller] lag_inverse``)."""
     rng = np.random.default_rng(9)
     tau = np.array([0.05, 0.0, 0.1, 0.02, 0.0, 0.3])
     ref = LagCompensator(tau, 0.01, -np.array([30.0, 40, 10, 5, 60, 1]), np.array([50.0, 40, 20, 5, 70, 2]),

@@ -25,9 +25,9 @@ only the fraction κ of its gap each period,
 so that, within the limits, ``f̂_{k+1} = f̂_k + κ (f_d,k − f̂_k)``: the desired thrust is reached
 geometrically (1 − (1 − κ)^n after n periods) and a step of the desired thrust is multiplied by κ/α on the
 wire instead of 1/α (5.5 for τ_a = 50 ms at 100 Hz). κ = 1 is the deadbeat inverse (the same numbers as
-before κ existed), κ = α sends ``u = f_d`` (no inversion, the model only tracks the lag). Why the paper
-vehicle flies with κ < 1 in real time: docs/design.md §8.7. The stability analysis models the same update
-(:mod:`autopilot.core.stability`, ``LoopTiming.lag_inverse``).
+before κ existed), κ = α sends ``u = f_d`` (no inversion, the model only tracks the lag). What κ = 0.3 does
+for the paper vehicle's timing kicks, and why it is not its default: docs/design.md §8.7. The stability
+analysis models the same update (:mod:`autopilot.core.stability`, ``LoopTiming.lag_inverse``).
 """
 from __future__ import annotations
 

@@ -427,13 +427,14 @@ class Scenario:
     def with_paper_law(self) -> "Scenario":
         """This scenario flying the paper's law exactly, as Table 3 does: its gains (``gain_schedule = off``),
         no roll/pitch attitude feedback (``attitude_gain = [0, 0]``) and pure-gradient weight updates (no
-        leakage), whatever the scenario's own ``[controller]`` tables say besides."""
+        leakage), whatever the scenario's own ``[controller]`` tables say besides; through thrusters, the deadbeat
+        lag inverse (``lag_inverse = 1``, no ``late_sample_s``)."""
         over = {k: dict(v) for k, v in self.controller.items()}
         law = over.setdefault("all", {})
         law["attitude_gain"] = [0.0, 0.0]
         for net in ("nn1", "nn2"):
             law[net] = {**dict(law.get(net, {})), "leakage": "none"}
-        return dataclasses.replace(self, controller=over, gain_schedule="off")
+        return dataclasses.replace(self, controller=over, gain_schedule="off", lag_inverse=1.0, late_sample_s=0.0)
 
     approach: bool = True  # guidance: blend onto the reference when engaging off it (autopilot.guidance.approach.ApproachBlend)
     approach_speed_mps: float = 0.35
