@@ -287,8 +287,8 @@ def test_the_drop_in_interface():
     assert (fast.names, fast.limit_scale, fast.max_iterations, fast.holds_sway, fast.passive) == \
            (ref.names, ref.limit_scale, ref.max_iterations, ref.holds_sway, ref.passive)
     w = [10.0, -80.0, 1.0, 2.0, 3.0]
-    for given in (w, np.repeat(w, 2)[::2]):  # a list, as the reference takes; a strided view
-        err, tie = _compare(ref, w, ref.allocate(w), fast.allocate(given))
+    for w_in in (w, np.repeat(w, 2)[::2]):  # a list, as the reference takes; a strided view
+        err, tie = _compare(ref, w, ref.allocate(w), fast.allocate(w_in))
         assert err <= TOL_REL and not tie
     for bad in ([1.0, 2.0], np.zeros((5, 1))):
         with pytest.raises(ValueError):

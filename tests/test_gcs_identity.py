@@ -6,7 +6,7 @@ routes' tests fly): a scheme is right if the emulated firmware accepts what the 
 import pytest
 
 from auv.wire.mavlink import mavlink2
-from autopilot.gcs.identity import (ERROR, INFO, OK, WARN, ONBOARD_COMPONENT, ROUTE_FIRMWARE, collisions,
+from autopilot.gcs.identity import (ERROR, INFO, OK, WARN, ROUTE_FIRMWARE, collisions,
                                     gcs_sysid_of, our_identity)
 from autopilot.routes.registry import ROUTE_NAMES
 

@@ -19,7 +19,6 @@ import json
 import math
 import subprocess
 import sys
-import time
 import tomllib
 
 import numpy as np

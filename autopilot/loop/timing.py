@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 from autopilot.timing.clock_sync import ClockSync
 from autopilot.timing.delays import DelayEstimate, LoopDelay

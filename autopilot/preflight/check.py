@@ -383,7 +383,7 @@ def stability_report(sc, veh, controller: str, rate_hz: float, delay_s: float) -
     """Every loop of the law at a loop delay of ``delay_s`` (± half of it), with the configured gains and with the
     gain schedule's (:mod:`autopilot.core.stability`, :mod:`autopilot.core.schedule`); the predictor at
     ``delay_s`` if the scenario measures it (``delay_compensation_s = auto``), else at the scenario's value."""
-    from autopilot.core.stability import LoopTiming, analyse
+    from autopilot.core.stability import analyse
     from autopilot.pipeline import ControlPipeline
 
     pipe = ControlPipeline(veh, sc, controller, 1.0 / rate_hz, loop_delay_s=delay_s, loop_delay_spread_s=0.5 * delay_s,

@@ -14,10 +14,9 @@ from typing import Callable
 import numpy as np
 
 from auv.config import Scenario, Vehicle, load_scenario, load_vehicle
-from autopilot.pipeline import ControlPipeline, model_of
+from autopilot.pipeline import ControlPipeline
 from autopilot.report import DIVERGE_POS_ERR_M, run_summary
-from auv.path import reference_of
-from hil_plant.physics.build import build_plant, initial_state, plant_params_of
+from hil_plant.physics.build import build_plant
 from hil_plant.physics.dynamics import rk4_step
 from hil_plant.physics.sensors import measure
 
