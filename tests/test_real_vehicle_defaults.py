@@ -131,13 +131,21 @@ def test_duration_is_wall_time_on_a_real_vehicle():
     pipe = ControlPipeline(VEH, SC, "pid", 0.01, actuators="thrusters", reference="hold")
     runner = Runner(link, pipe, VEH, RunnerConfig(ref_origin="start", duration_clock="wall", duration_s=2.0),
                     clock=clock, watchdog=clock)
+    n = _cycles_until_done(runner, link, clock, 1000)
+    assert 199 <= n <= 201
+
+
+def _cycles_until_done(runner, link, clock, limit: int, feed_cycles: int | None = None) -> int:
+    """Cycle a runner on a simulated clock, the vehicle sending for ``feed_cycles`` cycles (None: always), until
+    it says it is done; the number of cycles."""
     n = 0
-    while not runner._done(runner._vehicle_time(clock.now_ns() / 1e9)) and n < 1000:
-        feed(link, clock.now_ns() / 1e9)
+    while not runner._done(runner._vehicle_time(clock.now_ns() / 1e9)) and n < limit:
+        if feed_cycles is None or n < feed_cycles:
+            feed(link, clock.now_ns() / 1e9)
         runner.cycle()
         clock.advance_ns(PERIOD_NS)
         n += 1
-    assert 199 <= n <= 201
+    return n
 
 
 def _hold_against_the_plant(reference, seconds=60.0):
@@ -252,13 +260,7 @@ def test_a_live_run_on_the_plants_clock_ends_when_that_clock_stops():
     pipe = ControlPipeline(VEH, SC, "pid", 0.01, actuators="thrusters")
     runner = Runner(link, pipe, VEH, RunnerConfig(duration_s=5.0), clock=clock, watchdog=clock)
     assert runner.cfg.duration_clock == "reference" and not runner.cfg.lockstep
-    n = 0
-    while not runner._done(runner._vehicle_time(clock.now_ns() / 1e9)) and n < 10_000:
-        if n < 200:  # the plant sends for 2 s, then is gone
-            feed(link, clock.now_ns() / 1e9)
-        runner.cycle()
-        clock.advance_ns(PERIOD_NS)
-        n += 1
+    n = _cycles_until_done(runner, link, clock, 10_000, feed_cycles=200)  # the plant sends for 2 s, then is gone
     assert runner.mode is Mode.FAILSAFE  # its inputs went stale: neutral
     assert n == pytest.approx((5.0 + WALL_BACKSTOP_S) * 100, abs=2)  # 1500 cycles, not 10 000
     assert any("ended on wall time" in text for _, text in runner.events)
@@ -269,10 +271,5 @@ def test_a_live_run_on_the_plants_clock_ends_on_that_clock_while_it_runs():
     link = FakeLink(clock=clock)
     pipe = ControlPipeline(VEH, SC, "pid", 0.01, actuators="thrusters")
     runner = Runner(link, pipe, VEH, RunnerConfig(duration_s=2.0), clock=clock, watchdog=clock)
-    n = 0
-    while not runner._done(runner._vehicle_time(clock.now_ns() / 1e9)) and n < 1000:
-        feed(link, clock.now_ns() / 1e9)
-        runner.cycle()
-        clock.advance_ns(PERIOD_NS)
-        n += 1
+    n = _cycles_until_done(runner, link, clock, 1000)
     assert 198 <= n <= 201 and not any("wall time" in text for _, text in runner.events)
