@@ -72,11 +72,11 @@ from mixers.curves import curve_groups, normalised_to_pwm_us
 __all__ = ["RunnerConfig", "Runner", "GROUPS", "REQUIRED", "STREAMS", "hover_trim_N", "initial_thrust_of"]
 
 FAULT_REPEAT_NS = 10 * NS_PER_S
+"""An internal error of the same kind in the same stage is announced at most once per 10 s (counted always)."""
 WALL_BACKSTOP_S = 10.0
 """Live, with ``--duration`` on the reference clock (the HIL plant's): the run also ends this long after the
 duration in wall time, when that clock has stopped (the plant died; seen: a run in FAILSAFE for ever after its
 plant stopped)."""
-"""An internal error of the same kind in the same stage is announced at most once per 10 s (counted always)."""
 
 
 class Runner:
