@@ -10,7 +10,7 @@ import math
 from dataclasses import dataclass
 from typing import ClassVar
 
-__all__ = ["Gains", "PARAMS", "gains_of_overrides", "GainsError", "round_sig"]
+__all__ = ["Gains", "PARAMS", "gains_of_overrides", "GainsError", "round_sig", "check_positive"]
 
 PARAMS = ("lambda1", "lambda2", "lambda3", "rho1")
 """The searched gains, in order: λ1 (position), λ2 (velocity), λ3 (rate), ρ1 (m/s, the first entry of ρ)."""
@@ -23,6 +23,14 @@ def round_sig(x: float, digits: int = 4) -> float:
 
 class GainsError(ValueError):
     """A gains table that is not a set of positive, finite λ1, λ2, λ3 and ρ."""
+
+
+def check_positive(gains, names: tuple[str, ...]) -> None:
+    """:class:`GainsError` naming the first of ``names`` that is not a positive finite number on ``gains``."""
+    for name in names:
+        v = getattr(gains, name)
+        if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0.0):
+            raise GainsError(f"{name} must be a positive finite number (got {v!r})")
 
 
 @dataclass(frozen=True)
@@ -41,13 +49,9 @@ class Gains:
     rho1: float
     rho_rest: tuple[float, float] = (0.0, 0.0)
     PARAMS: ClassVar[tuple[str, ...]] = PARAMS
-    controller_key: ClassVar[str] = "all"  #: the [controller.*] table the gains are written in
 
     def __post_init__(self):
-        for name in PARAMS:
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0.0):
-                raise GainsError(f"{name} must be a positive finite number (got {v!r})")
+        check_positive(self, PARAMS)
 
     def as_dict(self) -> dict[str, float]:
         """``{lambda1, lambda2, lambda3, rho1}`` as floats."""

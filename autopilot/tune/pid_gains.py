@@ -17,7 +17,6 @@ the rule's); a candidate they destabilise diverges in its campaign and is reject
 from __future__ import annotations
 
 import dataclasses
-import math
 from dataclasses import dataclass
 from typing import ClassVar
 
@@ -25,7 +24,7 @@ from autopilot.core.pid import PIDConfig
 from autopilot.core.schedule import MIN_GAIN_MARGIN
 from autopilot.tune.context import LoopContext
 from autopilot.tune.design import critical_gain, residual_periods
-from autopilot.tune.gains import GainsError, round_sig
+from autopilot.tune.gains import GainsError, check_positive, round_sig
 from autopilot.tune.margins import MarginCheck
 
 __all__ = ["PidGains", "PID_PARAMS", "pid_gate", "pid_search_box", "pid_gains_of_config", "pid_gains_of_overrides",
@@ -44,13 +43,9 @@ class PidGains:
     kp_att: float
     kp_rate: float
     PARAMS: ClassVar[tuple[str, ...]] = PID_PARAMS
-    controller_key: ClassVar[str] = "pid"
 
     def __post_init__(self):
-        for name in PID_PARAMS:
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0.0):
-                raise GainsError(f"{name} must be a positive finite number (got {v!r})")
+        check_positive(self, PID_PARAMS)
 
     def as_dict(self) -> dict[str, float]:
         return {name: float(getattr(self, name)) for name in PID_PARAMS}
