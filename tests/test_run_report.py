@@ -131,8 +131,8 @@ def test_mode_time_and_entries_on_a_hand_made_log():
 
 
 def test_run_figures_on_a_simulated_clock_failsafes_and_an_offset_vehicle():
-    """Realtime loop, simulated clock, a vehicle played by the test: on the helix, two sensor gaps (two
-    FAILSAFEs, recovered), then 3 m north of the helix. The run's own figures say it left the path."""
+    """Realtime loop, simulated clock, a vehicle played by the test: on the helix, two sensor gaps of 5 and
+    15 periods (two FAILSAFEs, recovered), then 3 m north of the helix. The run's own figures say it left the path."""
     runner, link, clock = make_runner("mlnn", recover_cycles=5)  # the figures, not the recovery time
 
     def cycles(n, inject=True, offset_m=0.0):
@@ -152,7 +152,7 @@ def test_run_figures_on_a_simulated_clock_failsafes_and_an_offset_vehicle():
     cycles(100)
     cycles(5, inject=False)
     cycles(100)
-    cycles(5, inject=False)
+    cycles(15, inject=False)  # longer than the first (a gap as long as one seen is allowed for: hold.py)
     cycles(100)  # recovered (re-engaged on the path: a re-engage blends from wherever the vehicle is)
     cycles(300, offset_m=3.0)
     recs = runner.log.records()

@@ -44,10 +44,13 @@ class TimedVehicle(FakeLink):
     delay_s : (lo, hi) transport delay, uniform per message (seeded).
     drop_every : every n-th message of each stream is lost (isolated losses; 0: none).
     stop : message name → vehicle time (s) after which it is no longer sent.
+    stalls : (start, length) pairs (s, loop clock): what would arrive in the window arrives at its end, in a
+        burst (a router or a loaded host holding the stream back).
+    outages : (start, length) pairs (s, loop clock): what would arrive in the window is lost.
     """
 
     def __init__(self, clock, streams, offset_s=0.0037, drift=50e-6, delay_s=(0.0005, 0.004), drop_every=0,
-                 stop=None, seed=0):
+                 stop=None, seed=0, stalls=(), outages=()):
         super().__init__(clock=clock)
         rng = np.random.default_rng(seed)
         events = []
@@ -56,6 +59,11 @@ class TimedVehicle(FakeLink):
             t_v = np.arange(n) / hz
             t_v = t_v[t_v <= (stop or {}).get(name, math.inf)]
             arrive = offset_s + t_v * (1.0 + drift) + rng.uniform(*delay_s, t_v.size)
+            for start, length in stalls:
+                arrive[(arrive >= start) & (arrive < start + length)] = start + length
+            for start, length in outages:
+                arrive[(arrive >= start) & (arrive < start + length)] = math.nan
+            t_v, arrive = t_v[~np.isnan(arrive)], arrive[~np.isnan(arrive)]
             keep = (np.arange(t_v.size) % drop_every != drop_every - 1) if drop_every else np.ones(t_v.size, bool)
             events += [(round(a * 1e9), name, float(t)) for a, t, k in zip(arrive, t_v, keep) if k]
         events.sort()
@@ -89,7 +97,8 @@ class TimedVehicle(FakeLink):
 
 def fly(streams, duration_s=60.0, controller="pid", scenario=SC, **kw):
     """The realtime loop against a :class:`TimedVehicle` for ``duration_s`` of vehicle time."""
-    vkw = {k: kw.pop(k) for k in ("offset_s", "drift", "delay_s", "drop_every", "stop", "seed") if k in kw}
+    vkw = {k: kw.pop(k) for k in ("offset_s", "drift", "delay_s", "drop_every", "stop", "seed", "stalls", "outages")
+           if k in kw}
     clock = SimulatedClock()
     link = TimedVehicle(clock, streams, **vkw)
     pipe = ControlPipeline(VEH, scenario, controller, 1.0 / RATE, actuators="thrusters")
@@ -165,17 +174,92 @@ def test_the_old_fixed_limit_flaps_on_a_50hz_attitude():
 
 
 @pytest.mark.parametrize("name, hz", [("ATTITUDE", 50.0), ("LOCAL_POSITION_NED", 10.0)])
-def test_a_stream_that_stops_gives_failsafe_within_2_5_intervals_and_a_period(name, hz):
-    """The ArduSub-like streams, one stops at t = 10 s: FAILSAFE 2.5 of its intervals after the last
-    sample arrived, at the next cycle (measured: ATTITUDE 55 ms, position 252 ms), and it stays."""
-    runner, link = fly(ARDUSUB, duration_s=20.0, stop={name: 10.0})
-    (t_fs, text), = failsafes(runner)[:1]
-    last_arrival = link.arrivals[name][-1][0]
-    after = t_fs - last_arrival
-    assert ("position" if name == "LOCAL_POSITION_NED" else "attitude") in text
-    # stale 2.5 intervals after the last arrival, seen at the next cycle
-    assert 2.5 / hz < after <= 2.5 / hz + 1.0 / RATE + 1e-9, after
-    assert runner.mode is Mode.FAILSAFE
+def test_a_stream_that_stops_gives_failsafe_within_2_5_intervals_its_spread_and_a_period(name, hz):
+    """The ArduSub-like streams, one stops at t = 10 s: FAILSAFE 2.5 of its intervals plus its arrival spread
+    after the last sample arrived, at the next cycle, and it stays. The spread: this link's delay varies by at
+    most 3.5 ms (measured: ATTITUDE 55 ms, position 252 ms); with a 50 ms floor, 50 ms more; with the spread
+    off, 2.5 intervals (the rule before: 55 and 252 ms)."""
+    jitter = 0.004 - 0.0005
+    for kw, lo, hi in (({}, 0.0, jitter), ({"stale_spread_floor_s": 0.05}, 0.05, 0.05),
+                       ({"stale_spread_max_s": 0.0}, 0.0, 0.0)):
+        runner, link = fly(ARDUSUB, duration_s=20.0, stop={name: 10.0}, **kw)
+        (t_fs, text), = failsafes(runner)[:1]
+        last_arrival = link.arrivals[name][-1][0]
+        after = t_fs - last_arrival
+        assert ("position" if name == "LOCAL_POSITION_NED" else "attitude") in text
+        # stale 2.5 intervals and the spread after the last arrival, seen at the next cycle
+        assert 2.5 / hz + lo < after <= 2.5 / hz + hi + 1.0 / RATE + 1e-9, (kw, after)
+        assert runner.mode is Mode.FAILSAFE
+
+
+class _T:
+    def __init__(self, t):
+        self.time_s = t
+
+
+def test_the_limit_learns_the_links_longest_gap_for_a_minute():
+    """A 100 Hz stream, 2 ms of transport delay, its clock 100 ppm fast against the loop's (the drift adds
+    nothing); at t = 1 s the link goes quiet for 70 ms and loses the 6 samples in it: the gap is 60 ms more than
+    the interval. Oracle by hand: before, the limit is 2.5 × 10 ms; after, 25 ms + 60 ms for 60 s of vehicle
+    time, then 25 ms again; a 400 ms gap is capped at the most (100 ms); with a floor, never below it."""
+    hold = SampleHold(GROUPS, RunnerConfig().staleness(), stale_intervals={g: 2.5 for g in GROUPS},
+                      spread_floor_s=0.0, max_spread_s=0.1)
+
+    def feed(times):
+        for t in times:
+            hold.put("HIGHRES_IMU", _T(t), 0.002 + t * (1.0 + 100e-6))
+
+    feed(0.01 * k for k in range(101))  # up to 1.00 s
+    assert hold.spread_s("HIGHRES_IMU") < 2e-6
+    assert hold.limit_s("rates", "HIGHRES_IMU") == pytest.approx(0.025, abs=2e-6)
+    feed(0.01 * k for k in range(107, 1108))  # the samples at 1.01–1.06 s lost; then 10 s more
+    expect = 0.060
+    assert hold.spread_s("HIGHRES_IMU") == pytest.approx(expect, abs=1e-5)
+    assert hold.limit_s("rates", "HIGHRES_IMU") == pytest.approx(0.025 + expect, abs=1e-5)
+    last = 0.002 + 11.07 * (1.0 + 100e-6)  # the newest arrival: fresh up to the limit, stale after it
+    assert hold.best("rates", last + 0.025 + expect - 1e-4) is not None
+    assert hold.best("rates", last + 0.025 + expect + 1e-4) is None
+    feed(0.01 * k for k in range(1108, 6107))  # up to 61.06 s: the outage still in the last minute
+    assert hold.spread_s("HIGHRES_IMU") == pytest.approx(expect, abs=1e-5)
+    feed([61.07, 61.08])  # 61.08 − 60 > 1.07: out of the window
+    assert hold.spread_s("HIGHRES_IMU") < 2e-6
+    feed([61.48 + 0.01 * k for k in range(20)])  # a 400 ms gap: the spread at its cap
+    assert hold.spread_s("HIGHRES_IMU") == pytest.approx(0.1)
+    floored = SampleHold(GROUPS, RunnerConfig().staleness(), stale_intervals={g: 2.5 for g in GROUPS},
+                         spread_floor_s=0.05, max_spread_s=0.1)
+    for k in range(50):
+        floored.put("HIGHRES_IMU", _T(0.01 * k), 0.002 + 0.01 * k)
+    assert floored.limit_s("rates", "HIGHRES_IMU") == pytest.approx(0.075)
+
+
+OUTAGES = [(10.0 + 15.0 * i, 0.07) for i in range(3)]
+"""Three 70 ms outages, 15 s apart, the messages in them lost: what MAVProxy 1.8.75 did to the 100 Hz streams
+between the HIL plant and the loop on a loaded 2-core machine (gaps of 58–83 ms every 15 s)."""
+
+
+@pytest.mark.parametrize("kw, expect", [
+    ({"stale_spread_max_s": 0.0}, 3),  # 2.5 intervals only (the rule before)
+    ({}, 1),  # the default, the spread learnt: the first outage, not the ones after it
+    ({"stale_spread_floor_s": 0.05}, 0),  # with a 50 ms floor
+])
+def test_a_router_that_loses_70_ms_every_15_s_does_not_flap_the_loop(kw, expect):
+    """100 Hz attitude, rates and position through :data:`OUTAGES`; 50 s. FAILSAFEs counted."""
+    streams = {"ATTITUDE_QUATERNION": 100.0, "HIGHRES_IMU": 100.0, "LOCAL_POSITION_NED": 100.0}
+    runner, _ = fly(streams, duration_s=50.0, outages=OUTAGES, **kw)
+    assert len(failsafes(runner)) == expect, failsafes(runner)
+    assert runner.mode is Mode.ACTIVE
+
+
+def test_a_burst_after_a_stall_does_not_flap_the_loop():
+    """The same streams held back for 45 ms every 15 s and delivered in a burst (nothing lost): with the
+    rule before, a FAILSAFE at each stall; by default at the first only."""
+    streams = {"ATTITUDE_QUATERNION": 100.0, "HIGHRES_IMU": 100.0, "LOCAL_POSITION_NED": 100.0}
+    stalls = [(10.0 + 15.0 * i, 0.045) for i in range(3)]
+    before, _ = fly(streams, duration_s=50.0, stalls=stalls, stale_spread_max_s=0.0)
+    now, _ = fly(streams, duration_s=50.0, stalls=stalls)
+    assert len(failsafes(before)) == 3
+    (t, _), = failsafes(now)
+    assert 10.0 < t < 10.045
 
 
 # ---------------------------------------------------------------- position between samples

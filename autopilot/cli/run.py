@@ -358,5 +358,9 @@ def _summarise(s: _Session, runner, pipe) -> int:
         stderr(f"stopped in {out['mode']} after {out['cycles']} cycles; messages in {out['messages_in']}, "
                f"out {out['messages_out']}; overruns {lp['overruns']}, jitter p99 {lp['jitter_p99_us']:.0f} µs"
                + (f"; sensor age at use p50 {age['p50'] / 1e3:.1f} ms, p99 {age['p99'] / 1e3:.1f} ms" if age else ""))
+        streams = [f"{k} every {v['interval_ms']:.1f} ms, stale after {max(v['limit_ms'].values()):.0f} ms"
+                   for k, v in out.get("streams", {}).items() if v["interval_ms"] is not None]
+        if streams:
+            stderr("inputs: " + "; ".join(streams))
         print(format_run_table(out))
     return exit_status(out, said=not (args.json or args.quiet))

@@ -19,6 +19,18 @@ Staleness limits, per group, one of two rules:
   Before a kind's first interval is measured, ``Δ = interval_guess_s``. So a 50 Hz
   attitude in a 100 Hz loop is fresh for 50 ms (``k = 2.5``), and a stream that stops
   is stale ``k`` intervals after its last sample.
+* plus the stream's **arrival spread** ``J`` (groups in ``stale_intervals``, live only):
+  the limit is ``k × Δ + J``. ``J`` is the largest excess of a gap between two
+  arrivals of the kind over its median interval ``Δ`` in the last
+  :data:`SPREAD_WINDOW_S` of vehicle time, at least ``spread_floor_s`` and at most
+  ``max_spread_s``. The excess is what the link added: a change of the transport delay
+  (a router or a loaded host holding the stream back and delivering it in a burst) and
+  the messages it lost on the way (MAVProxy on a 2-core machine: 100 Hz streams quiet
+  for up to 83 ms, messages lost in the gap). A stream that has shown a gap once is
+  allowed as long a gap again for a minute; a clock drift or a slowly changing
+  delay adds nothing; a stream that really stops is stale ``k × Δ + J`` after its last
+  arrival. In lockstep ``stamp_s = time_s`` and the loop sets neither floor nor cap
+  (``J = 0``).
 
 Timestamps: a sample whose vehicle time is older than the held one of the same
 kind is rejected (``time_backwards``) while the held one is fresh; once the held
@@ -28,6 +40,7 @@ is rejected (``time_future``), so one corrupt timestamp cannot block the stream.
 """
 from __future__ import annotations
 
+import math
 from bisect import bisect_left, insort
 from collections import deque
 from dataclasses import dataclass
@@ -35,11 +48,14 @@ from typing import Any, Mapping, Sequence
 
 from auv.wire.mavlink import SampleRejected
 
-__all__ = ["Held", "SampleHold", "INTERVAL_WINDOW"]
+__all__ = ["Held", "SampleHold", "INTERVAL_WINDOW", "SPREAD_WINDOW_S"]
 
 INTERVAL_WINDOW = 15
 """Intervals per kind in the median (odd): a rate change is followed within 8 samples, up to 7 dropped
 messages in a row of 15 leave the median alone."""
+SPREAD_WINDOW_S = 60.0
+"""Vehicle time (s) over which the arrival spread is the largest excess gap: a router that stalls once a minute
+keeps its allowance."""
 
 
 @dataclass(frozen=True)
@@ -75,6 +91,33 @@ class _Interval:
         return self.median_s != old
 
 
+class _Spread:
+    """Arrival spread (s) of one kind: the largest excess of an arrival gap over the median interval in the
+    last :data:`SPREAD_WINDOW_S` of vehicle time (a sliding maximum)."""
+
+    __slots__ = ("peaks",)
+
+    def __init__(self):
+        self.peaks: deque = deque()  # (vehicle time, excess), excesses decreasing: the window's maximum first
+
+    @property
+    def spread_s(self) -> float:
+        return self.peaks[0][1] if self.peaks else 0.0
+
+    def add(self, interval_s: float, gap_stamp_s: float, t_s: float) -> float:
+        """The median interval, the gap between the arrivals of the newest two samples, the newest one's vehicle
+        time; the spread after it."""
+        q, excess = self.peaks, gap_stamp_s - interval_s
+        if q and t_s < q[-1][0]:  # the vehicle's clock restarted
+            q.clear()
+        while q and q[-1][1] <= excess:
+            q.pop()
+        q.append((t_s, excess))
+        while q[0][0] < t_s - SPREAD_WINDOW_S:
+            q.popleft()
+        return q[0][1]
+
+
 class SampleHold:
     """Parameters
     ----------
@@ -86,12 +129,13 @@ class SampleHold:
         (see the module docstring); groups not in it (default: all) have the fixed limit.
     interval_guess_s : a kind's interval (s) until its first one is measured.
     max_stale_s : the most a derived limit may be (s), unless its floor is more.
+    spread_floor_s, max_spread_s : the least and the most arrival spread a derived limit allows for (s).
     """
 
     def __init__(self, groups: Mapping[str, Sequence[str]], staleness_s: Mapping[str, float],
                  required: Sequence[str] | None = None, max_future_s: float = 1.0,
                  stale_intervals: Mapping[str, float] | None = None, interval_guess_s: float = 0.25,
-                 max_stale_s: float = 1.0):
+                 max_stale_s: float = 1.0, spread_floor_s: float = 0.0, max_spread_s: float = 0.0):
         unknown = set(staleness_s) - set(groups)
         if unknown or set(groups) - set(staleness_s):
             raise ValueError(f"staleness limits {sorted(staleness_s)} do not match groups {sorted(groups)}")
@@ -105,11 +149,17 @@ class SampleHold:
         self.stale_intervals = stale_intervals
         self.interval_guess_s = interval_guess_s
         self.max_stale_s = max_stale_s
+        if not 0.0 <= spread_floor_s <= max(spread_floor_s, max_spread_s):
+            raise ValueError(f"spread_floor_s {spread_floor_s} must be >= 0")
+        self.spread_floor_s = spread_floor_s
+        self.max_spread_s = max(spread_floor_s, max_spread_s)
         self.required = tuple(groups if required is None else required)
         self.max_future_s = max_future_s
         self._kinds: set[str] = {k for kinds in self.groups.values() for k in kinds}
         self._held: dict[str, Held] = {}
         self._iv: dict[str, _Interval] = {k: _Interval() for k in self._kinds}
+        self._sp: dict[str, _Spread] = {k: _Spread() for k in self._kinds}
+        self._jitter = self.max_spread_s > 0.0  # measure the spread (off: J = spread_floor_s)
         self._groups_of = {k: tuple(g for g, kinds in self.groups.items() if k in kinds) for k in self._kinds}
         # group → kind → limit (s), updated when a kind's median interval changes (best() runs ~10 times a cycle)
         self._lim: dict[str, dict[str, float]] = {g: {} for g in self.groups}
@@ -123,6 +173,10 @@ class SampleHold:
         """The measured median interval of ``kind`` (s, vehicle time), None before the first."""
         return self._iv[kind].median_s
 
+    def spread_s(self, kind: str) -> float:
+        """The arrival spread ``J`` of ``kind`` (s) its limits allow for now (module docstring)."""
+        return min(max(self._sp[kind].spread_s, self.spread_floor_s), self.max_spread_s)
+
     def limit_s(self, group: str, kind: str) -> float:
         """Staleness limit (s) of ``kind`` as a provider of ``group``, now."""
         return self._lim[group][kind]
@@ -130,12 +184,13 @@ class SampleHold:
     def _update_limits(self, kind: str) -> None:
         """The limits of ``kind`` in each of its groups, from its median interval now."""
         iv = self._iv[kind].median_s
+        jitter = self.spread_s(kind)
         for g in self._groups_of[kind]:
             floor, k = self.staleness_s[g], self.stale_intervals.get(g)
             if k is None:
                 self._lim[g][kind] = floor
             else:
-                self._lim[g][kind] = max(floor, min(k * (self.interval_guess_s if iv is None else iv),
+                self._lim[g][kind] = max(floor, min(k * (self.interval_guess_s if iv is None else iv) + jitter,
                                                     self.max_stale_s))
 
     def _kind_limit(self, kind: str) -> float:
@@ -149,8 +204,15 @@ class SampleHold:
             raise SampleRejected("time_backwards", f"{kind}: {sample.time_s:.6f} s < held {old.time_s:.6f} s")
         if vehicle_now_s is not None and sample.time_s > vehicle_now_s + self.max_future_s:
             raise SampleRejected("time_future", f"{kind}: {sample.time_s:.6f} s ahead of {vehicle_now_s:.6f} s")
-        if old is not None and sample.time_s > old.time_s and self._iv[kind].add(sample.time_s - old.time_s):
-            self._update_limits(kind)
+        if old is not None and sample.time_s > old.time_s:
+            gap = sample.time_s - old.time_s
+            changed = self._iv[kind].add(gap)
+            if self._jitter:
+                sp = self._sp[kind]
+                before = sp.spread_s
+                changed = sp.add(self._iv[kind].median_s, stamp_s - old.stamp_s, sample.time_s) != before or changed
+            if changed:
+                self._update_limits(kind)
         self._held[kind] = Held(kind, sample, stamp_s)
 
     def get(self, kind: str) -> Held | None:
@@ -168,6 +230,17 @@ class SampleHold:
     def missing(self, now_s: float) -> list[str]:
         """Required groups with no fresh sample at ``now_s``."""
         return [g for g in self.required if self.best(g, now_s) is None]
+
+    def streams(self) -> dict[str, dict]:
+        """Per kind heard: its median interval, arrival spread and limit in each group it provides (ms), for the
+        run's summary."""
+        out = {}
+        for k in sorted(self._held):
+            iv = self._iv[k].median_s
+            out[k] = {"interval_ms": None if iv is None else round(1e3 * iv, 3),
+                      "spread_ms": round(1e3 * self.spread_s(k), 3),
+                      "limit_ms": {g: round(1e3 * self._lim[g][k], 3) for g in self._groups_of[k]}}
+        return out
 
     def newest_stamp_s(self) -> float | None:
         return max((h.stamp_s for h in self._held.values()), default=None)

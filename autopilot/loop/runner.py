@@ -316,7 +316,7 @@ class Runner:
         return {"mode": self.mode.name, "cycles": self.log.n, "messages_in": st.messages_in,
                 "messages_out": st.messages_out, "counters": dict(self.counters), "link": st.as_dict(),
                 "loop": self.loop_stats.summary(self.cfg.rate_hz), "input_age_us": self.input_age_us(),
-                "events": self.events, "timing": self.timing.summary(),
+                "streams": self.hold.streams(), "events": self.events, "timing": self.timing.summary(),
                 "diverged_at_s": self.diverged_at_s, "config": asdict(self.cfg), **(self.route.summary() or {}),
                 **({"gcs": self.gcs.summary()} if self.gcs is not None else {})}
 

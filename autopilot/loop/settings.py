@@ -53,6 +53,17 @@ class RunnerConfig:
         the same factor as the input audit's for slow inputs (:mod:`autopilot.logs.audit`).
     stale_max_s : the most a measured limit may be (s): a stream slower than ``stale_intervals /
         stale_max_s`` Hz is stale between its samples (not one to fly on).
+    stale_spread_floor_s, stale_spread_max_s : live, the measured limit is ``k`` intervals plus the stream's
+        arrival spread ``J`` (the longest arrival gap beyond the median interval in the last minute;
+        :mod:`autopilot.loop.hold`), at least the floor and at most the max (s). Measured: through MAVProxy
+        1.8.75, with the HIL plant and the loop on the same 2-core machine, the 100 Hz streams went quiet for
+        up to 83 ms every 15 s, messages lost in the gap: with the limit of 2.5 intervals alone, 7 FAILSAFEs
+        in 60 s of bluerov-helix; with ``J`` learnt (the arrivals of that run replayed into the hold), the
+        first gap only. No floor by default: until a link has shown a gap, a stream that stops is stale
+        2.5 intervals after its last sample (neutral commands within three periods at the loop rate), and
+        the most a link's own gaps can add is 100 ms. A floor of 50 ms would have avoided the first FAILSAFE
+        too, at the cost of a 100 Hz stream that stops being stale after 75 ms on every link. In lockstep
+        (samples stamped with their own time) neither applies.
     interval_guess_s : a stream's interval until its first one is measured (s; 0.25 s, a 4 Hz DVL: the
         loop can go ACTIVE on the first sample of every input, as the offline simulator starts).
     staleness_s : per-group overrides (s), groups of :data:`GROUPS`: fixed limits, under either rule.
@@ -85,6 +96,8 @@ class RunnerConfig:
     stale_periods: float | None = None
     stale_intervals: float = 2.5
     stale_max_s: float = 1.0
+    stale_spread_floor_s: float = 0.0
+    stale_spread_max_s: float = 0.1
     interval_guess_s: float = 0.25
     staleness_s: dict = field(default_factory=dict)
     recover: bool = True
@@ -122,6 +135,9 @@ class RunnerConfig:
         if not (self.stale_intervals >= 1.0 and self.stale_max_s > 0.0 and self.interval_guess_s > 0.0):
             raise ValueError(f"stale_intervals must be >= 1, stale_max_s and interval_guess_s > 0 "
                              f"(got {self.stale_intervals}, {self.stale_max_s}, {self.interval_guess_s})")
+        if not 0.0 <= self.stale_spread_floor_s <= self.stale_spread_max_s:
+            raise ValueError(f"need 0 <= stale_spread_floor_s <= stale_spread_max_s (got {self.stale_spread_floor_s}, "
+                             f"{self.stale_spread_max_s})")
         unknown = set(self.staleness_s) - set(GROUPS)
         if unknown:
             raise ValueError(f"staleness_s: unknown inputs {sorted(unknown)} (known: {', '.join(GROUPS)})")
@@ -148,15 +164,20 @@ class RunnerConfig:
 
     def sample_hold(self) -> SampleHold:
         """The loop's :class:`~autopilot.loop.hold.SampleHold` for these settings."""
+        live = not self.lockstep  # in lockstep a sample is stamped with its own time: no spread to measure
         return SampleHold(GROUPS, self.staleness(), required=REQUIRED, stale_intervals=self.stale_intervals_of(),
-                          interval_guess_s=self.interval_guess_s, max_stale_s=self.stale_max_s)
+                          interval_guess_s=self.interval_guess_s, max_stale_s=self.stale_max_s,
+                          spread_floor_s=self.stale_spread_floor_s if live else 0.0,
+                          max_spread_s=self.stale_spread_max_s if live else 0.0)
 
 
 _D = RunnerConfig()
 STALENESS_RULE = (f"an input is stale when its newest sample is older than {_D.stale_intervals:g} of its stream's "
                   f"intervals (the median of the last {INTERVAL_WINDOW}, in the vehicle's timestamps; "
                   f"{_D.interval_guess_s:g} s until the first is measured), at least {DEFAULT_STALE_PERIODS:g} loop "
-                  f"periods and at most {_D.stale_max_s:g} s (depth: 1 s); --stale-periods N fixes every limit "
-                  f"at N loop periods instead")
+                  f"periods and at most {_D.stale_max_s:g} s (depth: 1 s); live, plus the stream's arrival spread "
+                  f"(its longest gap beyond the median interval in the last minute, at most "
+                  f"{1e3 * _D.stale_spread_max_s:g} ms); "
+                  f"--stale-periods N fixes every limit at N loop periods instead")
 """The staleness rule in words, with the defaults of :class:`RunnerConfig` (``autopilot run --help``, the docs)."""
 del _D

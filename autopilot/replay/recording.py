@@ -129,7 +129,10 @@ def _load_recording(rd: Path) -> _Recording:
     veh_file = rd / (recording.get("vehicle_file") or "vehicle.toml")
     sc = load_scenario(str(sc_file) if sc_file.is_file() else config["scenario"]["source"])
     veh = load_vehicle(str(veh_file) if veh_file.is_file() else config["vehicle"]["source"])
-    rcfg = RunnerConfig(**_known_fields(RunnerConfig, config["runner"]))
+    runner = dict(config["runner"])
+    if "stale_spread_max_s" not in runner:  # recorded before the limits allowed for the arrival spread
+        runner.update(stale_spread_floor_s=0.0, stale_spread_max_s=0.0)
+    rcfg = RunnerConfig(**_known_fields(RunnerConfig, runner))
     offset_us = int(recording.get("tlog_epoch_offset_us", 0))
     ours = (rcfg.system_id, rcfg.component_id)
     records, tstats = read_tlog_all(rd / TLOG_NAME)  # every segment (a long run), else the one file
