@@ -40,7 +40,6 @@ is rejected (``time_future``), so one corrupt timestamp cannot block the stream.
 """
 from __future__ import annotations
 
-import math
 from bisect import bisect_left, insort
 from collections import deque
 from dataclasses import dataclass
