@@ -250,6 +250,87 @@ def test_a_router_that_loses_70_ms_every_15_s_does_not_flap_the_loop(kw, expect)
     assert runner.mode is Mode.ACTIVE
 
 
+def test_cycles_through_a_gap_are_counted_and_kept_out_of_the_delay_estimate():
+    """200 ms outages every 15 s: the first fails over, the two after it are ridden through (the spread learnt:
+    185–195 ms beyond the interval). Each cycle of those flown on a sample older than 2.5 intervals is a coast
+    cycle: from 25 ms after the last sample to the next one, about 17 a gap. Their ages are not the loop's
+    delay: the tracker is fed every other law cycle only (fed, a 250 ms gap every 15 s through MAVProxy raised
+    the measured delay from 56 to 197 ms and the gain schedule's work starved the router)."""
+    streams = {"ATTITUDE_QUATERNION": 100.0, "HIGHRES_IMU": 100.0, "LOCAL_POSITION_NED": 100.0}
+    fed = []
+    clock = SimulatedClock()
+    link = TimedVehicle(clock, streams, outages=[(10.0 + 15.0 * i, 0.2) for i in range(3)])
+    pipe = ControlPipeline(VEH, SC, "pid", 1.0 / RATE, actuators="thrusters")
+    runner = Runner(link, pipe, VEH, RunnerConfig(rate_hz=RATE, duration_s=50.0, arm=False), clock=clock,
+                    watchdog=clock)
+    on_sample = runner.timing.on_sample
+    runner.timing.on_sample = lambda now_s, t_s: (fed.append(now_s), on_sample(now_s, t_s))
+    runner.run(stop_when=lambda: clock.now_ns() >= 51_000_000_000)
+    assert len(failsafes(runner)) == 1 and runner.mode is Mode.ACTIVE
+    coast = runner.counters["coast_cycles"]
+    assert 2 * 15 <= coast <= 2 * 20, coast
+    stepped = int((runner.log.records()["stepped"] == 1).sum())
+    assert len(fed) == stepped - coast
+
+
+class RateDropVehicle(TimedVehicle):
+    """A :class:`TimedVehicle` whose streams someone else on the link drops to 4 Hz at the loop-clock times
+    ``drops`` (MAVProxy's REQUEST_DATA_STREAM every 15 s), until the loop asks for them again
+    (SET_MESSAGE_INTERVAL): only the samples on a 250 ms grid of vehicle time arrive meanwhile."""
+
+    def __init__(self, clock, streams, drops, **kw):
+        super().__init__(clock, streams, **kw)
+        self.drops = deque(drops)
+        self.slow_from: int | None = None  # index in self.sent when the rates dropped
+
+    def _asked_again(self) -> bool:
+        return any(m.get_type() == "COMMAND_LONG" and m.command == 511 for m in self.sent[self.slow_from:])
+
+    def _release(self) -> None:
+        now = self.clock.now_ns()
+        while self.events and self.events[0][0] <= now:
+            if self.drops and self.events[0][0] >= self.drops[0] * 1e9:
+                self.drops.popleft()
+                self.slow_from = len(self.sent)
+            if self.slow_from is not None and self._asked_again():
+                self.slow_from = None
+            a, name, t = self.events.popleft()
+            if self.slow_from is not None and round(t * 100) % 25:
+                continue
+            (m,) = frame_msgs(t, (name,))
+            self.inject_msg(m)
+            self.arrivals[name].append((a / 1e9, t))
+
+
+def _fly_rate_drops(**kw):
+    streams = {"ATTITUDE_QUATERNION": 100.0, "HIGHRES_IMU": 100.0, "LOCAL_POSITION_NED": 100.0}
+    clock = SimulatedClock()
+    link = RateDropVehicle(clock, streams, drops=[10.0, 25.0, 40.0])
+    pipe = ControlPipeline(VEH, SC, "pid", 1.0 / RATE, actuators="thrusters")
+    runner = Runner(link, pipe, VEH, RunnerConfig(rate_hz=RATE, duration_s=50.0, arm=False, **kw), clock=clock,
+                    watchdog=clock)
+    runner.run(stop_when=lambda: clock.now_ns() >= 51_000_000_000)
+    return runner
+
+
+def test_streams_dropped_to_4_hz_by_someone_else_are_asked_for_again_while_flying(monkeypatch):
+    """Every 15 s someone drops the streams to 4 Hz. The rule before (2.5 intervals, asking again only in
+    FAILSAFE): a FAILSAFE each time. Now: the first drop fails over (no gap seen yet), the later ones are a
+    coast, during which the loop asks for the streams at once: no FAILSAFE, one warning naming the likely
+    cause. Without asking while coasting, the later drops fail over too."""
+    before = _fly_rate_drops(stale_spread_max_s=0.0)
+    assert len(failsafes(before)) == 3
+    now = _fly_rate_drops()
+    assert len(failsafes(now)) == 1 and now.mode is Mode.ACTIVE
+    assert now.counters["coast_requests"] >= 2
+    warned = [text for _, text in now.events if "asked for it again" in text]
+    assert len(warned) == 1 and "--streamrate -1" in warned[0]
+    from autopilot.loop.housekeeping import Housekeeping
+    monkeypatch.setattr(Housekeeping, "on_coast", lambda self, now_ns: False)
+    silent = _fly_rate_drops()
+    assert len(failsafes(silent)) == 3
+
+
 def test_a_burst_after_a_stall_does_not_flap_the_loop():
     """The same streams held back for 45 ms every 15 s and delivered in a burst (nothing lost): with the
     rule before, a FAILSAFE at each stall; by default at the first only."""

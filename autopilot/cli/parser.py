@@ -107,8 +107,8 @@ def parser() -> argparse.ArgumentParser:
     run.add_argument("--stale-periods", type=float, default=None, metavar="N",
                      help="fix every input's staleness limit at N loop periods (default: from each stream's "
                           "measured interval: stale 2.5 median intervals after its newest sample, at least "
-                          "1.5 periods, at most 1 s, plus the longest gap the stream has shown in the last minute, up to 100 ms; "
-                          "autopilot.loop.settings.STALENESS_RULE)")
+                          "1.5 periods, at most 1 s, plus the longest gap the stream has shown in the last "
+                          "minute, up to 250 ms; autopilot.loop.settings.STALENESS_RULE)")
     run.add_argument("--no-recover", action="store_true", help="stay in FAILSAFE once entered")
     run.add_argument("--no-arm", action="store_true", help="never send an arm command")
     run.add_argument("--frame-timeout", type=float, default=1.0, metavar="S", help="lockstep: FAILSAFE after this")

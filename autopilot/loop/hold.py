@@ -26,11 +26,13 @@ Staleness limits, per group, one of two rules:
   ``max_spread_s``. The excess is what the link added: a change of the transport delay
   (a router or a loaded host holding the stream back and delivering it in a burst) and
   the messages it lost on the way (MAVProxy on a 2-core machine: 100 Hz streams quiet
-  for up to 83 ms, messages lost in the gap). A stream that has shown a gap once is
+  for 60–190 ms every 15 s, messages lost in the gap). A stream that has shown a gap once is
   allowed as long a gap again for a minute; a clock drift or a slowly changing
   delay adds nothing; a stream that really stops is stale ``k × Δ + J`` after its last
   arrival. In lockstep ``stamp_s = time_s`` and the loop sets neither floor nor cap
-  (``J = 0``).
+  (``J = 0``). A cycle whose sample is older than ``k × Δ`` but within the limit is a
+  coast (:meth:`SampleHold.coasting`): the loop counts it and keeps its age out of
+  the delay estimate (a gap is not the loop's delay).
 
 Timestamps: a sample whose vehicle time is older than the held one of the same
 kind is rejected (``time_backwards``) while the held one is fresh; once the held
@@ -162,6 +164,7 @@ class SampleHold:
         self._groups_of = {k: tuple(g for g, kinds in self.groups.items() if k in kinds) for k in self._kinds}
         # group → kind → limit (s), updated when a kind's median interval changes (best() runs ~10 times a cycle)
         self._lim: dict[str, dict[str, float]] = {g: {} for g in self.groups}
+        self._lim0: dict[str, dict[str, float]] = {g: {} for g in self.groups}  # the same without the spread
         for k in self._kinds:
             self._update_limits(k)
 
@@ -187,10 +190,11 @@ class SampleHold:
         for g in self._groups_of[kind]:
             floor, k = self.staleness_s[g], self.stale_intervals.get(g)
             if k is None:
-                self._lim[g][kind] = floor
+                self._lim[g][kind] = self._lim0[g][kind] = floor
             else:
-                self._lim[g][kind] = max(floor, min(k * (self.interval_guess_s if iv is None else iv) + jitter,
-                                                    self.max_stale_s))
+                base = k * (self.interval_guess_s if iv is None else iv)
+                self._lim[g][kind] = max(floor, min(base + jitter, self.max_stale_s))
+                self._lim0[g][kind] = max(floor, min(base, self.max_stale_s))
 
     def _kind_limit(self, kind: str) -> float:
         """The smallest limit of ``kind`` over the groups it provides."""
@@ -225,6 +229,15 @@ class SampleHold:
             if h is not None and now_s - h.stamp_s <= lim[k]:
                 return h
         return None
+
+    def coasting(self, now_s: float) -> bool:
+        """Whether a required group is fresh only thanks to its stream's arrival spread: its sample is older
+        than ``k`` intervals (the loop rides through a gap the link has shown before)."""
+        for g in self.required:
+            h = self.best(g, now_s)
+            if h is not None and now_s - h.stamp_s > self._lim0[g][h.kind]:
+                return True
+        return False
 
     def missing(self, now_s: float) -> list[str]:
         """Required groups with no fresh sample at ``now_s``."""

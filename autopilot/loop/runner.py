@@ -620,7 +620,14 @@ class Runner:
         if active:
             eta1, R, v1, v2 = self._measurement(now_s)
             row["input_age_us"][0] = 1e6 * (now_s - min(self.hold.best(g, now_s).stamp_s for g in REQUIRED))
-            self.timing.on_sample(now_s, self.hold.best("rates", now_s).sample.time_s)
+            if self.hold.coasting(now_s):  # through a gap: not the loop's delay (the schedule designs for that)
+                self.counters["coast_cycles"] += 1
+                if self.housekeeping.on_coast(now_ns) and self.counters["coast_requests"] == 1:
+                    self._announce("a sensor stream went quiet while flying: asked for it again (a router or ground "
+                                   "station may be setting the stream rates: MAVProxy needs --streamrate -1)",
+                                   mavlink2.MAV_SEVERITY_WARNING)
+            else:
+                self.timing.on_sample(now_s, self.hold.best("rates", now_s).sample.time_s)
             out = self.pipeline.step(t_ref, eta1, R, v1, v2)
             if out.fault is not None:
                 self._transition(self.sm.fail(f"pipeline fault: {out.fault}"))

@@ -61,9 +61,14 @@ class RunnerConfig:
         in 60 s of bluerov-helix; with ``J`` learnt (the arrivals of that run replayed into the hold), the
         first gap only. No floor by default: until a link has shown a gap, a stream that stops is stale
         2.5 intervals after its last sample (neutral commands within three periods at the loop rate), and
-        the most a link's own gaps can add is 100 ms. A floor of 50 ms would have avoided the first FAILSAFE
-        too, at the cost of a 100 Hz stream that stops being stale after 75 ms on every link. In lockstep
-        (samples stamped with their own time) neither applies.
+        the most a link's own gaps can add is 250 ms: a second run through MAVProxy went quiet for 175–188 ms
+        every 15 s, and autopilots hold an input that long themselves (PX4 flies the last manual setpoint for
+        COM_RC_LOSS_T = 0.5 s by default). A floor of 50 ms would have avoided the first FAILSAFE too, at the
+        cost of a 100 Hz stream that stops being stale after 75 ms on every link. A cycle flown through such
+        a gap (its sample older than ``stale_intervals`` intervals) is counted (``coast_cycles``) and its age
+        is not fed to the delay estimate: fed, those ages raised the measured delay through MAVProxy from
+        56 to 197 ms, and the gain schedule's work for it (seconds of CPU at 0.3 s) took the CPU the router
+        needed. In lockstep (samples stamped with their own time) neither applies.
     interval_guess_s : a stream's interval until its first one is measured (s; 0.25 s, a 4 Hz DVL: the
         loop can go ACTIVE on the first sample of every input, as the offline simulator starts).
     staleness_s : per-group overrides (s), groups of :data:`GROUPS`: fixed limits, under either rule.
@@ -97,7 +102,7 @@ class RunnerConfig:
     stale_intervals: float = 2.5
     stale_max_s: float = 1.0
     stale_spread_floor_s: float = 0.0
-    stale_spread_max_s: float = 0.1
+    stale_spread_max_s: float = 0.25
     interval_guess_s: float = 0.25
     staleness_s: dict = field(default_factory=dict)
     recover: bool = True
