@@ -13,7 +13,6 @@ from collections import deque
 import numpy as np
 import pytest
 
-from auv.config import load_scenario
 from auv.frames import rot_zyx
 from auv.path import reference_of
 from autopilot.core.estimator import FilterConfig, StateFilter, attitude_at
