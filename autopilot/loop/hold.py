@@ -150,8 +150,8 @@ class SampleHold:
         self.stale_intervals = stale_intervals
         self.interval_guess_s = interval_guess_s
         self.max_stale_s = max_stale_s
-        if not 0.0 <= spread_floor_s <= max(spread_floor_s, max_spread_s):
-            raise ValueError(f"spread_floor_s {spread_floor_s} must be >= 0")
+        if not (spread_floor_s >= 0.0 and max_spread_s >= 0.0):
+            raise ValueError(f"spread_floor_s {spread_floor_s} and max_spread_s {max_spread_s} must be >= 0")
         self.spread_floor_s = spread_floor_s
         self.max_spread_s = max(spread_floor_s, max_spread_s)
         self.required = tuple(groups if required is None else required)
