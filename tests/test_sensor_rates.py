@@ -14,7 +14,6 @@ import numpy as np
 import pytest
 
 from auv.frames import rot_zyx
-from auv.wire import mavlink as codec
 from auv.path import reference_of
 from autopilot.core.estimator import FilterConfig, StateFilter, attitude_at
 from autopilot.io.mavlink_link import FakeLink
@@ -254,13 +253,12 @@ def test_cycles_through_a_gap_are_counted_and_kept_out_of_the_delay_estimate():
     """200 ms outages every 15 s: the first fails over, the two after it are ridden through (the spread learnt:
     185–195 ms beyond the interval). Each cycle of those flown on a sample older than 2.5 intervals is a coast
     cycle: from 25 ms after the last sample to the next one, about 17 a gap. Their ages are not the loop's
-    delay: the tracker is fed up to 2.5 intervals into a gap, never after (fed, a 250 ms gap every 15 s through
-    MAVProxy raised the measured delay from 56 to 197 ms and the gain schedule's work starved the router)."""
+    delay: the tracker is fed every other law cycle only (fed, a 250 ms gap every 15 s through MAVProxy raised
+    the measured delay from 56 to 197 ms and the gain schedule's work starved the router)."""
     streams = {"ATTITUDE_QUATERNION": 100.0, "HIGHRES_IMU": 100.0, "LOCAL_POSITION_NED": 100.0}
     fed = []
     clock = SimulatedClock()
-    link_outages = [(10.0 + 15.0 * i, 0.2) for i in range(3)]
-    link = TimedVehicle(clock, streams, outages=link_outages)
+    link = TimedVehicle(clock, streams, outages=[(10.0 + 15.0 * i, 0.2) for i in range(3)])
     pipe = ControlPipeline(VEH, SC, "pid", 1.0 / RATE, actuators="thrusters")
     runner = Runner(link, pipe, VEH, RunnerConfig(rate_hz=RATE, duration_s=50.0, arm=False), clock=clock,
                     watchdog=clock)
@@ -270,12 +268,8 @@ def test_cycles_through_a_gap_are_counted_and_kept_out_of_the_delay_estimate():
     assert len(failsafes(runner)) == 1 and runner.mode is Mode.ACTIVE
     coast = runner.counters["coast_cycles"]
     assert 2 * 15 <= coast <= 2 * 20, coast
-    arrivals = np.array([a for a, _ in link.arrivals["HIGHRES_IMU"]])
-    fed = np.array(fed)
-    for start, length in link_outages:
-        before, after = arrivals[arrivals < start].max(), arrivals[arrivals >= start + length].min()
-        assert not np.any((fed > before + 0.025 + 1e-3) & (fed < after)), (start, fed[(fed > before) & (fed < after)])
-        assert np.any((fed > before) & (fed < before + 0.025 + 1e-3))  # up to the coast: fed
+    stepped = int((runner.log.records()["stepped"] == 1).sum())
+    assert len(fed) == stepped - coast
 
 
 class RateDropVehicle(TimedVehicle):
@@ -457,55 +451,3 @@ def test_attitude_at_integrates_a_constant_rate_exactly():
     np.testing.assert_allclose(R1, R0 @ rot_zyx(0.0, 0.0, 0.1), atol=1e-15)
     np.testing.assert_allclose(R1.T @ R1, np.eye(3), atol=1e-15)
     assert attitude_at(R0, w, 0.0) is R0
-
-
-# ---------------------------------------------------------------- measured before flying
-
-
-def _fly_answering_timesync(duration_s=6.0, **kw):
-    """The realtime loop against a :class:`TimedVehicle` that answers TIMESYNC at once (its clock: the loop's
-    minus the vehicle's offset, 50 ppm fast). Returns the runner and the loop time of its first ACTIVE cycle."""
-    streams = {"ATTITUDE_QUATERNION": 100.0, "HIGHRES_IMU": 100.0, "LOCAL_POSITION_NED": 100.0}
-    clock = SimulatedClock()
-    link = TimedVehicle(clock, streams)
-
-    def answer(msg):
-        if msg.get_type() == "TIMESYNC" and msg.tc1 == 0:
-            t_v = (clock.now_ns() / 1e9 - 0.0037) / (1.0 + 50e-6)
-            link.inject_msg(codec.timesync_answer(round(t_v * 1e9), msg.ts1))
-
-    link.on_send = answer
-    pipe = ControlPipeline(VEH, SC, "pid", 1.0 / RATE, actuators="thrusters")
-    runner = Runner(link, pipe, VEH, RunnerConfig(rate_hz=RATE, duration_s=duration_s, arm=False, **kw),
-                    clock=clock, watchdog=clock)
-    runner.run(stop_when=lambda: clock.now_ns() >= round((duration_s + 1.0) * 1e9))
-    rec = runner.log.records()
-    active = rec["t_clock"][rec["mode"] == int(Mode.ACTIVE)]
-    return runner, float(active[0]) if active.size else None
-
-
-def test_the_first_engagement_waits_for_gains_set_on_the_measured_sensor_age():
-    """A vehicle that answers TIMESYNC: the loop measures the sensor age while it waits (neutral) and engages
-    only once a timing decision made on it has been applied: the predictor's horizon then covers the age it
-    measured (0.5–4 ms of delay plus up to a period of hold) and the command prior. With the gate off it engages
-    as soon as the inputs are fresh, on the prior alone."""
-    gated, t_gated = _fly_answering_timesync()
-    assert gated.timing.measured_applied and t_gated is not None
-    first = gated.timing.decisions[0]
-    t_first = gated.log.records()["t_clock"][first.cycle] if first.cycle < gated.log.n else None
-    assert t_first is not None and t_gated >= t_first - 1e-9
-    age = gated.timing.summary()["sensor_age_s"]
-    assert 0.0005 < age < 0.015, age
-    assert first.delay_s + first.spread_s >= age + RunnerConfig().command_delay_prior_s - 1e-3
-    ungated, t_ungated = _fly_answering_timesync(timing_gate_s=0.0)
-    assert t_ungated is not None and t_ungated < t_gated - 0.5  # measured: 0.03 s against 1.3 s
-    assert not any(text.startswith("loop timing not measured") for _, text in gated.events)
-
-
-def test_a_vehicle_that_never_answers_timesync_is_flown_at_once():
-    """No TIMESYNC answer (the fake vehicles of the other tests, a firmware without it): no gate."""
-    runner, _ = fly({"ATTITUDE_QUATERNION": 100.0, "HIGHRES_IMU": 100.0, "LOCAL_POSITION_NED": 100.0},
-                    duration_s=3.0)
-    active = runner.log.records()["mode"] == int(Mode.ACTIVE)
-    assert active[:110].any()  # engaged within the first 1.1 s (it may wait up to 1 s for the frame phase)
-    assert runner.timing.sync.answers == 0 and not runner.timing.measured_applied

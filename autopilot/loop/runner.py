@@ -155,8 +155,6 @@ class Runner:
             gcs.timing = self.timing
         self._operator_hold: str | None = None  # an operator hold latches also without a safety monitor
         self._engaged_before = False
-        self._gate_since: float | None = None  # the timing gate (_timing_gate): since when it holds
-        self._gate_gave_up = False
         self._text_id = 0
         self._started_ns: int | None = None
 
@@ -575,27 +573,6 @@ class Runner:
         h = self.hold.best("rates", now_s)
         return None if h is None else h.time_s + (now_s - h.stamp_s)
 
-    def _timing_gate(self, now_s: float) -> list[str]:
-        """Live, inputs fresh, not flying: the sensor age is measured here too (the same age at the cycle the law
-        would see); before the first engagement, ``["loop timing"]`` until a timing decision made on it has been
-        applied (``RunnerConfig.timing_gate_s``), if the vehicle answers TIMESYNC."""
-        cfg = self.cfg
-        if not cfg.timing_gate_s > 0.0:  # off (a recording made before it: replayed as it ran)
-            return []
-        self.timing.on_sample(now_s, self.hold.best("rates", now_s).sample.time_s)
-        if (self._engaged_before or not self.timing.active
-                or self.timing.measured_applied or self.timing.sync.answers == 0):
-            return []
-        if self._gate_since is None:
-            self._gate_since = now_s
-        if now_s - self._gate_since < cfg.timing_gate_s:
-            return ["loop timing"]
-        if not self._gate_gave_up:
-            self._gate_gave_up = True
-            self._announce(f"loop timing not measured in {cfg.timing_gate_s:g} s: flying on the prior",
-                           mavlink2.MAV_SEVERITY_WARNING)
-        return []
-
     def _measurement(self, now_s: float):
         """``(η1, R, v1, v2)`` for the law at the newest rate sample's time (:mod:`autopilot.loop.measurement`)."""
         return measurement(self.hold, self.pipeline, now_s)
@@ -612,8 +589,6 @@ class Runner:
             self._unaligned_cycles += 1
             if self._unaligned_cycles < self.cfg.rate_hz:  # at most 1 s (a vehicle without the marker)
                 missing = ["frame phase"]
-        if not missing and self.sm.mode is not Mode.ACTIVE and not self.cfg.lockstep:
-            missing = self._timing_gate(now_s)
         self.route.service(now_s)  # a route with its own transport (can): read it, reopen it if down
         missing = missing + self.route.missing()
         fault = self._operator_hold

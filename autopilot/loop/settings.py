@@ -90,12 +90,6 @@ class RunnerConfig:
         measured delay (else FAILSAFE, saying which gain to lower to what).
     schedule_apply_cycles : cycles from a schedule request to its application (the same in replay).
     timesync_interval_s : live, time between TIMESYNC requests.
-    timing_gate_s : live, before the first engagement, with a vehicle that answers TIMESYNC: wait (neutral,
-        ``loop timing`` missing) until the gains and the predictor have been set for the measured sensor age
-        (with the command prior until commands are matched), at most this long (s; 0: off). Without it the loop
-        started on a prior of 10 ± 10 ms and learnt its delay only after 20 matched commands and a second for the
-        schedule (2.8 s): at 55 ms through MAVProxy every start saturated the thrusters for 1–4 s, and 3 starts
-        in 8 did not settle.
     """
 
     rate_hz: float = 100.0
@@ -130,7 +124,6 @@ class RunnerConfig:
     allow_unstable_gains: bool = False
     schedule_apply_cycles: int = 100
     timesync_interval_s: float = 0.5
-    timing_gate_s: float = 5.0
 
     def __post_init__(self) -> None:
         if not 1.0 <= self.rate_hz <= 10000.0:
@@ -147,8 +140,6 @@ class RunnerConfig:
         if not (self.stale_intervals >= 1.0 and self.stale_max_s > 0.0 and self.interval_guess_s > 0.0):
             raise ValueError(f"stale_intervals must be >= 1, stale_max_s and interval_guess_s > 0 "
                              f"(got {self.stale_intervals}, {self.stale_max_s}, {self.interval_guess_s})")
-        if not self.timing_gate_s >= 0.0:
-            raise ValueError(f"timing_gate_s must be >= 0 (got {self.timing_gate_s})")
         if not 0.0 <= self.stale_spread_floor_s <= self.stale_spread_max_s:
             raise ValueError(f"need 0 <= stale_spread_floor_s <= stale_spread_max_s (got {self.stale_spread_floor_s}, "
                              f"{self.stale_spread_max_s})")

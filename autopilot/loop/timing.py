@@ -74,7 +74,6 @@ class _Job:
     spread_s: float
     horizon_s: float
     converged: bool
-    age_measured: bool = False
 
 
 class LoopTimingTracker:
@@ -109,7 +108,6 @@ class LoopTimingTracker:
         #: replay: the cycles at which the recorded run applied its decisions, in order (None: decide here)
         self.replay_apply_cycles: deque | None = None
         self.late_cycles = 0  #: live: cycles a due answer was not ready yet (the loop never waits for it)
-        self.measured_applied = False  #: a decision made on a measured sensor age has been applied
         self.nn = hasattr(pipeline.law, "set_gain_scale")  # the analysis is of the NN law's loops
         self.active = pipeline.delay_auto or self.nn
         self.fault: str | None = None
@@ -223,10 +221,8 @@ class LoopTimingTracker:
                 return
         else:  # safe for everything seen so far and for what the gains were set for
             lo, hi = min(ad - as_, est.min_seen_s), max(ad + as_, est.max_seen_s)
-            if lo >= ad - as_ - 1e-9 and hi <= ad + as_ + 1e-9:  # nothing seen outside what the gains cover
-                if self._job is None and len(self.delay.age.ages) >= self.delay.min_samples:
-                    self.measured_applied = True  # the measured age included: the gains stand for it
-                return
+            if lo >= ad - as_ - 1e-9 and hi <= ad + as_ + 1e-9:
+                return  # nothing seen outside the range the gains already cover
             lo = max(0.0, lo)
             d, s = _q(0.5 * (lo + hi)), _q(0.5 * (hi - lo))
             horizon = _q(est.delay_s)
@@ -234,13 +230,11 @@ class LoopTimingTracker:
         if self.nn:
             req = self.pipeline.schedule_request(d, s, horizon if self.pipeline.delay_auto else None)
             future = self._ensure_worker().submit(req)
-        self._job = _Job(n + self.apply_after, future, d, s, horizon, est.converged,
-                         len(self.delay.age.ages) >= self.delay.min_samples)
+        self._job = _Job(n + self.apply_after, future, d, s, horizon, est.converged)
 
     def _apply(self, n: int, job: _Job, res) -> TimingDecision:
         p = self.pipeline
         self.applied = (job.delay_s, job.spread_s, job.converged)
-        self.measured_applied = self.measured_applied or job.age_measured
         fault = None
         k2, k3 = p.law.gain_scale if hasattr(p.law, "gain_scale") else (1.0, 1.0)
         if res is None:  # not an NN law: the predictor's horizon only
@@ -276,7 +270,6 @@ class LoopTimingTracker:
             "clock_offset_s": None if off is None else off.offset_s,
             "clock_uncertainty_s": None if off is None else off.uncertainty_s,
             "timesync_answers": self.sync.answers, "clock_resets": self.sync.resets,
-            "measured_applied": self.measured_applied,
             "output_reports": cd.reports, "reports_matched": cd.matched, "reports_ambiguous": cd.ambiguous,
             "predictor_s": self.pipeline.delay_compensation_s, "fault": self.fault, "late_cycles": self.late_cycles,
             "gain_scale": list(getattr(self.pipeline.law, "gain_scale", (1.0, 1.0))),

@@ -132,8 +132,6 @@ def _load_recording(rd: Path) -> _Recording:
     runner = dict(config["runner"])
     if "stale_spread_max_s" not in runner:  # recorded before the limits allowed for the arrival spread
         runner.update(stale_spread_floor_s=0.0, stale_spread_max_s=0.0)
-    if "timing_gate_s" not in runner:  # recorded before the first engagement waited for the measured timing
-        runner.update(timing_gate_s=0.0)
     rcfg = RunnerConfig(**_known_fields(RunnerConfig, runner))
     offset_us = int(recording.get("tlog_epoch_offset_us", 0))
     ours = (rcfg.system_id, rcfg.component_id)

@@ -258,9 +258,7 @@ class LoopDelay:
         spread += self.clock_uncertainty_s
         d = max(0.0, age_mid + cmd)
         converged = (len(self.age.ages) >= self.min_samples and len(self.command.samples) >= self.min_samples)
-        if c is not None or (self.command_prior_s > 0.0 and len(self.age.ages) >= self.min_samples):
-            # the range seen: measured estimates; live, also the measured sensor age with the command prior
-            # before any command has been matched (before the loop flies: the gains it starts with)
+        if c is not None:  # the range seen: measured estimates only (the prior is the caller's assumption)
             self.max_seen_s = max(self.max_seen_s, d + spread)
             self.min_seen_s = min(self.min_seen_s, max(0.0, d - spread))
         return DelayEstimate(d, spread, None if a is None else age_mid, None if c is None else cmd, converged,
