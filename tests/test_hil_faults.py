@@ -172,7 +172,8 @@ def test_plant_killed_failsafe_within_three_periods():
             periods += 1
         assert runner.mode is Mode.FAILSAFE
         assert periods <= 3 and clock.now_ns() - t_kill <= 3 * PERIOD_NS + 2_000_000
-        assert "FAILSAFE" in runner.events[n_events][1]  # said so (console and STATUSTEXT)
+        # said so (console and STATUSTEXT), after perhaps asking for the streams again (a coast: hold.py)
+        assert any(text.startswith("FAILSAFE") for _, text in runner.events[n_events:])
         assert not runner.log.arrays()["controls"][-1].any()  # neutral
     finally:
         _end(p)
