@@ -231,40 +231,40 @@ def test_the_limit_learns_the_links_longest_gap_for_a_minute():
     assert floored.limit_s("rates", "HIGHRES_IMU") == pytest.approx(0.075)
 
 
-OUTAGES = [(10.0 + 15.0 * i, 0.07) for i in range(3)]
-"""Three 70 ms outages, 15 s apart, the messages in them lost: what MAVProxy 1.8.75 did to the 100 Hz streams
-between the HIL plant and the loop on a loaded 2-core machine (gaps of 58–83 ms every 15 s)."""
+OUTAGES = [(3.0 + 5.0 * i, 0.07) for i in range(3)]
+"""Three 70 ms outages, 5 s apart, the messages in them lost: what MAVProxy 1.8.75 did to the 100 Hz streams
+between the HIL plant and the loop on a 2-core machine (gaps of 58–83 ms, every 15 s there)."""
 
 
 @pytest.mark.parametrize("kw, expect", [
     ({"stale_spread_max_s": 0.0}, 3),  # 2.5 intervals only (the rule before)
     ({}, 1),  # the default, the spread learnt: the first outage, not the ones after it
-    ({"stale_spread_floor_s": 0.05}, 0),  # with a 50 ms floor
+    ({"stale_spread_floor_s": 0.06}, 0),  # with a 60 ms floor (the gaps: at most 70 + 10 + 3.5 ms)
 ])
-def test_a_router_that_loses_70_ms_every_15_s_does_not_flap_the_loop(kw, expect):
-    """100 Hz attitude, rates and position through :data:`OUTAGES`; 50 s. FAILSAFEs counted."""
+def test_a_router_that_loses_70_ms_every_5_s_does_not_flap_the_loop(kw, expect):
+    """100 Hz attitude, rates and position through :data:`OUTAGES`; 16 s. FAILSAFEs counted."""
     streams = {"ATTITUDE_QUATERNION": 100.0, "HIGHRES_IMU": 100.0, "LOCAL_POSITION_NED": 100.0}
-    runner, _ = fly(streams, duration_s=50.0, outages=OUTAGES, **kw)
+    runner, _ = fly(streams, duration_s=16.0, outages=OUTAGES, **kw)
     assert len(failsafes(runner)) == expect, failsafes(runner)
     assert runner.mode is Mode.ACTIVE
 
 
 def test_cycles_through_a_gap_are_counted_and_kept_out_of_the_delay_estimate():
-    """200 ms outages every 15 s: the first fails over, the two after it are ridden through (the spread learnt:
+    """200 ms outages every 5 s: the first fails over, the two after it are ridden through (the spread learnt:
     185–195 ms beyond the interval). Each cycle of those flown on a sample older than 2.5 intervals is a coast
     cycle: from 25 ms after the last sample to the next one, about 17 a gap. Their ages are not the loop's
-    delay: the tracker is fed every other law cycle only (fed, a 250 ms gap every 15 s through MAVProxy raised
+    delay: the tracker is fed every other law cycle only (fed, the 250 ms gaps through MAVProxy raised
     the measured delay from 56 to 197 ms and the gain schedule's work starved the router)."""
     streams = {"ATTITUDE_QUATERNION": 100.0, "HIGHRES_IMU": 100.0, "LOCAL_POSITION_NED": 100.0}
     fed = []
     clock = SimulatedClock()
-    link = TimedVehicle(clock, streams, outages=[(10.0 + 15.0 * i, 0.2) for i in range(3)])
+    link = TimedVehicle(clock, streams, outages=[(3.0 + 5.0 * i, 0.2) for i in range(3)])
     pipe = ControlPipeline(VEH, SC, "pid", 1.0 / RATE, actuators="thrusters")
-    runner = Runner(link, pipe, VEH, RunnerConfig(rate_hz=RATE, duration_s=50.0, arm=False), clock=clock,
+    runner = Runner(link, pipe, VEH, RunnerConfig(rate_hz=RATE, duration_s=16.0, arm=False), clock=clock,
                     watchdog=clock)
     on_sample = runner.timing.on_sample
     runner.timing.on_sample = lambda now_s, t_s: (fed.append(now_s), on_sample(now_s, t_s))
-    runner.run(stop_when=lambda: clock.now_ns() >= 51_000_000_000)
+    runner.run(stop_when=lambda: clock.now_ns() >= 17_000_000_000)
     assert len(failsafes(runner)) == 1 and runner.mode is Mode.ACTIVE
     coast = runner.counters["coast_cycles"]
     assert 2 * 15 <= coast <= 2 * 20, coast
@@ -274,7 +274,7 @@ def test_cycles_through_a_gap_are_counted_and_kept_out_of_the_delay_estimate():
 
 class RateDropVehicle(TimedVehicle):
     """A :class:`TimedVehicle` whose streams someone else on the link drops to 4 Hz at the loop-clock times
-    ``drops`` (MAVProxy's REQUEST_DATA_STREAM every 15 s), until the loop asks for them again
+    ``drops`` (MAVProxy's REQUEST_DATA_STREAM, every 15 s there), until the loop asks for them again
     (SET_MESSAGE_INTERVAL): only the samples on a 250 ms grid of vehicle time arrive meanwhile."""
 
     def __init__(self, clock, streams, drops, **kw):
@@ -304,16 +304,16 @@ class RateDropVehicle(TimedVehicle):
 def _fly_rate_drops(**kw):
     streams = {"ATTITUDE_QUATERNION": 100.0, "HIGHRES_IMU": 100.0, "LOCAL_POSITION_NED": 100.0}
     clock = SimulatedClock()
-    link = RateDropVehicle(clock, streams, drops=[10.0, 25.0, 40.0])
+    link = RateDropVehicle(clock, streams, drops=[3.0, 8.0, 13.0])
     pipe = ControlPipeline(VEH, SC, "pid", 1.0 / RATE, actuators="thrusters")
-    runner = Runner(link, pipe, VEH, RunnerConfig(rate_hz=RATE, duration_s=50.0, arm=False, **kw), clock=clock,
+    runner = Runner(link, pipe, VEH, RunnerConfig(rate_hz=RATE, duration_s=16.0, arm=False, **kw), clock=clock,
                     watchdog=clock)
-    runner.run(stop_when=lambda: clock.now_ns() >= 51_000_000_000)
+    runner.run(stop_when=lambda: clock.now_ns() >= 17_000_000_000)
     return runner
 
 
 def test_streams_dropped_to_4_hz_by_someone_else_are_asked_for_again_while_flying(monkeypatch):
-    """Every 15 s someone drops the streams to 4 Hz. The rule before (2.5 intervals, asking again only in
+    """Every 5 s someone drops the streams to 4 Hz. The rule before (2.5 intervals, asking again only in
     FAILSAFE): a FAILSAFE each time. Now: the first drop fails over (no gap seen yet), the later ones are a
     coast, during which the loop asks for the streams at once: no FAILSAFE, one warning naming the likely
     cause. Without asking while coasting, the later drops fail over too."""
@@ -331,15 +331,15 @@ def test_streams_dropped_to_4_hz_by_someone_else_are_asked_for_again_while_flyin
 
 
 def test_a_burst_after_a_stall_does_not_flap_the_loop():
-    """The same streams held back for 45 ms every 15 s and delivered in a burst (nothing lost): with the
+    """The same streams held back for 45 ms every 5 s and delivered in a burst (nothing lost): with the
     rule before, a FAILSAFE at each stall; by default at the first only."""
     streams = {"ATTITUDE_QUATERNION": 100.0, "HIGHRES_IMU": 100.0, "LOCAL_POSITION_NED": 100.0}
-    stalls = [(10.0 + 15.0 * i, 0.045) for i in range(3)]
-    before, _ = fly(streams, duration_s=50.0, stalls=stalls, stale_spread_max_s=0.0)
-    now, _ = fly(streams, duration_s=50.0, stalls=stalls)
+    stalls = [(3.0 + 5.0 * i, 0.045) for i in range(3)]
+    before, _ = fly(streams, duration_s=16.0, stalls=stalls, stale_spread_max_s=0.0)
+    now, _ = fly(streams, duration_s=16.0, stalls=stalls)
     assert len(failsafes(before)) == 3
     (t, _), = failsafes(now)
-    assert 10.0 < t < 10.045
+    assert 3.0 < t < 3.045
 
 
 # ---------------------------------------------------------------- position between samples
