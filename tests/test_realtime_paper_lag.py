@@ -13,10 +13,11 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from autopilot.core.actuator import LagCompensator, lag_mean_factor
+from autopilot.core.actuator import LagCompensator
 from autopilot.core.estimator import FilterConfig
 from autopilot.core.schedule import ScheduleRequest, schedule
 from autopilot.core.stability import LoopGains, LoopTiming, gain_margin, loop_radius
+from tests.test_stability import _simulate_rate_loop as simulate_rate_loop
 
 NONE = FilterConfig("none")
 PAPER = LoopGains(M=(54.5476, 54.595, 54.78), I=(13.581, 20.397, 13.5904), lambda1=32.0, lambda2=3.0e4,
@@ -46,28 +47,9 @@ def test_softer_inverse_closes_the_fraction_kappa_of_the_gap_each_period():
         LagCompensator(np.array([LAG]), DT, np.array([-1.0]), np.array([1.0]), kappa=0.0)
 
 
-def _simulate_rate_loop(lam3, delay_periods, predictor_periods, kappa, periods=200):
-    """|ω| after ``periods`` from ω = 1e-3: the law ``f_d = −λ3 ω̂`` on the state predicted over the commands in
-    flight (each its mean thrust behind the lag), the soft inverse, the commands ``delay_periods`` late."""
-    sub = 1000
-    h = DT / sub
-    w, f, fhat = 1e-3, 0.0, 0.0
-    in_flight = [0.0] * delay_periods
-    queue = [(0.0, 0.0)] * predictor_periods
-    m = lag_mean_factor(LAG, DT, DT)
-    for _ in range(periods):
-        w_pred = w + sum(f0 + (f1 - f0) * m for f0, f1 in queue) * DT / I_Z
-        fd = -lam3 * w_pred
-        f_end = fhat + kappa * (fd - fhat)
-        u = fhat + (f_end - fhat) / ALPHA
-        queue = (queue + [(fhat, f_end)])[1:] if predictor_periods else []
-        fhat = f_end
-        in_flight.append(u)
-        applied = in_flight.pop(0)
-        for _ in range(sub):
-            f += h * (applied - f) / LAG
-            w += h * f / I_Z
-    return abs(w)
+def _simulate_rate_loop(lam3, delay_periods, predictor_periods, kappa):
+    """The direct simulation of tests/test_stability.py on the paper vehicle's yaw, with the soft inverse."""
+    return simulate_rate_loop(lam3, I_Z, DT, delay_periods, LAG, predictor_periods, True, kappa=kappa)
 
 
 @pytest.mark.parametrize("lam3, n, pred, kappa", [(2000.0, 0, 0, 0.3), (3000.0, 0, 0, 0.3), (1200.0, 1, 1, 0.3),

@@ -64,8 +64,11 @@ def test_rate_loop_behind_the_compensated_lag_matches_the_trapezoid_within_2_per
     assert g == pytest.approx(g_closed, rel=0.02)  # measured 0.837, 0.539, 0.264, 0.143
 
 
-def _simulate_rate_loop(lam3, I, dt, delay_periods, lag_s, predictor_periods, impulse, periods=200):
-    """A direct simulation, independent of the one-period map: |ω| after ``periods`` from ω = 1e-3."""
+def _simulate_rate_loop(lam3, I, dt, delay_periods, lag_s, predictor_periods, impulse, periods=200, kappa=1.0):
+    """A direct simulation, independent of the one-period map: |ω| after ``periods`` from ω = 1e-3. The law
+    ``f_d = −λ3 ω̂`` on the state predicted over the commands in flight (each its mean thrust behind the lag if
+    ``impulse``), the lag inverse closing the fraction ``kappa`` of the gap a period (1: deadbeat), the commands
+    ``delay_periods`` late. Also the oracle of tests/test_realtime_paper_lag.py."""
     alpha = 1.0 - math.exp(-dt / lag_s)
     sub = 1000
     h = dt / sub
@@ -76,6 +79,8 @@ def _simulate_rate_loop(lam3, I, dt, delay_periods, lag_s, predictor_periods, im
     for _ in range(periods):
         w_pred = w + sum((f0 + (fd - f0) * m if impulse else fd) for f0, fd in queue) * dt / I
         fd = -lam3 * w_pred
+        if kappa != 1.0:  # the soft inverse: the wrench it aims for this period
+            fd = fhat + kappa * (fd - fhat)
         u = fhat + (fd - fhat) / alpha
         queue = (queue + [(fhat, fd)])[1:] if predictor_periods else []
         fhat = fd

@@ -160,7 +160,7 @@ class SampleHold:
         self._held: dict[str, Held] = {}
         self._iv: dict[str, _Interval] = {k: _Interval() for k in self._kinds}
         self._sp: dict[str, _Spread] = {k: _Spread() for k in self._kinds}
-        self._jitter = self.max_spread_s > 0.0  # measure the spread (off: J = spread_floor_s)
+        self._jitter = self.max_spread_s > 0.0  # measure the spread (off: no floor and no cap, J = 0)
         self._groups_of = {k: tuple(g for g, kinds in self.groups.items() if k in kinds) for k in self._kinds}
         # group → kind → limit (s), updated when a kind's median interval changes (best() runs ~10 times a cycle)
         self._lim: dict[str, dict[str, float]] = {g: {} for g in self.groups}
